@@ -1,0 +1,254 @@
+//! The run configuration: defaults written once here; a TOML file overrides them (unknown keys
+//! are an error naming the key); the resolved configuration is saved in the run directory
+//! before step 0 and read back by resume, evaluation and inference.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::{
+    error::{CbwError, Result},
+    losses::{LossWeights, Preset},
+    models::{Backbone, PoseNetKind},
+};
+
+/// How `T_ref_to_tgt` is obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InversePose {
+    /// Closed-form inverse of CameraNet's `T_tgt_to_ref` (the paper's "Cinv", default).
+    Computed,
+    /// A second CameraNet pass with each reference as the anchor (the paper's "Pinv").
+    Predicted,
+}
+
+impl std::str::FromStr for InversePose {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "computed" => Ok(InversePose::Computed),
+            "predicted" => Ok(InversePose::Predicted),
+            _ => Err(format!("unknown inverse pose `{s}`; expected computed or predicted")),
+        }
+    }
+}
+
+/// Data settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DataConfig {
+    /// The dataset root (with `train/` and optional `val/` sequence folders).
+    pub path: PathBuf,
+    /// Input height (a multiple of 32); every frame must have it.
+    pub height: usize,
+    /// Input width (a multiple of 32).
+    pub width: usize,
+    /// Frames per snippet, target in the middle: 3 or 5.
+    pub snippet_length: usize,
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        Self {
+            path: PathBuf::new(),
+            height: 128,
+            width: 416,
+            snippet_length: 3,
+        }
+    }
+}
+
+/// Network settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// DepthNet's encoder.
+    pub backbone: Backbone,
+    /// CameraNet's kind.
+    pub pose_net: PoseNetKind,
+    /// How the inverse pose is obtained.
+    pub inverse_pose: InversePose,
+    /// torchvision-named ImageNet weights for DepthNet's encoder (`.safetensors` or `.pth`).
+    pub encoder_weights: Option<PathBuf>,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            backbone: Backbone::Resnet18,
+            pose_net: PoseNetKind::Pn7,
+            inverse_pose: InversePose::Computed,
+            encoder_weights: None,
+        }
+    }
+}
+
+/// Loss settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossConfig {
+    /// The paper's ablation row.
+    pub preset: Preset,
+    /// Explicit weights (all 14); when absent, the preset's. The resolved config always has them.
+    pub weights: Option<LossWeights>,
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        Self {
+            preset: Preset::Full,
+            weights: None,
+        }
+    }
+}
+
+impl LossConfig {
+    /// The weights in force.
+    pub fn resolved_weights(&self) -> LossWeights {
+        self.weights.unwrap_or_else(|| self.preset.weights())
+    }
+}
+
+/// Optimisation settings (SPEC §7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Epochs (the paper: 150).
+    pub epochs: usize,
+    /// Stop after this many optimisation steps in total, if set.
+    pub max_steps: Option<usize>,
+    /// Snippets per batch (the paper: 2).
+    pub batch_size: usize,
+    /// AdamW learning rate (the paper: 1e-4).
+    pub learning_rate: f64,
+    /// AdamW decoupled weight decay (PyTorch's default 1e-2; burn's default differs).
+    pub weight_decay: f64,
+    /// AdamW ε (PyTorch's default 1e-8; burn's default differs).
+    pub adam_epsilon: f64,
+    /// AdamW β1.
+    pub beta1: f64,
+    /// AdamW β2.
+    pub beta2: f64,
+    /// Seed of the weight initialisation and the data order.
+    pub seed: u64,
+    /// Write a checkpoint every this many steps (and at the end of every epoch).
+    pub checkpoint_every: usize,
+    /// Keep this many most recent checkpoints.
+    pub keep_checkpoints: usize,
+    /// Validate on at most this many validation snippets per epoch (all if unset).
+    pub val_max_snippets: Option<usize>,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 150,
+            max_steps: None,
+            batch_size: 2,
+            learning_rate: 1e-4,
+            weight_decay: 1e-2,
+            adam_epsilon: 1e-8,
+            beta1: 0.9,
+            beta2: 0.999,
+            seed: 0,
+            checkpoint_every: 500,
+            keep_checkpoints: 2,
+            val_max_snippets: None,
+        }
+    }
+}
+
+/// The whole configuration of a run.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Data.
+    pub data: DataConfig,
+    /// Networks.
+    pub model: ModelConfig,
+    /// Loss.
+    pub loss: LossConfig,
+    /// Optimisation.
+    pub train: TrainConfig,
+}
+
+/// File name of the resolved configuration inside a run directory.
+pub const RESOLVED_CONFIG_FILE: &str = "config.toml";
+
+impl Config {
+    /// Parses a TOML override file on top of the defaults. Unknown keys are an error that names
+    /// the key (and its line).
+    pub fn from_toml_file(path: &Path) -> Result<Config> {
+        let text = std::fs::read_to_string(path).map_err(|e| CbwError::io(path, e))?;
+        Self::from_toml_str(&text).map_err(|message| CbwError::Config {
+            path: Some(path.to_path_buf()),
+            message,
+        })
+    }
+
+    /// Parses TOML text on top of the defaults.
+    pub fn from_toml_str(text: &str) -> std::result::Result<Config, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    /// The TOML text of this configuration.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot serialise config: {e}\n"))
+    }
+
+    /// Fills derived values (the weights of the preset) and checks every value.
+    pub fn resolve(mut self) -> Result<Config> {
+        let invalid = |message: String| CbwError::Config { path: None, message };
+        if self.loss.weights.is_none() {
+            self.loss.weights = Some(self.loss.preset.weights());
+        }
+        self.loss.resolved_weights().validate().map_err(invalid)?;
+        let d = &self.data;
+        if d.height < 64 || d.width < 64 || d.height % 32 != 0 || d.width % 32 != 0 {
+            return Err(invalid(format!(
+                "data.height x data.width = {}x{}: both must be multiples of 32 and at least 64",
+                d.height, d.width
+            )));
+        }
+        if d.snippet_length != 3 && d.snippet_length != 5 {
+            return Err(invalid(format!("data.snippet_length = {}: must be 3 or 5", d.snippet_length)));
+        }
+        let t = &self.train;
+        if t.batch_size == 0 {
+            return Err(invalid("train.batch_size must be at least 1".into()));
+        }
+        if !(t.learning_rate > 0.0 && t.learning_rate.is_finite()) {
+            return Err(invalid(format!("train.learning_rate = {} must be > 0", t.learning_rate)));
+        }
+        if t.epochs == 0 && t.max_steps.is_none() {
+            return Err(invalid("train.epochs must be at least 1".into()));
+        }
+        if t.checkpoint_every == 0 || t.keep_checkpoints == 0 {
+            return Err(invalid("train.checkpoint_every and train.keep_checkpoints must be at least 1".into()));
+        }
+        Ok(self)
+    }
+
+    /// Reads the resolved configuration of a run directory.
+    pub fn from_run_dir(run_dir: &Path) -> Result<Config> {
+        let path = run_dir.join(RESOLVED_CONFIG_FILE);
+        if !path.exists() {
+            return Err(CbwError::Config {
+                path: Some(path),
+                message: "not a run directory (no resolved config.toml)".into(),
+            });
+        }
+        Self::from_toml_file(&path)
+    }
+
+    /// Number of reference frames per snippet.
+    pub fn num_refs(&self) -> usize {
+        self.data.snippet_length - 1
+    }
+}
+
+impl Default for Preset {
+    fn default() -> Self {
+        Preset::Full
+    }
+}

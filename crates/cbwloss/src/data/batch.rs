@@ -1,0 +1,269 @@
+//! Snippets (consecutive frames, target in the middle) and batches of them.
+
+use burn::tensor::{backend::Backend, Device, Tensor, TensorData};
+use rayon::prelude::*;
+
+use super::{image_io, sequence::Sequence};
+use crate::{
+    error::{CbwError, Result},
+    geometry::{Intrinsics, Se3},
+};
+
+/// One snippet: `L` consecutive frames of one sequence; the target is the middle one.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SnippetRef {
+    /// Index of the sequence in the dataset.
+    pub sequence: usize,
+    /// The frame indices, in temporal order (`L` of them).
+    pub frames: Vec<usize>,
+}
+
+impl SnippetRef {
+    /// The target frame index (the middle one).
+    pub fn target(&self) -> usize {
+        self.frames[self.frames.len() / 2]
+    }
+}
+
+/// Every snippet of a set of sequences, at a fixed image size.
+#[derive(Debug, Clone)]
+pub struct SnippetDataset {
+    /// The sequences.
+    pub sequences: Vec<Sequence>,
+    /// All snippets (none crosses a sequence boundary).
+    pub snippets: Vec<SnippetRef>,
+    /// Frames per snippet (odd, >= 3).
+    pub snippet_len: usize,
+    /// Image height every frame must have.
+    pub height: usize,
+    /// Image width every frame must have.
+    pub width: usize,
+}
+
+/// A batch on the host: planar images per snippet slot, intrinsics, optional ground truth.
+#[derive(Debug, Clone)]
+pub struct HostBatch {
+    /// Number of snippets.
+    pub batch: usize,
+    /// Image height.
+    pub height: usize,
+    /// Image width.
+    pub width: usize,
+    /// Per snippet slot (temporal order), `B·3·H·W` planar f32 in [0, 1].
+    pub frames: Vec<Vec<f32>>,
+    /// Intrinsics per snippet.
+    pub intrinsics: Vec<Intrinsics>,
+    /// Ground-truth depth of the targets, `B·H·W` metres (0 = none), when every snippet has it.
+    pub gt_depth: Option<Vec<f32>>,
+    /// Moving-object masks of the targets, `B·H·W`, when every snippet has them.
+    pub gt_moving: Option<Vec<bool>>,
+    /// Ground-truth `T_tgt_to_ref` per snippet and reference, when every snippet has poses.
+    pub gt_tgt_to_ref: Option<Vec<Vec<Se3>>>,
+}
+
+/// A batch on a device.
+#[derive(Debug, Clone)]
+pub struct DeviceBatch<B: Backend> {
+    /// Targets, `[B, 3, H, W]`.
+    pub tgt: Tensor<B, 4>,
+    /// References in temporal order, `N_ref × [B, 3, H, W]`.
+    pub refs: Vec<Tensor<B, 4>>,
+    /// Intrinsics, `[B, 3, 3]`.
+    pub k: Tensor<B, 3>,
+    /// Inverse intrinsics, `[B, 3, 3]`.
+    pub k_inv: Tensor<B, 3>,
+}
+
+impl HostBatch {
+    /// The slot index of the target.
+    pub fn target_slot(&self) -> usize {
+        self.frames.len() / 2
+    }
+
+    /// Copies the batch to a device.
+    pub fn to_device<B: Backend>(&self, device: &Device<B>) -> DeviceBatch<B> {
+        let shape = [self.batch, 3, self.height, self.width];
+        let t = |v: &Vec<f32>| Tensor::<B, 4>::from_data(TensorData::new(v.clone(), shape), device);
+        let tgt_slot = self.target_slot();
+        let refs = (0..self.frames.len())
+            .filter(|&s| s != tgt_slot)
+            .map(|s| t(&self.frames[s]))
+            .collect();
+        let (k, k_inv) = Intrinsics::batch_tensors::<B>(&self.intrinsics, device);
+        DeviceBatch {
+            tgt: t(&self.frames[tgt_slot]),
+            refs,
+            k,
+            k_inv,
+        }
+    }
+}
+
+impl SnippetDataset {
+    /// Builds the snippets of `sequences`, checking that every frame is `(height, width)`.
+    ///
+    /// Errors: an even or too short snippet length, a frame of another size (naming the file),
+    /// no snippet at all (an empty dataset).
+    pub fn new(sequences: Vec<Sequence>, snippet_len: usize, height: usize, width: usize) -> Result<Self> {
+        if snippet_len < 3 || snippet_len % 2 == 0 {
+            return Err(CbwError::Invalid(format!(
+                "snippet length must be odd and >= 3 (3 or 5), got {snippet_len}"
+            )));
+        }
+        let sizes: Vec<Result<()>> = sequences
+            .par_iter()
+            .flat_map_iter(|s| s.frames.iter())
+            .map(|f| {
+                let (h, w) = image_io::image_size(f)?;
+                if (h, w) != (height, width) {
+                    return Err(CbwError::Dataset(format!(
+                        "{}: image is {h}x{w} but the configuration expects {height}x{width} \
+                         (set data.height / data.width, or resize the frames)",
+                        f.display()
+                    )));
+                }
+                Ok(())
+            })
+            .collect();
+        sizes.into_iter().collect::<Result<Vec<()>>>()?;
+        let mut snippets = Vec::new();
+        for (si, s) in sequences.iter().enumerate() {
+            if s.frames.len() < snippet_len {
+                continue;
+            }
+            for start in 0..=(s.frames.len() - snippet_len) {
+                snippets.push(SnippetRef {
+                    sequence: si,
+                    frames: (start..start + snippet_len).collect(),
+                });
+            }
+        }
+        if snippets.is_empty() {
+            let dirs: Vec<String> = sequences.iter().map(|s| s.dir.display().to_string()).collect();
+            return Err(CbwError::Dataset(format!(
+                "no snippet of {snippet_len} frames in [{}]: the dataset is empty or its sequences are too short",
+                dirs.join(", ")
+            )));
+        }
+        Ok(Self {
+            sequences,
+            snippets,
+            snippet_len,
+            height,
+            width,
+        })
+    }
+
+    /// Number of snippets.
+    pub fn len(&self) -> usize {
+        self.snippets.len()
+    }
+
+    /// True when there is no snippet (never, after [`Self::new`]).
+    pub fn is_empty(&self) -> bool {
+        self.snippets.is_empty()
+    }
+
+    /// Decodes the snippets at `indices` into a batch (images decoded in parallel).
+    pub fn load(&self, indices: &[usize]) -> Result<HostBatch> {
+        let (h, w, l) = (self.height, self.width, self.snippet_len);
+        let snips: Vec<&SnippetRef> = indices.iter().map(|&i| &self.snippets[i]).collect();
+        let jobs: Vec<(usize, usize, &std::path::Path)> = snips
+            .iter()
+            .enumerate()
+            .flat_map(|(b, s)| {
+                let seq = &self.sequences[s.sequence];
+                s.frames.iter().enumerate().map(move |(slot, &f)| (b, slot, seq.frames[f].as_path()))
+            })
+            .collect();
+        let images: Vec<Result<(usize, usize, Vec<f32>)>> = jobs
+            .par_iter()
+            .map(|&(b, slot, path)| {
+                let img = image_io::read_rgb(path)?;
+                if (img.height, img.width) != (h, w) {
+                    return Err(CbwError::Dataset(format!(
+                        "{}: image is {}x{} but the snippet's frames are {h}x{w}",
+                        path.display(),
+                        img.height,
+                        img.width
+                    )));
+                }
+                Ok((b, slot, img.data))
+            })
+            .collect();
+        let n = 3 * h * w;
+        let mut frames = vec![vec![0.0f32; snips.len() * n]; l];
+        for r in images {
+            let (b, slot, data) = r?;
+            frames[slot][b * n..(b + 1) * n].copy_from_slice(&data);
+        }
+        let intrinsics = snips.iter().map(|s| self.sequences[s.sequence].intrinsics).collect();
+        let gt_depth = self.gather_targets(&snips, |seq| seq.depth.as_ref(), |p| {
+            let (dh, dw, d) = image_io::read_depth16(p)?;
+            check_size(p, (dh, dw), (h, w))?;
+            Ok(d)
+        })?;
+        let gt_moving = self.gather_targets(&snips, |seq| seq.moving.as_ref(), |p| {
+            let (mh, mw, m) = image_io::read_mask(p)?;
+            check_size(p, (mh, mw), (h, w))?;
+            Ok(m)
+        })?;
+        let gt_tgt_to_ref = snips
+            .iter()
+            .map(|s| {
+                let poses = self.sequences[s.sequence].poses.as_ref()?;
+                let tgt = poses[s.target()];
+                Some(
+                    s.frames
+                        .iter()
+                        .filter(|&&f| f != s.target())
+                        .map(|&f| poses[f].inverse().compose(&tgt))
+                        .collect(),
+                )
+            })
+            .collect();
+        Ok(HostBatch {
+            batch: snips.len(),
+            height: h,
+            width: w,
+            frames,
+            intrinsics,
+            gt_depth,
+            gt_moving,
+            gt_tgt_to_ref,
+        })
+    }
+
+    fn gather_targets<T: Send>(
+        &self,
+        snips: &[&SnippetRef],
+        files: impl Fn(&Sequence) -> Option<&Vec<std::path::PathBuf>> + Sync,
+        read: impl Fn(&std::path::Path) -> Result<Vec<T>> + Sync,
+    ) -> Result<Option<Vec<T>>> {
+        let paths: Option<Vec<&std::path::PathBuf>> = snips
+            .iter()
+            .map(|s| files(&self.sequences[s.sequence]).map(|f| &f[s.target()]))
+            .collect();
+        let Some(paths) = paths else { return Ok(None) };
+        let parts: Vec<Result<Vec<T>>> = paths.par_iter().map(|p| read(p)).collect();
+        let mut out = Vec::new();
+        for p in parts {
+            out.extend(p?);
+        }
+        Ok(Some(out))
+    }
+}
+
+fn check_size(path: &std::path::Path, got: (usize, usize), want: (usize, usize)) -> Result<()> {
+    if got != want {
+        return Err(CbwError::Dataset(format!(
+            "{}: is {}x{} but the frames are {}x{}",
+            path.display(),
+            got.0,
+            got.1,
+            want.0,
+            want.1
+        )));
+    }
+    Ok(())
+}

@@ -1,0 +1,470 @@
+//! The built-in synthetic driving world: a procedural scene ray-cast in Rust, with ground-truth
+//! depth, poses and moving-object masks. No external assets.
+//!
+//! World frame = the first camera's axes (x right, y down, z forward). The road is the plane
+//! `y = CAMERA_HEIGHT`; buildings and walls line it; vehicles are boxes that move between frames
+//! (at the camera's own velocity, oncoming, crossing) or stand parked.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{Intrinsics, Se3};
+
+/// Height of the camera above the road, metres (KITTI's is 1.65 m).
+pub const CAMERA_HEIGHT: f64 = 1.65;
+/// KITTI's normalised focal lengths (fx / W, fy / H), as monodepth2 uses them.
+pub const KITTI_FX_NORM: f64 = 0.58;
+/// See [`KITTI_FX_NORM`].
+pub const KITTI_FY_NORM: f64 = 1.92;
+
+/// KITTI-like intrinsics for an `(h, w)` image (principal point at the centre).
+pub fn kitti_like_intrinsics(h: usize, w: usize) -> Intrinsics {
+    Intrinsics::new(
+        KITTI_FX_NORM * w as f64,
+        KITTI_FY_NORM * h as f64,
+        0.5 * (w as f64 - 1.0),
+        0.5 * (h as f64 - 1.0),
+    )
+}
+
+/// How a surface is coloured.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Material {
+    /// A building facade: base colour, a grid of windows, fine noise.
+    Facade {
+        /// Wall colour (linear RGB in [0, 1]).
+        base: [f64; 3],
+        /// Window colour.
+        window: [f64; 3],
+        /// Texture seed.
+        seed: u32,
+    },
+    /// A uniformly coloured (textureless) surface: white walls, plain vehicles.
+    Plain {
+        /// The colour.
+        color: [f64; 3],
+    },
+    /// A noisy, brick-like wall.
+    Brick {
+        /// Base colour.
+        base: [f64; 3],
+        /// Texture seed.
+        seed: u32,
+    },
+    /// A vehicle body with a darker window band.
+    Vehicle {
+        /// Body colour.
+        body: [f64; 3],
+        /// Texture seed.
+        seed: u32,
+    },
+}
+
+/// An axis-aligned box that may move with a constant velocity per frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SceneBox {
+    /// Minimum corner at frame 0, world metres.
+    pub min: [f64; 3],
+    /// Maximum corner at frame 0.
+    pub max: [f64; 3],
+    /// Displacement per frame, metres (zero for static boxes).
+    pub velocity: [f64; 3],
+    /// Surface colouring.
+    pub material: Material,
+}
+
+impl SceneBox {
+    /// True when the box moves independently of the static world.
+    pub fn is_moving(&self) -> bool {
+        self.velocity.iter().any(|v| v.abs() > 1e-9)
+    }
+
+    fn at(&self, frame: usize) -> ([f64; 3], [f64; 3]) {
+        let f = frame as f64;
+        let off = self.velocity.map(|v| v * f);
+        (
+            [0, 1, 2].map(|i| self.min[i] + off[i]),
+            [0, 1, 2].map(|i| self.max[i] + off[i]),
+        )
+    }
+}
+
+/// One sequence of the world: the static and moving boxes and the camera path.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Scene {
+    /// Buildings, walls and vehicles.
+    pub boxes: Vec<SceneBox>,
+    /// Camera-to-world pose of every frame (`T_w_cam`, KITTI odometry convention).
+    pub camera_to_world: Vec<Se3>,
+    /// Texture seed of the road.
+    pub road_seed: u32,
+}
+
+/// Parameters of one generated sequence.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SceneParams {
+    /// Number of frames.
+    pub frames: usize,
+    /// Random seed (the whole sequence is a pure function of it).
+    pub seed: u64,
+}
+
+fn rand_color(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> [f64; 3] {
+    [0, 1, 2].map(|_| rng.gen_range(lo..hi))
+}
+
+impl Scene {
+    /// Generates a sequence deterministically from its seed.
+    pub fn generate(p: SceneParams) -> Scene {
+        let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
+        let speed = rng.gen_range(0.6..1.0); // metres per frame (KITTI: ~1 m at 10 Hz)
+        let yaw_amp = rng.gen_range(0.01..0.05);
+        let yaw_period = rng.gen_range(40.0..120.0);
+        let phase = rng.gen_range(0.0..std::f64::consts::TAU);
+        let lane_x = 1.75;
+
+        // Camera path: forward with gentle turns, small pitch and roll.
+        let mut pos = [lane_x, 0.0, 0.0];
+        let mut poses = Vec::with_capacity(p.frames);
+        for f in 0..p.frames {
+            let t = f as f64;
+            let yaw = yaw_amp * (std::f64::consts::TAU * t / yaw_period + phase).sin();
+            let pitch = 0.01 * (0.37 * t + phase).sin();
+            let roll = 0.008 * (0.23 * t + 2.0 * phase).sin();
+            let r = Se3::from_vec([0.0, 0.0, 0.0, pitch, yaw, roll]).r;
+            poses.push(Se3 { r, t: pos });
+            pos[0] += speed * yaw.sin();
+            pos[2] += speed * yaw.cos();
+        }
+        let z_end = pos[2] + 90.0;
+
+        let mut boxes = Vec::new();
+        // Buildings and walls on both sides.
+        for side in [-1.0f64, 1.0] {
+            let mut z = -15.0;
+            while z < z_end {
+                let len = rng.gen_range(6.0..20.0);
+                let setback = rng.gen_range(6.5..10.0);
+                let height = rng.gen_range(3.0..14.0);
+                let depth = rng.gen_range(4.0..8.0);
+                let kind = rng.gen_range(0.0..1.0);
+                let material = if kind < 0.6 {
+                    Material::Facade {
+                        base: rand_color(&mut rng, 0.3, 0.8),
+                        window: rand_color(&mut rng, 0.05, 0.3),
+                        seed: rng.gen(),
+                    }
+                } else if kind < 0.8 {
+                    let g = rng.gen_range(0.75..0.95);
+                    Material::Plain { color: [g, g, g * 0.98] }
+                } else {
+                    Material::Brick {
+                        base: [rng.gen_range(0.45..0.7), rng.gen_range(0.2..0.35), rng.gen_range(0.15..0.25)],
+                        seed: rng.gen(),
+                    }
+                };
+                let (x0, x1) = if side > 0.0 {
+                    (setback, setback + depth)
+                } else {
+                    (-setback - depth, -setback)
+                };
+                boxes.push(SceneBox {
+                    min: [x0, CAMERA_HEIGHT - height, z],
+                    max: [x1, CAMERA_HEIGHT, z + len],
+                    velocity: [0.0; 3],
+                    material,
+                });
+                z += len + rng.gen_range(0.0..4.0);
+            }
+        }
+
+        let vehicle = |rng: &mut ChaCha8Rng, x: f64, z: f64, along_x: bool, velocity: [f64; 3]| {
+            let (w, l, h) = (rng.gen_range(1.6..2.0), rng.gen_range(3.8..4.8), rng.gen_range(1.3..1.8));
+            let (sx, sz) = if along_x { (l, w) } else { (w, l) };
+            let material = if rng.gen_bool(0.5) {
+                Material::Plain { color: rand_color(rng, 0.1, 0.95) }
+            } else {
+                Material::Vehicle { body: rand_color(rng, 0.1, 0.9), seed: rng.gen() }
+            };
+            SceneBox {
+                min: [x - sx / 2.0, CAMERA_HEIGHT - h, z - sz / 2.0],
+                max: [x + sx / 2.0, CAMERA_HEIGHT, z + sz / 2.0],
+                velocity,
+                material,
+            }
+        };
+        // A vehicle ahead at the camera's own velocity (defeats monodepth2's auto-mask).
+        let ahead = rng.gen_range(9.0..16.0);
+        boxes.push(vehicle(&mut rng, lane_x, ahead, false, [0.0, 0.0, speed]));
+        // Oncoming traffic in the other lane.
+        for _ in 0..2 {
+            let z = rng.gen_range(20.0..(z_end - 30.0).max(25.0));
+            let v = rng.gen_range(0.5..1.2);
+            boxes.push(vehicle(&mut rng, -lane_x, z, false, [0.0, 0.0, -v]));
+        }
+        // A crossing vehicle.
+        let zc = rng.gen_range(15.0..(pos[2] * 0.5 + 20.0));
+        let vx = rng.gen_range(0.3..0.7) * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+        let x_start = -vx * rng.gen_range(5.0..25.0);
+        boxes.push(vehicle(&mut rng, x_start, zc, true, [vx, 0.0, 0.0]));
+        // Parked (static) vehicles at the kerb.
+        for _ in 0..3 {
+            let z = rng.gen_range(5.0..(z_end - 20.0).max(10.0));
+            let x = if rng.gen_bool(0.5) { 4.6 } else { -4.6 };
+            boxes.push(vehicle(&mut rng, x, z, false, [0.0; 3]));
+        }
+        Scene {
+            boxes,
+            camera_to_world: poses,
+            road_seed: rng.gen(),
+        }
+    }
+
+    /// Renders frame `frame` at `(h, w)` with intrinsics `k`: anti-aliased RGB (2x2
+    /// supersampling), depth along the optical axis (0 where the ray sees sky), moving mask.
+    pub fn render(&self, frame: usize, k: &Intrinsics, h: usize, w: usize) -> RenderedFrame {
+        let pose = self.camera_to_world[frame];
+        let boxes: Vec<_> = self
+            .boxes
+            .iter()
+            .map(|b| {
+                let (lo, hi) = b.at(frame);
+                (lo, hi, b)
+            })
+            .collect();
+        let rows: Vec<(Vec<u8>, Vec<f32>, Vec<u8>)> = (0..h)
+            .into_par_iter()
+            .map(|y| {
+                let mut rgb = Vec::with_capacity(w * 3);
+                let mut depth = Vec::with_capacity(w);
+                let mut moving = Vec::with_capacity(w);
+                for x in 0..w {
+                    let mut acc = [0.0; 3];
+                    for (dx, dy) in [(-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)] {
+                        let hit = self.trace(&pose, &boxes, k, x as f64 + dx, y as f64 + dy);
+                        for c in 0..3 {
+                            acc[c] += hit.color[c] * 0.25;
+                        }
+                    }
+                    let centre = self.trace(&pose, &boxes, k, x as f64, y as f64);
+                    for c in acc {
+                        rgb.push((c.clamp(0.0, 1.0) * 255.0 + 0.5) as u8);
+                    }
+                    depth.push(centre.depth as f32);
+                    moving.push(if centre.moving { 255 } else { 0 });
+                }
+                (rgb, depth, moving)
+            })
+            .collect();
+        let mut out = RenderedFrame {
+            height: h,
+            width: w,
+            rgb: Vec::with_capacity(h * w * 3),
+            depth: Vec::with_capacity(h * w),
+            moving: Vec::with_capacity(h * w),
+        };
+        for (r, d, m) in rows {
+            out.rgb.extend(r);
+            out.depth.extend(d);
+            out.moving.extend(m);
+        }
+        out
+    }
+
+    fn trace(
+        &self,
+        pose: &Se3,
+        boxes: &[([f64; 3], [f64; 3], &SceneBox)],
+        k: &Intrinsics,
+        px: f64,
+        py: f64,
+    ) -> Hit {
+        // Ray in the camera frame with z = 1, so the hit distance t *is* the depth.
+        let d_cam = [(px - k.cx) / k.fx, (py - k.cy) / k.fy, 1.0];
+        let d = [0, 1, 2].map(|i| (0..3).map(|j| pose.r[i][j] * d_cam[j]).sum::<f64>());
+        let o = pose.t;
+        let mut best = Hit {
+            depth: 0.0,
+            color: sky(d),
+            moving: false,
+        };
+        let mut t_best = f64::INFINITY;
+        if d[1] > 1e-9 {
+            let t = (CAMERA_HEIGHT - o[1]) / d[1];
+            if t > 0.0 {
+                t_best = t;
+                let p = [o[0] + t * d[0], o[2] + t * d[2]];
+                best = Hit {
+                    depth: t,
+                    color: road(p[0], p[1], self.road_seed),
+                    moving: false,
+                };
+            }
+        }
+        for (lo, hi, b) in boxes {
+            if let Some((t, axis)) = ray_box(o, d, lo, hi) {
+                if t < t_best && t > 0.05 {
+                    t_best = t;
+                    let p = [0, 1, 2].map(|i| o[i] + t * d[i]);
+                    // Texture coordinates relative to the box, so moving boxes carry their texture.
+                    let rel = [0, 1, 2].map(|i| p[i] - lo[i]);
+                    let (u, v) = match axis {
+                        0 => (rel[2], rel[1]),
+                        1 => (rel[0], rel[2]),
+                        _ => (rel[0], rel[1]),
+                    };
+                    let height = hi[1] - lo[1];
+                    best = Hit {
+                        depth: t,
+                        color: shade(&b.material, u, v, height, axis),
+                        moving: b.is_moving(),
+                    };
+                }
+            }
+        }
+        best
+    }
+}
+
+struct Hit {
+    depth: f64,
+    color: [f64; 3],
+    moving: bool,
+}
+
+/// Slab intersection; returns the entry distance and the axis of the face hit.
+fn ray_box(o: [f64; 3], d: [f64; 3], lo: &[f64; 3], hi: &[f64; 3]) -> Option<(f64, usize)> {
+    let mut t_near = f64::NEG_INFINITY;
+    let mut t_far = f64::INFINITY;
+    let mut axis = 0;
+    for i in 0..3 {
+        if d[i].abs() < 1e-12 {
+            if o[i] < lo[i] || o[i] > hi[i] {
+                return None;
+            }
+            continue;
+        }
+        let (mut t0, mut t1) = ((lo[i] - o[i]) / d[i], (hi[i] - o[i]) / d[i]);
+        if t0 > t1 {
+            std::mem::swap(&mut t0, &mut t1);
+        }
+        if t0 > t_near {
+            t_near = t0;
+            axis = i;
+        }
+        t_far = t_far.min(t1);
+        if t_near > t_far {
+            return None;
+        }
+    }
+    (t_near > 0.0).then_some((t_near, axis))
+}
+
+fn hash(x: i64, y: i64, seed: u32) -> f64 {
+    let mut h = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+        ^ (seed as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
+    h ^= h >> 33;
+    h = h.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
+    h ^= h >> 33;
+    (h >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Smooth value noise in [0, 1) with cells of `scale` metres.
+fn noise(u: f64, v: f64, scale: f64, seed: u32) -> f64 {
+    let (x, y) = (u / scale, v / scale);
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let s = |t: f64| t * t * (3.0 - 2.0 * t);
+    let (sx, sy) = (s(fx), s(fy));
+    let (ix, iy) = (x0 as i64, y0 as i64);
+    let a = hash(ix, iy, seed);
+    let b = hash(ix + 1, iy, seed);
+    let c = hash(ix, iy + 1, seed);
+    let d = hash(ix + 1, iy + 1, seed);
+    a + (b - a) * sx + (c - a) * sy + (a - b - c + d) * sx * sy
+}
+
+fn fbm(u: f64, v: f64, scale: f64, seed: u32) -> f64 {
+    0.6 * noise(u, v, scale, seed) + 0.4 * noise(u, v, scale * 0.37, seed ^ 0x5bd1)
+}
+
+fn sky(d: [f64; 3]) -> [f64; 3] {
+    let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    let up = (-d[1] / n).clamp(0.0, 1.0);
+    [0.62 - 0.25 * up, 0.74 - 0.2 * up, 0.92 - 0.05 * up]
+}
+
+fn road(x: f64, z: f64, seed: u32) -> [f64; 3] {
+    let ax = x.abs();
+    if ax > 5.5 {
+        // Sidewalk: light tiles.
+        let tile = ((x / 0.6).floor() as i64 + (z / 0.6).floor() as i64).rem_euclid(2) as f64;
+        let g = 0.55 + 0.05 * tile + 0.12 * fbm(x, z, 0.25, seed ^ 7);
+        return [g, g * 0.98, g * 0.95];
+    }
+    let g = 0.22 + 0.16 * fbm(x, z, 0.3, seed);
+    let centre_dash = ax < 0.08 && z.rem_euclid(6.0) < 3.0;
+    let edge = (ax - 3.6).abs() < 0.08;
+    if centre_dash || edge {
+        return [0.85, 0.85, 0.8];
+    }
+    [g, g, g * 1.03]
+}
+
+fn shade(m: &Material, u: f64, v: f64, height: f64, axis: usize) -> [f64; 3] {
+    let shade = match axis {
+        0 => 0.92,
+        1 => 1.0,
+        _ => 0.8,
+    };
+    let c = match *m {
+        Material::Plain { color } => color,
+        Material::Facade { base, window, seed } => {
+            let n = 0.85 + 0.3 * fbm(u, v, 0.4, seed);
+            let in_window = u.rem_euclid(2.5) > 0.7 && u.rem_euclid(2.5) < 1.9 && v.rem_euclid(3.0) > 0.8 && v.rem_euclid(3.0) < 2.2 && v < height - 0.5;
+            if in_window {
+                window.map(|c| c * (0.8 + 0.4 * hash(u.div_euclid(2.5) as i64, v.div_euclid(3.0) as i64, seed)))
+            } else {
+                base.map(|c| c * n)
+            }
+        }
+        Material::Brick { base, seed } => {
+            let row = v.div_euclid(0.25) as i64;
+            let shift = if row % 2 == 0 { 0.0 } else { 0.25 };
+            let mortar = v.rem_euclid(0.25) < 0.03 || (u + shift).rem_euclid(0.5) < 0.03;
+            if mortar {
+                [0.7, 0.68, 0.65]
+            } else {
+                let n = 0.8 + 0.4 * hash(((u + shift) / 0.5).floor() as i64, row, seed);
+                base.map(|c| c * n)
+            }
+        }
+        Material::Vehicle { body, seed } => {
+            let band = v > height * 0.1 && v < height * 0.4;
+            if band {
+                [0.08, 0.09, 0.1]
+            } else {
+                body.map(|c| c * (0.85 + 0.3 * fbm(u, v, 0.5, seed)))
+            }
+        }
+    };
+    c.map(|x| x * shade)
+}
+
+/// A rendered frame (row-major).
+#[derive(Debug, Clone)]
+pub struct RenderedFrame {
+    /// Image height.
+    pub height: usize,
+    /// Image width.
+    pub width: usize,
+    /// RGB, 8-bit, `h·w·3`.
+    pub rgb: Vec<u8>,
+    /// Depth along the optical axis in metres, `h·w`; 0 where the ray sees sky.
+    pub depth: Vec<f32>,
+    /// 255 where an independently moving object is seen, else 0; `h·w`.
+    pub moving: Vec<u8>,
+}

@@ -1,0 +1,6 @@
+//! Evaluation: depth metrics with median scaling (SPEC §8). Training-time validation uses the
+//! same code.
+
+pub mod depth_metrics;
+
+pub use depth_metrics::{DepthMetrics, DepthMetricsAccumulator, DepthEvalOptions};

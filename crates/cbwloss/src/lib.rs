@@ -1,0 +1,34 @@
+//! CbwLoss: self-supervised learning of monocular depth and camera pose from unlabeled video
+//! (Wang, Cheng, Liu, "CbwLoss: Constrained Bidirectional Weighted Loss for Self-supervised
+//! Learning of Depth and Pose", IEEE T-ITS 2023).
+//!
+//! The module tree reads as the data flow:
+//! [`data`] -> [`models`] -> [`geometry`] -> [`losses`] -> [`train`] -> [`eval`].
+//!
+//! All tensor code is generic over a burn [`Backend`](burn::tensor::backend::Backend). CPU
+//! training uses [`CpuTrainBackend`] (`Autodiff<Flex>`); the `cuda` feature adds
+//! [`CudaTrainBackend`].
+
+pub mod bench;
+pub mod config;
+pub mod data;
+pub mod error;
+pub mod eval;
+pub mod geometry;
+pub mod losses;
+pub mod models;
+pub mod train;
+
+pub use error::{CbwError, Result};
+
+/// The CPU backend used for inference and evaluation.
+pub type CpuBackend = burn::backend::Flex;
+/// The CPU backend used for training (tests and the default run).
+pub type CpuTrainBackend = burn::backend::Autodiff<CpuBackend>;
+
+/// The CUDA backend (behind the `cuda` feature).
+#[cfg(feature = "cuda")]
+pub type CudaBackend = burn::backend::Cuda;
+/// The CUDA backend with autodiff, for training on a GPU.
+#[cfg(feature = "cuda")]
+pub type CudaTrainBackend = burn::backend::Autodiff<CudaBackend>;

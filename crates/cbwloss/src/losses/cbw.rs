@@ -1,0 +1,470 @@
+//! The CbwLoss (paper eq. cbwloss, total): `L_total = L_photo^biw + L_feat^bi + L_dsc^bi + L_s^bi`,
+//! combined from the term modules into a typed breakdown of named terms.
+//!
+//! Directions: **ref->tgt** lives on the target grid (the target depth and `T_tgt_to_ref` warp
+//! `I_ref` into `Î_tgt`); **tgt->ref** lives on the reference grid (the reference depth and
+//! `T_ref_to_tgt` warp `I_tgt` into `Î_ref`). Aggregation: see [`crate::losses`].
+
+use burn::tensor::{
+    backend::Backend,
+    module::interpolate,
+    ops::{InterpolateMode, InterpolateOptions},
+    Tensor, TensorData,
+};
+use serde::{Deserialize, Serialize};
+
+use super::{
+    depth_structure::{adaptive_weights, depth_diff},
+    feature_perception::feature_error,
+    occlusion::{occlusion_mask, valid_weight},
+    photometric::photometric_error,
+    reduce::masked_mean,
+    smoothness::{edge_aware_smoothness, mean_normalised},
+    LossWeights,
+};
+use crate::geometry::{bilinear_sample, camera_flow_warp, Warp};
+
+/// The named terms of the loss breakdown (each already multiplied by its λ).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TermName {
+    /// λp_tgt · weighted photometric loss, ref->tgt.
+    PhotoTgt,
+    /// λp_ref · weighted photometric loss, tgt->ref.
+    PhotoRef,
+    /// λdsc_tgt · depth structure consistency, ref->tgt.
+    DscTgt,
+    /// λdsc_ref · depth structure consistency, tgt->ref.
+    DscRef,
+    /// λfeat_tgt · feature perception, ref->tgt.
+    FeatTgt,
+    /// λfeat_ref · feature perception, tgt->ref.
+    FeatRef,
+    /// λd_tgt · edge-aware depth smoothness of the target.
+    SmoothDepthTgt,
+    /// λd_ref · edge-aware depth smoothness of the references.
+    SmoothDepthRef,
+    /// λf_tgt · edge-aware feature smoothness of the target.
+    SmoothFeatTgt,
+    /// λf_ref · edge-aware feature smoothness of the references.
+    SmoothFeatRef,
+}
+
+impl TermName {
+    /// Every term, in a fixed order (logs and tables use it).
+    pub const ALL: [TermName; 10] = [
+        TermName::PhotoTgt,
+        TermName::PhotoRef,
+        TermName::DscTgt,
+        TermName::DscRef,
+        TermName::FeatTgt,
+        TermName::FeatRef,
+        TermName::SmoothDepthTgt,
+        TermName::SmoothDepthRef,
+        TermName::SmoothFeatTgt,
+        TermName::SmoothFeatRef,
+    ];
+
+    /// The term's name in logs (`photo_tgt`, ...).
+    pub fn name(&self) -> &'static str {
+        match self {
+            TermName::PhotoTgt => "photo_tgt",
+            TermName::PhotoRef => "photo_ref",
+            TermName::DscTgt => "dsc_tgt",
+            TermName::DscRef => "dsc_ref",
+            TermName::FeatTgt => "feat_tgt",
+            TermName::FeatRef => "feat_ref",
+            TermName::SmoothDepthTgt => "smooth_depth_tgt",
+            TermName::SmoothDepthRef => "smooth_depth_ref",
+            TermName::SmoothFeatTgt => "smooth_feat_tgt",
+            TermName::SmoothFeatRef => "smooth_feat_ref",
+        }
+    }
+
+    fn index(&self) -> usize {
+        Self::ALL.iter().position(|t| t == self).unwrap_or(0)
+    }
+}
+
+/// Everything the loss needs for one batch of snippets.
+#[derive(Debug, Clone)]
+pub struct LossInputs<B: Backend> {
+    /// The target frames, `[B, 3, H, W]` in [0, 1].
+    pub tgt_image: Tensor<B, 4>,
+    /// The reference frames, `N_ref × [B, 3, H, W]`.
+    pub ref_images: Vec<Tensor<B, 4>>,
+    /// Target depth per scale, each upsampled to the input resolution, `S × [B, 1, H, W]`.
+    pub tgt_depth: Vec<Tensor<B, 4>>,
+    /// Reference depth `[ref][scale]`, each `[B, 1, H, W]`; empty when no active term needs it.
+    pub ref_depth: Vec<Vec<Tensor<B, 4>>>,
+    /// Target encoder features at max resolution, `[B, C, h, w]`.
+    pub tgt_features: Tensor<B, 4>,
+    /// Reference encoder features, `N_ref × [B, C, h, w]`; empty when not needed.
+    pub ref_features: Vec<Tensor<B, 4>>,
+    /// Intrinsics at the input resolution, `[B, 3, 3]`.
+    pub k: Tensor<B, 3>,
+    /// Their inverse, `[B, 3, 3]`.
+    pub k_inv: Tensor<B, 3>,
+    /// `T_tgt_to_ref` per reference, `N_ref × [B, 3, 4]`.
+    pub tgt_to_ref: Vec<Tensor<B, 3>>,
+    /// `T_ref_to_tgt` per reference, `N_ref × [B, 3, 4]`.
+    pub ref_to_tgt: Vec<Tensor<B, 3>>,
+}
+
+/// Per-pixel maps of one direction at the finest scale (for pictures). A field is `None` when
+/// its term was not computed.
+#[derive(Debug, Clone)]
+pub struct DirectionMaps<B: Backend> {
+    /// Which reference frame (index into the snippet's references).
+    pub reference: usize,
+    /// The synthesized image on this grid, `[B, 3, H, W]`.
+    pub synthesized: Option<Tensor<B, 4>>,
+    /// The photometric error `L_photo`, `[B, 1, H, W]`.
+    pub photometric: Option<Tensor<B, 4>>,
+    /// The occlusion mask (1 = occluded), `[B, 1, H, W]`.
+    pub occlusion: Option<Tensor<B, 4>>,
+    /// The depth structure difference, `[B, 1, H, W]`.
+    pub depth_diff: Option<Tensor<B, 4>>,
+    /// The adaptive weights `W_aw`, `[B, 1, H, W]`.
+    pub adaptive_weights: Option<Tensor<B, 4>>,
+    /// The in-view validity mask, `[B, 1, H, W]`.
+    pub valid: Tensor<B, 4>,
+    /// The camera flow from this grid into the other frame, `[B, 2, H, W]`.
+    pub flow: Tensor<B, 4>,
+    /// The computed depth `ẑ` of this grid's points in the other camera, `[B, 1, H, W]`.
+    pub computed_depth: Tensor<B, 4>,
+}
+
+/// The loss split into its named terms; terms with λ = 0 are `None` (never computed).
+#[derive(Debug, Clone)]
+pub struct LossBreakdown<B: Backend> {
+    terms: [Option<Tensor<B, 1>>; 10],
+    /// The sum of all computed terms, `[1]`.
+    pub total: Tensor<B, 1>,
+}
+
+impl<B: Backend> LossBreakdown<B> {
+    /// One term, `[1]`, or `None` when its weight is 0.
+    pub fn get(&self, name: TermName) -> Option<&Tensor<B, 1>> {
+        self.terms[name.index()].as_ref()
+    }
+
+    /// The computed terms with their names.
+    pub fn iter(&self) -> impl Iterator<Item = (TermName, &Tensor<B, 1>)> {
+        TermName::ALL
+            .iter()
+            .zip(self.terms.iter())
+            .filter_map(|(n, t)| t.as_ref().map(|t| (*n, t)))
+    }
+
+    /// The values on the host, for logging.
+    pub fn values(&self) -> LossValues {
+        let scalar = |t: &Tensor<B, 1>| t.clone().into_data().to_vec::<f32>().map(|v| v[0]);
+        LossValues {
+            total: scalar(&self.total).unwrap_or(f32::NAN),
+            terms: self
+                .iter()
+                .map(|(n, t)| (n, scalar(t).unwrap_or(f32::NAN)))
+                .collect(),
+        }
+    }
+}
+
+/// Loss values on the host.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LossValues {
+    /// The total loss.
+    pub total: f32,
+    /// The computed terms, in [`TermName::ALL`] order.
+    pub terms: Vec<(TermName, f32)>,
+}
+
+impl LossValues {
+    /// The first non-finite value (`"total"` or a term name) and its value.
+    pub fn first_non_finite(&self) -> Option<(&'static str, f32)> {
+        self.terms
+            .iter()
+            .find(|(_, v)| !v.is_finite())
+            .map(|(n, v)| (n.name(), *v))
+            .or_else(|| (!self.total.is_finite()).then_some(("total", self.total)))
+    }
+
+    /// One term's value.
+    pub fn get(&self, name: TermName) -> Option<f32> {
+        self.terms.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
+    }
+}
+
+/// The loss and, when requested, its per-pixel maps.
+#[derive(Debug, Clone)]
+pub struct LossOutput<B: Backend> {
+    /// The named terms and the total.
+    pub breakdown: LossBreakdown<B>,
+    /// Maps of the ref->tgt direction at the finest scale, one per reference.
+    pub tgt_maps: Vec<DirectionMaps<B>>,
+    /// Maps of the tgt->ref direction at the finest scale, one per reference.
+    pub ref_maps: Vec<DirectionMaps<B>>,
+}
+
+/// The CbwLoss with its weights.
+#[derive(Debug, Clone)]
+pub struct CbwLoss {
+    /// The λ of every term.
+    pub weights: LossWeights,
+    /// Keep the finest-scale per-pixel maps in the output.
+    pub collect_maps: bool,
+}
+
+/// The four weights of one direction.
+#[derive(Debug, Clone, Copy)]
+struct DirectionWeights {
+    photo: f64,
+    occ: f64,
+    aw: f64,
+    dsc: f64,
+}
+
+struct DirectionResult<B: Backend> {
+    photo: Option<Tensor<B, 1>>,
+    dsc: Option<Tensor<B, 1>>,
+    maps: DirectionMaps<B>,
+}
+
+#[derive(Default)]
+struct Accumulator<B: Backend> {
+    terms: [Option<Tensor<B, 1>>; 10],
+}
+
+impl<B: Backend> Accumulator<B> {
+    fn add(&mut self, name: TermName, value: Tensor<B, 1>) {
+        let slot = &mut self.terms[name.index()];
+        *slot = Some(match slot.take() {
+            Some(v) => v + value,
+            None => value,
+        });
+    }
+
+    fn add_opt(&mut self, name: TermName, value: Option<Tensor<B, 1>>) {
+        if let Some(v) = value {
+            self.add(name, v);
+        }
+    }
+
+    fn finish(self, device: &burn::tensor::Device<B>) -> LossBreakdown<B> {
+        let total = self
+            .terms
+            .iter()
+            .flatten()
+            .cloned()
+            .reduce(|a, b| a + b)
+            .unwrap_or_else(|| Tensor::zeros([1], device));
+        LossBreakdown {
+            terms: self.terms,
+            total,
+        }
+    }
+}
+
+impl CbwLoss {
+    /// A loss with the given weights, without map collection.
+    pub fn new(weights: LossWeights) -> Self {
+        Self {
+            weights,
+            collect_maps: false,
+        }
+    }
+
+    /// Computes every active term for a batch.
+    ///
+    /// Panics only on inconsistent inputs built by the caller (a term needs reference depth or
+    /// features that were not provided): [`LossWeights::needs_reference_depth`] says when.
+    pub fn forward<B: Backend>(&self, x: &LossInputs<B>) -> LossOutput<B> {
+        let w = &self.weights;
+        let device = x.tgt_image.device();
+        let scales = x.tgt_depth.len().max(1) as f64;
+        let mut acc = Accumulator::<B>::default();
+        let mut tgt_maps = Vec::new();
+        let mut ref_maps = Vec::new();
+        let tgt_dir = DirectionWeights {
+            photo: w.photo_tgt,
+            occ: w.occ_tgt,
+            aw: w.aw_tgt,
+            dsc: w.dsc_tgt,
+        };
+        let ref_dir = DirectionWeights {
+            photo: w.photo_ref,
+            occ: w.occ_ref,
+            aw: w.aw_ref,
+            dsc: w.dsc_ref,
+        };
+        let need_b = tgt_dir.photo > 0.0 || tgt_dir.dsc > 0.0 || (ref_dir.photo > 0.0 && ref_dir.occ > 0.0);
+        let need_f = ref_dir.photo > 0.0 || ref_dir.dsc > 0.0 || (tgt_dir.photo > 0.0 && tgt_dir.occ > 0.0);
+
+        for (s, d_tgt) in x.tgt_depth.iter().enumerate() {
+            if w.smooth_depth_tgt > 0.0 {
+                let (v, _) = edge_aware_smoothness(mean_normalised(d_tgt.clone()), x.tgt_image.clone());
+                acc.add(TermName::SmoothDepthTgt, v * (w.smooth_depth_tgt / scales));
+            }
+            for (i, i_ref) in x.ref_images.iter().enumerate() {
+                let d_ref = x.ref_depth.get(i).map(|v| v[s].clone());
+                let warp_b = need_b.then(|| {
+                    camera_flow_warp(d_tgt.clone(), x.k.clone(), x.k_inv.clone(), x.tgt_to_ref[i].clone())
+                });
+                let warp_f = need_f.then(|| {
+                    let d = d_ref.clone().expect("reference depth needed by an active term");
+                    camera_flow_warp(d, x.k.clone(), x.k_inv.clone(), x.ref_to_tgt[i].clone())
+                });
+                if let Some(wb) = &warp_b {
+                    let r = direction(&x.tgt_image, i_ref, d_ref.as_ref(), wb, warp_f.as_ref(), tgt_dir, i);
+                    acc.add_opt(TermName::PhotoTgt, r.photo.map(|v| v / scales));
+                    acc.add_opt(TermName::DscTgt, r.dsc.map(|v| v / scales));
+                    if self.collect_maps && s == 0 {
+                        tgt_maps.push(r.maps);
+                    }
+                }
+                if let Some(wf) = &warp_f {
+                    let r = direction(i_ref, &x.tgt_image, Some(d_tgt), wf, warp_b.as_ref(), ref_dir, i);
+                    acc.add_opt(TermName::PhotoRef, r.photo.map(|v| v / scales));
+                    acc.add_opt(TermName::DscRef, r.dsc.map(|v| v / scales));
+                    if self.collect_maps && s == 0 {
+                        ref_maps.push(r.maps);
+                    }
+                }
+                if w.smooth_depth_ref > 0.0 {
+                    let d = d_ref.expect("reference depth needed by smooth_depth_ref");
+                    let (v, _) = edge_aware_smoothness(mean_normalised(d), i_ref.clone());
+                    acc.add(TermName::SmoothDepthRef, v * (w.smooth_depth_ref / scales));
+                }
+            }
+        }
+        self.feature_terms(x, &mut acc);
+        LossOutput {
+            breakdown: acc.finish(&device),
+            tgt_maps,
+            ref_maps,
+        }
+    }
+
+    /// Feature perception and feature smoothness, at the feature resolution.
+    fn feature_terms<B: Backend>(&self, x: &LossInputs<B>, acc: &mut Accumulator<B>) {
+        let w = &self.weights;
+        if w.feat_tgt <= 0.0 && w.feat_ref <= 0.0 && w.smooth_feat_tgt <= 0.0 && w.smooth_feat_ref <= 0.0 {
+            return;
+        }
+        let [_, _, h, wd] = x.tgt_image.dims();
+        let [_, _, hf, wf] = x.tgt_features.dims();
+        let (k, k_inv) = scaled_intrinsics(&x.k, &x.k_inv, hf as f64 / h as f64, wf as f64 / wd as f64);
+        let resize = |t: &Tensor<B, 4>| resize_bilinear(t.clone(), hf, wf);
+        let d_tgt = resize(&x.tgt_depth[0]);
+        if w.smooth_feat_tgt > 0.0 {
+            let (v, _) = edge_aware_smoothness(x.tgt_features.clone(), resize(&x.tgt_image));
+            acc.add(TermName::SmoothFeatTgt, v * w.smooth_feat_tgt);
+        }
+        for i in 0..x.ref_images.len() {
+            if w.feat_tgt > 0.0 {
+                let warp = camera_flow_warp(d_tgt.clone(), k.clone(), k_inv.clone(), x.tgt_to_ref[i].clone());
+                let warped = bilinear_sample(x.ref_features[i].clone(), warp.pixels);
+                let err = feature_error(x.tgt_features.clone(), warped);
+                acc.add(TermName::FeatTgt, masked_mean(err, warp.valid) * w.feat_tgt);
+            }
+            if w.feat_ref > 0.0 {
+                let d_ref = resize(&x.ref_depth[i][0]);
+                let warp = camera_flow_warp(d_ref, k.clone(), k_inv.clone(), x.ref_to_tgt[i].clone());
+                let warped = bilinear_sample(x.tgt_features.clone(), warp.pixels);
+                let err = feature_error(x.ref_features[i].clone(), warped);
+                acc.add(TermName::FeatRef, masked_mean(err, warp.valid) * w.feat_ref);
+            }
+            if w.smooth_feat_ref > 0.0 {
+                let (v, _) = edge_aware_smoothness(x.ref_features[i].clone(), resize(&x.ref_images[i]));
+                acc.add(TermName::SmoothFeatRef, v * w.smooth_feat_ref);
+            }
+        }
+    }
+}
+
+/// The photometric and DSC terms of one direction, on the grid of `here`.
+///
+/// `warp` maps this grid into the other frame; `other_warp` maps the other frame's grid back
+/// (its flow, sampled at `warp.pixels`, is the opposite flow of the occlusion check).
+fn direction<B: Backend>(
+    here: &Tensor<B, 4>,
+    there: &Tensor<B, 4>,
+    depth_there: Option<&Tensor<B, 4>>,
+    warp: &Warp<B>,
+    other_warp: Option<&Warp<B>>,
+    l: DirectionWeights,
+    reference: usize,
+) -> DirectionResult<B> {
+    let needs_dd = (l.photo > 0.0 && l.aw > 0.0) || l.dsc > 0.0;
+    let dd = needs_dd.then(|| {
+        let d = depth_there.expect("the other frame's depth is needed by an active term");
+        depth_diff(warp.computed_depth.clone(), bilinear_sample(d.clone(), warp.pixels.clone()))
+    });
+    let dsc = dd
+        .as_ref()
+        .filter(|_| l.dsc > 0.0)
+        .map(|d| masked_mean(d.clone(), warp.valid.clone()) * l.dsc);
+    let mut maps = DirectionMaps {
+        reference,
+        synthesized: None,
+        photometric: None,
+        occlusion: None,
+        depth_diff: dd.clone(),
+        adaptive_weights: None,
+        valid: warp.valid.clone(),
+        flow: warp.flow.clone(),
+        computed_depth: warp.computed_depth.clone(),
+    };
+    let photo = (l.photo > 0.0).then(|| {
+        let synth = bilinear_sample(there.clone(), warp.pixels.clone());
+        let err = photometric_error(here.clone(), synth.clone());
+        let mut weighted = err.clone();
+        if l.occ > 0.0 {
+            let other = other_warp.expect("the opposite warp is needed by the occlusion mask");
+            let occ = occlusion_mask(warp.flow.clone(), bilinear_sample(other.flow.clone(), warp.pixels.clone()));
+            weighted = weighted * valid_weight(occ.clone(), l.occ);
+            maps.occlusion = Some(occ);
+        }
+        if let (true, Some(dd)) = (l.aw > 0.0, dd.as_ref()) {
+            let aw = adaptive_weights(dd.clone(), l.aw);
+            weighted = weighted * aw.clone();
+            maps.adaptive_weights = Some(aw);
+        }
+        maps.synthesized = Some(synth);
+        maps.photometric = Some(err);
+        masked_mean(weighted, warp.valid.clone()) * l.photo
+    });
+    DirectionResult { photo, dsc, maps }
+}
+
+/// Bilinear resize (align_corners = false, as monodepth2 upsamples disparity).
+/// `x`: `[B, C, H, W]`; returns `[B, C, h, w]`.
+pub fn resize_bilinear<B: Backend>(x: Tensor<B, 4>, h: usize, w: usize) -> Tensor<B, 4> {
+    let [_, _, xh, xw] = x.dims();
+    if xh == h && xw == w {
+        return x;
+    }
+    let mut opts = InterpolateOptions::new(InterpolateMode::Bilinear);
+    opts.align_corners = false;
+    interpolate(x, [h, w], opts)
+}
+
+/// Intrinsics `[B, 3, 3]` and their inverse after scaling the image by `(sy, sx)`:
+/// `K' = S·K`, `K'^-1 = K^-1·S^-1` with `S = diag(sx, sy, 1)`.
+pub fn scaled_intrinsics<B: Backend>(
+    k: &Tensor<B, 3>,
+    k_inv: &Tensor<B, 3>,
+    sy: f64,
+    sx: f64,
+) -> (Tensor<B, 3>, Tensor<B, 3>) {
+    let device = k.device();
+    let rows = Tensor::<B, 3>::from_data(
+        TensorData::new(vec![sx as f32, sy as f32, 1.0], [1, 3, 1]),
+        (&device, k.dtype()),
+    );
+    let cols = Tensor::<B, 3>::from_data(
+        TensorData::new(vec![1.0 / sx as f32, 1.0 / sy as f32, 1.0], [1, 1, 3]),
+        (&device, k.dtype()),
+    );
+    (k.clone() * rows, k_inv.clone() * cols)
+}

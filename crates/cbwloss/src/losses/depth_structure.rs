@@ -1,0 +1,23 @@
+//! Depth structure difference (paper eq. 17-18), adaptive weights (eq. aw) and the depth
+//! structure consistency loss (eq. 20).
+//!
+//! For ref->tgt, on the target grid (SPEC §9.2): `ẑ` is the target point's depth computed in the
+//! reference camera, `d` the reference depth sampled at the target's projection `p̂`.
+
+use burn::tensor::{backend::Backend, Tensor};
+
+use super::erf;
+
+/// `depth_diff = ERF(ẑ, d) / (ẑ + d)`, per pixel. Equal depths give `ε / (2d)`.
+///
+/// `computed`: `[B, 1, H, W]`; `sampled`: `[B, 1, H, W]`; returns `[B, 1, H, W]`.
+/// Where `ẑ + d <= 0` (a point behind the camera, already invalid) the denominator is clamped.
+pub fn depth_diff<B: Backend>(computed: Tensor<B, 4>, sampled: Tensor<B, 4>) -> Tensor<B, 4> {
+    let sum = (computed.clone() + sampled.clone()).clamp_min(1e-3);
+    erf(computed, sampled) / sum
+}
+
+/// Adaptive weights `W_aw = 1 - λ_aw·depth_diff`. `diff`: `[B, 1, H, W]`.
+pub fn adaptive_weights<B: Backend>(diff: Tensor<B, 4>, lambda_aw: f64) -> Tensor<B, 4> {
+    -(diff * lambda_aw) + 1.0
+}

@@ -1,0 +1,11 @@
+//! Feature perception error (paper eq. 13): the mean absolute difference between a frame's
+//! encoder features and the other frame's features warped onto its grid. No extra network.
+
+use burn::tensor::{backend::Backend, Tensor};
+
+/// The per-pixel feature error `mean_c |f - f̂|`.
+///
+/// `features`, `warped`: `[B, C, h, w]`; returns `[B, 1, h, w]`.
+pub fn feature_error<B: Backend>(features: Tensor<B, 4>, warped: Tensor<B, 4>) -> Tensor<B, 4> {
+    (features - warped).abs().mean_dim(1)
+}
