@@ -1,2 +1,58 @@
-use burn::backend::{Autodiff, Flex};
-fn main() { let d = burn::backend::flex::FlexDevice::default(); let t = burn::tensor::Tensor::<Autodiff<Flex>, 1>::from_floats([1.0, 2.0], &d); println!("{t}"); }
+//! `cbw`: train, evaluate and run CbwLoss depth and pose networks from one binary.
+
+mod commands;
+mod progress;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// CbwLoss: self-supervised monocular depth and camera pose from unlabeled video.
+///
+/// Start with `cbw synth` to generate the built-in synthetic driving world, then
+/// `cbw train --data DIR`. `cbw presets` lists the paper's loss-weight presets.
+#[derive(Parser)]
+#[command(name = "cbw", version, about, long_about = None)]
+struct Cli {
+    /// Log level (error, warn, info, debug, trace); RUST_LOG overrides it.
+    #[arg(long, global = true, default_value = "info")]
+    log: String,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train DepthNet and CameraNet with the CbwLoss on a folder of sequences.
+    Train(commands::train::TrainArgs),
+    /// Print the paper's ten loss-weight presets (SPEC §6).
+    Presets(commands::presets::PresetsArgs),
+    /// Generate the built-in synthetic driving world (frames, depth, poses, moving masks).
+    Synth(commands::synth::SynthArgs),
+    /// Time one training step (forward, backward, optimiser) on rendered frames.
+    Bench(commands::bench::BenchArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+    let result = match cli.command {
+        Command::Train(a) => commands::train::run(a),
+        Command::Presets(a) => commands::presets::run(a),
+        Command::Synth(a) => commands::synth::run(a),
+        Command::Bench(a) => commands::bench::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -28,7 +28,9 @@ impl std::str::FromStr for InversePose {
         match s {
             "computed" => Ok(InversePose::Computed),
             "predicted" => Ok(InversePose::Predicted),
-            _ => Err(format!("unknown inverse pose `{s}`; expected computed or predicted")),
+            _ => Err(format!(
+                "unknown inverse pose `{s}`; expected computed or predicted"
+            )),
         }
     }
 }
@@ -198,33 +200,44 @@ impl Config {
 
     /// Fills derived values (the weights of the preset) and checks every value.
     pub fn resolve(mut self) -> Result<Config> {
-        let invalid = |message: String| CbwError::Config { path: None, message };
+        let invalid = |message: String| CbwError::Config {
+            path: None,
+            message,
+        };
         if self.loss.weights.is_none() {
             self.loss.weights = Some(self.loss.preset.weights());
         }
         self.loss.resolved_weights().validate().map_err(invalid)?;
         let d = &self.data;
-        if d.height < 64 || d.width < 64 || d.height % 32 != 0 || d.width % 32 != 0 {
+        if d.height < 64 || d.width < 64 || !d.height.is_multiple_of(32) || !d.width.is_multiple_of(32) {
             return Err(invalid(format!(
                 "data.height x data.width = {}x{}: both must be multiples of 32 and at least 64",
                 d.height, d.width
             )));
         }
         if d.snippet_length != 3 && d.snippet_length != 5 {
-            return Err(invalid(format!("data.snippet_length = {}: must be 3 or 5", d.snippet_length)));
+            return Err(invalid(format!(
+                "data.snippet_length = {}: must be 3 or 5",
+                d.snippet_length
+            )));
         }
         let t = &self.train;
         if t.batch_size == 0 {
             return Err(invalid("train.batch_size must be at least 1".into()));
         }
         if !(t.learning_rate > 0.0 && t.learning_rate.is_finite()) {
-            return Err(invalid(format!("train.learning_rate = {} must be > 0", t.learning_rate)));
+            return Err(invalid(format!(
+                "train.learning_rate = {} must be > 0",
+                t.learning_rate
+            )));
         }
         if t.epochs == 0 && t.max_steps.is_none() {
             return Err(invalid("train.epochs must be at least 1".into()));
         }
         if t.checkpoint_every == 0 || t.keep_checkpoints == 0 {
-            return Err(invalid("train.checkpoint_every and train.keep_checkpoints must be at least 1".into()));
+            return Err(invalid(
+                "train.checkpoint_every and train.keep_checkpoints must be at least 1".into(),
+            ));
         }
         Ok(self)
     }
@@ -244,11 +257,5 @@ impl Config {
     /// Number of reference frames per snippet.
     pub fn num_refs(&self) -> usize {
         self.data.snippet_length - 1
-    }
-}
-
-impl Default for Preset {
-    fn default() -> Self {
-        Preset::Full
     }
 }

@@ -104,8 +104,13 @@ impl SnippetDataset {
     ///
     /// Errors: an even or too short snippet length, a frame of another size (naming the file),
     /// no snippet at all (an empty dataset).
-    pub fn new(sequences: Vec<Sequence>, snippet_len: usize, height: usize, width: usize) -> Result<Self> {
-        if snippet_len < 3 || snippet_len % 2 == 0 {
+    pub fn new(
+        sequences: Vec<Sequence>,
+        snippet_len: usize,
+        height: usize,
+        width: usize,
+    ) -> Result<Self> {
+        if snippet_len < 3 || snippet_len.is_multiple_of(2) {
             return Err(CbwError::Invalid(format!(
                 "snippet length must be odd and >= 3 (3 or 5), got {snippet_len}"
             )));
@@ -139,7 +144,10 @@ impl SnippetDataset {
             }
         }
         if snippets.is_empty() {
-            let dirs: Vec<String> = sequences.iter().map(|s| s.dir.display().to_string()).collect();
+            let dirs: Vec<String> = sequences
+                .iter()
+                .map(|s| s.dir.display().to_string())
+                .collect();
             return Err(CbwError::Dataset(format!(
                 "no snippet of {snippet_len} frames in [{}]: the dataset is empty or its sequences are too short",
                 dirs.join(", ")
@@ -173,7 +181,10 @@ impl SnippetDataset {
             .enumerate()
             .flat_map(|(b, s)| {
                 let seq = &self.sequences[s.sequence];
-                s.frames.iter().enumerate().map(move |(slot, &f)| (b, slot, seq.frames[f].as_path()))
+                s.frames
+                    .iter()
+                    .enumerate()
+                    .map(move |(slot, &f)| (b, slot, seq.frames[f].as_path()))
             })
             .collect();
         let images: Vec<Result<(usize, usize, Vec<f32>)>> = jobs
@@ -197,17 +208,28 @@ impl SnippetDataset {
             let (b, slot, data) = r?;
             frames[slot][b * n..(b + 1) * n].copy_from_slice(&data);
         }
-        let intrinsics = snips.iter().map(|s| self.sequences[s.sequence].intrinsics).collect();
-        let gt_depth = self.gather_targets(&snips, |seq| seq.depth.as_ref(), |p| {
-            let (dh, dw, d) = image_io::read_depth16(p)?;
-            check_size(p, (dh, dw), (h, w))?;
-            Ok(d)
-        })?;
-        let gt_moving = self.gather_targets(&snips, |seq| seq.moving.as_ref(), |p| {
-            let (mh, mw, m) = image_io::read_mask(p)?;
-            check_size(p, (mh, mw), (h, w))?;
-            Ok(m)
-        })?;
+        let intrinsics = snips
+            .iter()
+            .map(|s| self.sequences[s.sequence].intrinsics)
+            .collect();
+        let gt_depth = self.gather_targets(
+            &snips,
+            |seq| seq.depth.as_ref(),
+            |p| {
+                let (dh, dw, d) = image_io::read_depth16(p)?;
+                check_size(p, (dh, dw), (h, w))?;
+                Ok(d)
+            },
+        )?;
+        let gt_moving = self.gather_targets(
+            &snips,
+            |seq| seq.moving.as_ref(),
+            |p| {
+                let (mh, mw, m) = image_io::read_mask(p)?;
+                check_size(p, (mh, mw), (h, w))?;
+                Ok(m)
+            },
+        )?;
         let gt_tgt_to_ref = snips
             .iter()
             .map(|s| {

@@ -106,12 +106,19 @@ pub fn read_depth16(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
         other => {
             return Err(image_err(
                 path,
-                format!("expected a 16-bit single-channel depth PNG, found {:?}", other.color()),
+                format!(
+                    "expected a 16-bit single-channel depth PNG, found {:?}",
+                    other.color()
+                ),
             ))
         }
     };
     let (w, h) = (img.width() as usize, img.height() as usize);
-    Ok((h, w, img.as_raw().iter().map(|&v| v as f32 / 256.0).collect()))
+    Ok((
+        h,
+        w,
+        img.as_raw().iter().map(|&v| v as f32 / 256.0).collect(),
+    ))
 }
 
 /// Reads an 8-bit mask: true where the value is above 127. Returns `(h, w, mask)`.

@@ -27,7 +27,10 @@ pub struct Sequence {
 
 fn is_image(p: &Path) -> bool {
     matches!(
-        p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref(),
+        p.extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase())
+            .as_deref(),
         Some("png" | "jpg" | "jpeg")
     )
 }
@@ -56,7 +59,10 @@ pub fn read_cam_txt(path: &Path) -> Result<Intrinsics> {
             return Err(CbwError::Parse {
                 path: path.to_path_buf(),
                 line: i + 1,
-                message: format!("expected 3 numbers per row of the 3x3 matrix, found {}", nums.len()),
+                message: format!(
+                    "expected 3 numbers per row of the 3x3 matrix, found {}",
+                    nums.len()
+                ),
             });
         }
         rows.push([nums[0], nums[1], nums[2]]);
@@ -65,13 +71,17 @@ pub fn read_cam_txt(path: &Path) -> Result<Intrinsics> {
         return Err(CbwError::Parse {
             path: path.to_path_buf(),
             line: 0,
-            message: format!("expected 3 rows of a 3x3 intrinsics matrix, found {}", rows.len()),
+            message: format!(
+                "expected 3 rows of a 3x3 intrinsics matrix, found {}",
+                rows.len()
+            ),
         });
     }
     Intrinsics::from_matrix([rows[0], rows[1], rows[2]]).ok_or_else(|| CbwError::Parse {
         path: path.to_path_buf(),
         line: 0,
-        message: "not a pinhole intrinsics matrix [[fx,0,cx],[0,fy,cy],[0,0,1]] with fx, fy > 0".into(),
+        message: "not a pinhole intrinsics matrix [[fx,0,cx],[0,fy,cy],[0,0,1]] with fx, fy > 0"
+            .into(),
     })
 }
 
@@ -145,7 +155,10 @@ impl Sequence {
         }
         let frames = list_images(&image_dir)?;
         if frames.is_empty() {
-            return Err(CbwError::Dataset(format!("{}: no frames", image_dir.display())));
+            return Err(CbwError::Dataset(format!(
+                "{}: no frames",
+                image_dir.display()
+            )));
         }
         let intrinsics = read_cam_txt(&dir.join("cam.txt"))?;
         let poses_path = dir.join("poses.txt");
@@ -169,10 +182,16 @@ impl Sequence {
             }
             let files: Vec<PathBuf> = frames
                 .iter()
-                .map(|f| d.join(f.file_name().unwrap_or_default()).with_extension("png"))
+                .map(|f| {
+                    d.join(f.file_name().unwrap_or_default())
+                        .with_extension("png")
+                })
                 .collect();
             if let Some(missing) = files.iter().find(|f| !f.exists()) {
-                return Err(CbwError::Dataset(format!("missing {sub} file {}", missing.display())));
+                return Err(CbwError::Dataset(format!(
+                    "missing {sub} file {}",
+                    missing.display()
+                )));
             }
             Ok(Some(files))
         };
@@ -189,7 +208,10 @@ impl Sequence {
     /// The sequence folders of a split folder, sorted by name.
     pub fn open_split(split_dir: &Path) -> Result<Vec<Sequence>> {
         if !split_dir.is_dir() {
-            return Err(CbwError::Dataset(format!("{}: no such folder", split_dir.display())));
+            return Err(CbwError::Dataset(format!(
+                "{}: no such folder",
+                split_dir.display()
+            )));
         }
         let mut dirs: Vec<PathBuf> = std::fs::read_dir(split_dir)
             .map_err(|e| CbwError::io(split_dir, e))?

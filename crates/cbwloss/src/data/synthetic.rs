@@ -158,10 +158,16 @@ impl Scene {
                     }
                 } else if kind < 0.8 {
                     let g = rng.gen_range(0.75..0.95);
-                    Material::Plain { color: [g, g, g * 0.98] }
+                    Material::Plain {
+                        color: [g, g, g * 0.98],
+                    }
                 } else {
                     Material::Brick {
-                        base: [rng.gen_range(0.45..0.7), rng.gen_range(0.2..0.35), rng.gen_range(0.15..0.25)],
+                        base: [
+                            rng.gen_range(0.45..0.7),
+                            rng.gen_range(0.2..0.35),
+                            rng.gen_range(0.15..0.25),
+                        ],
                         seed: rng.gen(),
                     }
                 };
@@ -181,12 +187,21 @@ impl Scene {
         }
 
         let vehicle = |rng: &mut ChaCha8Rng, x: f64, z: f64, along_x: bool, velocity: [f64; 3]| {
-            let (w, l, h) = (rng.gen_range(1.6..2.0), rng.gen_range(3.8..4.8), rng.gen_range(1.3..1.8));
+            let (w, l, h) = (
+                rng.gen_range(1.6..2.0),
+                rng.gen_range(3.8..4.8),
+                rng.gen_range(1.3..1.8),
+            );
             let (sx, sz) = if along_x { (l, w) } else { (w, l) };
             let material = if rng.gen_bool(0.5) {
-                Material::Plain { color: rand_color(rng, 0.1, 0.95) }
+                Material::Plain {
+                    color: rand_color(rng, 0.1, 0.95),
+                }
             } else {
-                Material::Vehicle { body: rand_color(rng, 0.1, 0.9), seed: rng.gen() }
+                Material::Vehicle {
+                    body: rand_color(rng, 0.1, 0.9),
+                    seed: rng.gen(),
+                }
             };
             SceneBox {
                 min: [x - sx / 2.0, CAMERA_HEIGHT - h, z - sz / 2.0],
@@ -244,8 +259,8 @@ impl Scene {
                     let mut acc = [0.0; 3];
                     for (dx, dy) in [(-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)] {
                         let hit = self.trace(&pose, &boxes, k, x as f64 + dx, y as f64 + dy);
-                        for c in 0..3 {
-                            acc[c] += hit.color[c] * 0.25;
+                        for (a, c) in acc.iter_mut().zip(hit.color) {
+                            *a += c * 0.25;
                         }
                     }
                     let centre = self.trace(&pose, &boxes, k, x as f64, y as f64);
@@ -424,9 +439,15 @@ fn shade(m: &Material, u: f64, v: f64, height: f64, axis: usize) -> [f64; 3] {
         Material::Plain { color } => color,
         Material::Facade { base, window, seed } => {
             let n = 0.85 + 0.3 * fbm(u, v, 0.4, seed);
-            let in_window = u.rem_euclid(2.5) > 0.7 && u.rem_euclid(2.5) < 1.9 && v.rem_euclid(3.0) > 0.8 && v.rem_euclid(3.0) < 2.2 && v < height - 0.5;
+            let in_window = u.rem_euclid(2.5) > 0.7
+                && u.rem_euclid(2.5) < 1.9
+                && v.rem_euclid(3.0) > 0.8
+                && v.rem_euclid(3.0) < 2.2
+                && v < height - 0.5;
             if in_window {
-                window.map(|c| c * (0.8 + 0.4 * hash(u.div_euclid(2.5) as i64, v.div_euclid(3.0) as i64, seed)))
+                window.map(|c| {
+                    c * (0.8 + 0.4 * hash(u.div_euclid(2.5) as i64, v.div_euclid(3.0) as i64, seed))
+                })
             } else {
                 base.map(|c| c * n)
             }

@@ -61,7 +61,11 @@ pub struct SynthManifest {
 }
 
 /// The three splits and their seed streams (distinct constants, so the splits never share a seed).
-pub const SPLITS: [(&str, u64); 3] = [("train", 0x7261_696e), ("val", 0x7661_6c00), ("test", 0x7465_7374)];
+pub const SPLITS: [(&str, u64); 3] = [
+    ("train", 0x7261_696e),
+    ("val", 0x7661_6c00),
+    ("test", 0x7465_7374),
+];
 
 /// The seed of sequence `i` of a split.
 pub fn sequence_seed(master: u64, split_salt: u64, i: usize) -> u64 {
@@ -74,17 +78,22 @@ pub fn sequence_seed(master: u64, split_salt: u64, i: usize) -> u64 {
 impl SynthConfig {
     /// Checks the settings.
     pub fn validate(&self) -> Result<()> {
-        if self.height < 32 || self.width < 32 || self.height % 32 != 0 || self.width % 32 != 0 {
+        if self.height < 32 || self.width < 32 || !self.height.is_multiple_of(32) || !self.width.is_multiple_of(32) {
             return Err(CbwError::Invalid(format!(
                 "size {}x{}: height and width must be multiples of 32 and at least 32",
                 self.height, self.width
             )));
         }
         if self.frames < 3 {
-            return Err(CbwError::Invalid(format!("frames = {}: need at least 3", self.frames)));
+            return Err(CbwError::Invalid(format!(
+                "frames = {}: need at least 3",
+                self.frames
+            )));
         }
         if self.train_sequences == 0 {
-            return Err(CbwError::Invalid("need at least one training sequence".into()));
+            return Err(CbwError::Invalid(
+                "need at least one training sequence".into(),
+            ));
         }
         Ok(())
     }
@@ -105,18 +114,24 @@ pub fn read_manifest(dir: &Path) -> Result<Option<SynthManifest>> {
         return Ok(None);
     }
     let text = std::fs::read_to_string(&path).map_err(|e| CbwError::io(&path, e))?;
-    serde_json::from_str(&text).map(Some).map_err(|e| CbwError::Parse {
-        path,
-        line: e.line(),
-        message: e.to_string(),
-    })
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| CbwError::Parse {
+            path,
+            line: e.line(),
+            message: e.to_string(),
+        })
 }
 
 /// Generates the world into `out`. `progress` is called with (frames done, frames total).
 ///
 /// If `out` already holds a world generated with the same settings it is reused (returns
 /// `false`); if it holds anything else, that is an error (nothing is overwritten).
-pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<bool> {
+pub fn generate(
+    out: &Path,
+    cfg: &SynthConfig,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<bool> {
     cfg.validate()?;
     if out.exists() {
         if let Some(m) = read_manifest(out)? {
@@ -129,7 +144,10 @@ pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) 
                 m.config
             )));
         }
-        let empty = std::fs::read_dir(out).map_err(|e| CbwError::io(out, e))?.next().is_none();
+        let empty = std::fs::read_dir(out)
+            .map_err(|e| CbwError::io(out, e))?
+            .next()
+            .is_none();
         if !empty {
             return Err(CbwError::Dataset(format!(
                 "{} exists and is not a generated world; refusing to write into it",
@@ -157,16 +175,33 @@ pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) 
             });
             write_cam_txt(&dir.join("cam.txt"), &k)?;
             write_kitti_poses(&dir.join("poses.txt"), &scene.camera_to_world)?;
-            (0..cfg.frames).into_par_iter().try_for_each(|f| -> Result<()> {
-                let r = scene.render(f, &k, cfg.height, cfg.width);
-                let name = format!("{f:06}.png");
-                image_io::write_rgb8(&dir.join("image").join(&name), r.height, r.width, &r.rgb)?;
-                image_io::write_depth16(&dir.join("depth").join(&name), r.height, r.width, &r.depth)?;
-                image_io::write_gray8(&dir.join("moving").join(&name), r.height, r.width, &r.moving)?;
-                let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                progress(n, total);
-                Ok(())
-            })?;
+            (0..cfg.frames)
+                .into_par_iter()
+                .try_for_each(|f| -> Result<()> {
+                    let r = scene.render(f, &k, cfg.height, cfg.width);
+                    let name = format!("{f:06}.png");
+                    image_io::write_rgb8(
+                        &dir.join("image").join(&name),
+                        r.height,
+                        r.width,
+                        &r.rgb,
+                    )?;
+                    image_io::write_depth16(
+                        &dir.join("depth").join(&name),
+                        r.height,
+                        r.width,
+                        &r.depth,
+                    )?;
+                    image_io::write_gray8(
+                        &dir.join("moving").join(&name),
+                        r.height,
+                        r.width,
+                        &r.moving,
+                    )?;
+                    let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                    progress(n, total);
+                    Ok(())
+                })?;
         }
     }
     let manifest = SynthManifest {
@@ -175,7 +210,8 @@ pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) 
         config: *cfg,
     };
     let mpath = tmp.join("dataset.json");
-    let text = serde_json::to_string_pretty(&manifest).map_err(|e| CbwError::Invalid(e.to_string()))?;
+    let text =
+        serde_json::to_string_pretty(&manifest).map_err(|e| CbwError::Invalid(e.to_string()))?;
     std::fs::write(&mpath, text).map_err(|e| CbwError::io(&mpath, e))?;
     if out.exists() {
         std::fs::remove_dir(out).map_err(|e| CbwError::io(out, e))?; // empty, checked above
@@ -188,6 +224,9 @@ pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) 
 }
 
 fn partial_dir(out: &Path) -> PathBuf {
-    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "world".into());
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "world".into());
     out.with_file_name(format!(".{name}.partial"))
 }

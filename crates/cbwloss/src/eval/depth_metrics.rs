@@ -27,11 +27,20 @@ pub struct DepthMetrics {
 
 impl DepthMetrics {
     /// Names in table order.
-    pub const NAMES: [&'static str; 7] = ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"];
+    pub const NAMES: [&'static str; 7] =
+        ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"];
 
     /// Values in table order.
     pub fn values(&self) -> [f64; 7] {
-        [self.abs_rel, self.sq_rel, self.rmse, self.rmse_log, self.a1, self.a2, self.a3]
+        [
+            self.abs_rel,
+            self.sq_rel,
+            self.rmse,
+            self.rmse_log,
+            self.a1,
+            self.a2,
+            self.a3,
+        ]
     }
 
     /// The metrics of one image over matched `(gt, pred)` pairs (both > 0).
@@ -142,7 +151,8 @@ impl DepthMetricsAccumulator {
             self.ratios.push(ratio);
             p.iter_mut().for_each(|v| *v *= ratio);
         }
-        p.iter_mut().for_each(|v| *v = v.clamp(opts.min_depth, opts.max_depth));
+        p.iter_mut()
+            .for_each(|v| *v = v.clamp(opts.min_depth, opts.max_depth));
         let m = DepthMetrics::compute(&g, &p);
         for (s, v) in self.sum.iter_mut().zip(m.values()) {
             *s += v;

@@ -3,4 +3,4 @@
 
 pub mod depth_metrics;
 
-pub use depth_metrics::{DepthMetrics, DepthMetricsAccumulator, DepthEvalOptions};
+pub use depth_metrics::{DepthEvalOptions, DepthMetrics, DepthMetricsAccumulator};

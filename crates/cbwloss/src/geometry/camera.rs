@@ -100,7 +100,10 @@ impl Intrinsics {
         device: &Device<B>,
     ) -> (Tensor<B, 3>, Tensor<B, 3>) {
         let k: Vec<_> = batch.iter().map(|k| k.to_tensor::<B>(device)).collect();
-        let k_inv: Vec<_> = batch.iter().map(|k| k.inverse_tensor::<B>(device)).collect();
+        let k_inv: Vec<_> = batch
+            .iter()
+            .map(|k| k.inverse_tensor::<B>(device))
+            .collect();
         (Tensor::cat(k, 0), Tensor::cat(k_inv, 0))
     }
 }

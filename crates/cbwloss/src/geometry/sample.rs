@@ -36,6 +36,10 @@ pub fn bilinear_sample<B: Backend>(img: Tensor<B, 4>, pix: Tensor<B, 4>) -> Tens
     )
 }
 
+/// Pixels this far (in pixels) past the centre grid still count as inside, so that rounding
+/// of an exact border projection (e.g. the identity warp) does not flip its validity.
+pub const BORDER_TOLERANCE: f64 = 1e-3;
+
 /// The validity mask of a projection: 1 where `pix` lands inside the centre grid of an
 /// `(h, w)` image and the projected depth is in front of the camera, else 0.
 ///
@@ -51,12 +55,12 @@ pub fn in_view_mask<B: Backend>(
     let y = pix.narrow(3, 1, 1).permute([0, 3, 1, 2]);
     let inside_x = x
         .clone()
-        .greater_equal_elem(0.0)
-        .bool_and(x.lower_equal_elem(w as f64 - 1.0));
+        .greater_equal_elem(-BORDER_TOLERANCE)
+        .bool_and(x.lower_equal_elem(w as f64 - 1.0 + BORDER_TOLERANCE));
     let inside_y = y
         .clone()
-        .greater_equal_elem(0.0)
-        .bool_and(y.lower_equal_elem(h as f64 - 1.0));
+        .greater_equal_elem(-BORDER_TOLERANCE)
+        .bool_and(y.lower_equal_elem(h as f64 - 1.0 + BORDER_TOLERANCE));
     let front = z.detach().greater_elem(MIN_PROJECTED_DEPTH);
     inside_x.bool_and(inside_y).bool_and(front).float()
 }

@@ -297,25 +297,43 @@ impl CbwLoss {
             aw: w.aw_ref,
             dsc: w.dsc_ref,
         };
-        let need_b = tgt_dir.photo > 0.0 || tgt_dir.dsc > 0.0 || (ref_dir.photo > 0.0 && ref_dir.occ > 0.0);
-        let need_f = ref_dir.photo > 0.0 || ref_dir.dsc > 0.0 || (tgt_dir.photo > 0.0 && tgt_dir.occ > 0.0);
+        let need_b =
+            tgt_dir.photo > 0.0 || tgt_dir.dsc > 0.0 || (ref_dir.photo > 0.0 && ref_dir.occ > 0.0);
+        let need_f =
+            ref_dir.photo > 0.0 || ref_dir.dsc > 0.0 || (tgt_dir.photo > 0.0 && tgt_dir.occ > 0.0);
 
         for (s, d_tgt) in x.tgt_depth.iter().enumerate() {
             if w.smooth_depth_tgt > 0.0 {
-                let (v, _) = edge_aware_smoothness(mean_normalised(d_tgt.clone()), x.tgt_image.clone());
+                let (v, _) =
+                    edge_aware_smoothness(mean_normalised(d_tgt.clone()), x.tgt_image.clone());
                 acc.add(TermName::SmoothDepthTgt, v * (w.smooth_depth_tgt / scales));
             }
             for (i, i_ref) in x.ref_images.iter().enumerate() {
                 let d_ref = x.ref_depth.get(i).map(|v| v[s].clone());
                 let warp_b = need_b.then(|| {
-                    camera_flow_warp(d_tgt.clone(), x.k.clone(), x.k_inv.clone(), x.tgt_to_ref[i].clone())
+                    camera_flow_warp(
+                        d_tgt.clone(),
+                        x.k.clone(),
+                        x.k_inv.clone(),
+                        x.tgt_to_ref[i].clone(),
+                    )
                 });
                 let warp_f = need_f.then(|| {
-                    let d = d_ref.clone().expect("reference depth needed by an active term");
+                    let d = d_ref
+                        .clone()
+                        .expect("reference depth needed by an active term");
                     camera_flow_warp(d, x.k.clone(), x.k_inv.clone(), x.ref_to_tgt[i].clone())
                 });
                 if let Some(wb) = &warp_b {
-                    let r = direction(&x.tgt_image, i_ref, d_ref.as_ref(), wb, warp_f.as_ref(), tgt_dir, i);
+                    let r = direction(
+                        &x.tgt_image,
+                        i_ref,
+                        d_ref.as_ref(),
+                        wb,
+                        warp_f.as_ref(),
+                        tgt_dir,
+                        i,
+                    );
                     acc.add_opt(TermName::PhotoTgt, r.photo.map(|v| v / scales));
                     acc.add_opt(TermName::DscTgt, r.dsc.map(|v| v / scales));
                     if self.collect_maps && s == 0 {
@@ -323,7 +341,15 @@ impl CbwLoss {
                     }
                 }
                 if let Some(wf) = &warp_f {
-                    let r = direction(i_ref, &x.tgt_image, Some(d_tgt), wf, warp_b.as_ref(), ref_dir, i);
+                    let r = direction(
+                        i_ref,
+                        &x.tgt_image,
+                        Some(d_tgt),
+                        wf,
+                        warp_b.as_ref(),
+                        ref_dir,
+                        i,
+                    );
                     acc.add_opt(TermName::PhotoRef, r.photo.map(|v| v / scales));
                     acc.add_opt(TermName::DscRef, r.dsc.map(|v| v / scales));
                     if self.collect_maps && s == 0 {
@@ -348,12 +374,17 @@ impl CbwLoss {
     /// Feature perception and feature smoothness, at the feature resolution.
     fn feature_terms<B: Backend>(&self, x: &LossInputs<B>, acc: &mut Accumulator<B>) {
         let w = &self.weights;
-        if w.feat_tgt <= 0.0 && w.feat_ref <= 0.0 && w.smooth_feat_tgt <= 0.0 && w.smooth_feat_ref <= 0.0 {
+        if w.feat_tgt <= 0.0
+            && w.feat_ref <= 0.0
+            && w.smooth_feat_tgt <= 0.0
+            && w.smooth_feat_ref <= 0.0
+        {
             return;
         }
         let [_, _, h, wd] = x.tgt_image.dims();
         let [_, _, hf, wf] = x.tgt_features.dims();
-        let (k, k_inv) = scaled_intrinsics(&x.k, &x.k_inv, hf as f64 / h as f64, wf as f64 / wd as f64);
+        let (k, k_inv) =
+            scaled_intrinsics(&x.k, &x.k_inv, hf as f64 / h as f64, wf as f64 / wd as f64);
         let resize = |t: &Tensor<B, 4>| resize_bilinear(t.clone(), hf, wf);
         let d_tgt = resize(&x.tgt_depth[0]);
         if w.smooth_feat_tgt > 0.0 {
@@ -362,20 +393,27 @@ impl CbwLoss {
         }
         for i in 0..x.ref_images.len() {
             if w.feat_tgt > 0.0 {
-                let warp = camera_flow_warp(d_tgt.clone(), k.clone(), k_inv.clone(), x.tgt_to_ref[i].clone());
+                let warp = camera_flow_warp(
+                    d_tgt.clone(),
+                    k.clone(),
+                    k_inv.clone(),
+                    x.tgt_to_ref[i].clone(),
+                );
                 let warped = bilinear_sample(x.ref_features[i].clone(), warp.pixels);
                 let err = feature_error(x.tgt_features.clone(), warped);
                 acc.add(TermName::FeatTgt, masked_mean(err, warp.valid) * w.feat_tgt);
             }
             if w.feat_ref > 0.0 {
                 let d_ref = resize(&x.ref_depth[i][0]);
-                let warp = camera_flow_warp(d_ref, k.clone(), k_inv.clone(), x.ref_to_tgt[i].clone());
+                let warp =
+                    camera_flow_warp(d_ref, k.clone(), k_inv.clone(), x.ref_to_tgt[i].clone());
                 let warped = bilinear_sample(x.tgt_features.clone(), warp.pixels);
                 let err = feature_error(x.ref_features[i].clone(), warped);
                 acc.add(TermName::FeatRef, masked_mean(err, warp.valid) * w.feat_ref);
             }
             if w.smooth_feat_ref > 0.0 {
-                let (v, _) = edge_aware_smoothness(x.ref_features[i].clone(), resize(&x.ref_images[i]));
+                let (v, _) =
+                    edge_aware_smoothness(x.ref_features[i].clone(), resize(&x.ref_images[i]));
                 acc.add(TermName::SmoothFeatRef, v * w.smooth_feat_ref);
             }
         }
@@ -398,7 +436,10 @@ fn direction<B: Backend>(
     let needs_dd = (l.photo > 0.0 && l.aw > 0.0) || l.dsc > 0.0;
     let dd = needs_dd.then(|| {
         let d = depth_there.expect("the other frame's depth is needed by an active term");
-        depth_diff(warp.computed_depth.clone(), bilinear_sample(d.clone(), warp.pixels.clone()))
+        depth_diff(
+            warp.computed_depth.clone(),
+            bilinear_sample(d.clone(), warp.pixels.clone()),
+        )
     });
     let dsc = dd
         .as_ref()
@@ -421,7 +462,10 @@ fn direction<B: Backend>(
         let mut weighted = err.clone();
         if l.occ > 0.0 {
             let other = other_warp.expect("the opposite warp is needed by the occlusion mask");
-            let occ = occlusion_mask(warp.flow.clone(), bilinear_sample(other.flow.clone(), warp.pixels.clone()));
+            let occ = occlusion_mask(
+                warp.flow.clone(),
+                bilinear_sample(other.flow.clone(), warp.pixels.clone()),
+            );
             weighted = weighted * valid_weight(occ.clone(), l.occ);
             maps.occlusion = Some(occ);
         }

@@ -111,7 +111,7 @@ impl LossWeights {
 }
 
 /// The paper's ablation rows by name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
     /// Baseline: unidirectional photometric loss + target depth smoothness.
@@ -132,7 +132,8 @@ pub enum Preset {
     LpMoccDscWawBi,
     /// Lp + Mocc + Ldsc + Waw + Lfeat.
     LpMoccDscWawFeat,
-    /// The full CbwLoss (bi + Lfeat^bi).
+    /// The full CbwLoss (bi + Lfeat^bi), the default.
+    #[default]
     Full,
 }
 
@@ -219,7 +220,10 @@ impl std::str::FromStr for Preset {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         Preset::from_name(s).ok_or_else(|| {
             let names: Vec<_> = Preset::ALL.iter().map(|p| p.name()).collect();
-            format!("unknown preset `{s}`; expected one of: {}", names.join(", "))
+            format!(
+                "unknown preset `{s}`; expected one of: {}",
+                names.join(", ")
+            )
         })
     }
 }

@@ -56,10 +56,18 @@ impl<B: Backend> DepthDecoder<B> {
         let mut up0 = Vec::new();
         let mut up1 = Vec::new();
         for i in (0..5).rev() {
-            let c_in = if i == 4 { enc[4] } else { DECODER_CHANNELS[i + 1] };
+            let c_in = if i == 4 {
+                enc[4]
+            } else {
+                DECODER_CHANNELS[i + 1]
+            };
             up0.push(ReflectConv::new(c_in, DECODER_CHANNELS[i], device));
             let skip = if i > 0 { enc[i - 1] } else { 0 };
-            up1.push(ReflectConv::new(DECODER_CHANNELS[i] + skip, DECODER_CHANNELS[i], device));
+            up1.push(ReflectConv::new(
+                DECODER_CHANNELS[i] + skip,
+                DECODER_CHANNELS[i],
+                device,
+            ));
         }
         let heads = (0..NUM_SCALES)
             .map(|s| ReflectConv::new(DECODER_CHANNELS[s], 1, device))

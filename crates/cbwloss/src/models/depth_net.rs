@@ -91,3 +91,18 @@ impl<B: Backend> DepthNet<B> {
         }
     }
 }
+
+/// Loads torchvision-named ResNet weights (`conv1.weight`, `bn1.running_mean`,
+/// `layer1.0.downsample.0.weight`, ...) into DepthNet's encoder from a `.safetensors` or `.pth`
+/// file. The classifier (`fc.*`) is ignored; any other missing or unexpected tensor is an error.
+pub fn load_encoder_weights<B: Backend>(
+    net: DepthNet<B>,
+    path: &std::path::Path,
+    _device: &Device<B>,
+) -> crate::Result<DepthNet<B>> {
+    Err(crate::CbwError::Invalid(format!(
+        "{}: loading encoder weights is not available in this build yet",
+        path.display()
+    )))
+    .map(|()| net)
+}

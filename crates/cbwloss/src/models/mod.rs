@@ -32,3 +32,25 @@ pub(crate) fn conv<B: Backend>(
         .with_bias(bias)
         .init(device)
 }
+
+/// Counts trainable parameters (BatchNorm running statistics are state, not parameters —
+/// burn's `num_params` counts them too). Needs an autodiff backend to tell them apart.
+pub fn trainable_params<B: burn::tensor::backend::AutodiffBackend, M: burn::module::Module<B>>(
+    module: &M,
+) -> usize {
+    struct Count(usize);
+    impl<B: burn::tensor::backend::AutodiffBackend> burn::module::ModuleVisitor<B> for Count {
+        fn visit_float<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<B, D>>,
+        ) {
+            let t = param.val();
+            if t.is_require_grad() {
+                self.0 += t.shape().num_elements();
+            }
+        }
+    }
+    let mut c = Count(0);
+    module.visit(&mut c);
+    c.0
+}

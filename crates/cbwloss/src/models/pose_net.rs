@@ -57,7 +57,9 @@ impl std::str::FromStr for PoseNetKind {
             "pn7" => Ok(PoseNetKind::Pn7),
             "pn7-gn" => Ok(PoseNetKind::Pn7Gn),
             "resnet18" => Ok(PoseNetKind::Resnet18),
-            _ => Err(format!("unknown pose net `{s}`; expected pn7, pn7-gn or resnet18")),
+            _ => Err(format!(
+                "unknown pose net `{s}`; expected pn7, pn7-gn or resnet18"
+            )),
         }
     }
 }

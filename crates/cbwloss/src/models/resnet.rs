@@ -61,7 +61,9 @@ impl std::str::FromStr for Backbone {
         match s {
             "resnet18" => Ok(Backbone::Resnet18),
             "resnet50" => Ok(Backbone::Resnet50),
-            _ => Err(format!("unknown backbone `{s}`; expected resnet18 or resnet50")),
+            _ => Err(format!(
+                "unknown backbone `{s}`; expected resnet18 or resnet50"
+            )),
         }
     }
 }

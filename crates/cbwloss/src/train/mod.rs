@@ -1,1 +1,12 @@
-//! (in progress)
+//! Training (SPEC §7): the joint model, the loss forward pass, the optimisation loop with
+//! validation, checkpoints (atomic, resumable), the metrics log and run directories.
+
+pub mod checkpoint;
+pub mod metrics_log;
+pub mod model;
+pub mod trainer;
+
+pub use model::{forward_loss, predict_poses, CbwModel, ForwardPass, PoseOutput};
+pub use trainer::{
+    NoopObserver, StepReport, TrainObserver, TrainSummary, Trainer, ValidationReport,
+};

@@ -1,0 +1,122 @@
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use burn::tensor::backend::AutodiffBackend;
+use cbwloss::{
+    bench::{bench_train_step, StepBench},
+    config::{Config, InversePose},
+    losses::Preset,
+    models::{Backbone, PoseNetKind},
+};
+
+use super::{parse_size, require_cuda_build, DeviceKind};
+
+/// Time one training step (forward, backward, optimiser) on frames rendered from the
+/// built-in world; prints median / min / max over the timed runs and optionally JSON.
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Input size HxW.
+    #[arg(long, default_value = "128x416", value_parser = parse_size)]
+    size: (usize, usize),
+    /// DepthNet encoder.
+    #[arg(long, default_value = "resnet18")]
+    backbone: Backbone,
+    /// CameraNet.
+    #[arg(long, default_value = "pn7")]
+    pose_net: PoseNetKind,
+    /// Loss preset.
+    #[arg(long, default_value = "full")]
+    preset: Preset,
+    /// Snippets per batch.
+    #[arg(long, default_value_t = 2)]
+    batch_size: usize,
+    /// Frames per snippet.
+    #[arg(long, default_value_t = 3)]
+    snippet_length: usize,
+    /// Inverse pose: computed or predicted; `both` times each and prints the ratio.
+    #[arg(long, default_value = "both")]
+    inverse_pose: String,
+    /// Untimed warm-up steps.
+    #[arg(long, default_value_t = 2)]
+    warmup: usize,
+    /// Timed steps.
+    #[arg(long, default_value_t = 5)]
+    iterations: usize,
+    /// Where to run.
+    #[arg(long, value_enum, default_value_t = DeviceKind::Cpu)]
+    device: DeviceKind,
+    /// Also write the results as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+pub fn run(args: BenchArgs) -> Result<()> {
+    let modes: Vec<InversePose> = match args.inverse_pose.as_str() {
+        "both" => vec![InversePose::Computed, InversePose::Predicted],
+        s => vec![s.parse().map_err(anyhow::Error::msg)?],
+    };
+    let mut results = Vec::new();
+    for mode in modes {
+        let mut c = Config::default();
+        c.data.height = args.size.0;
+        c.data.width = args.size.1;
+        c.data.snippet_length = args.snippet_length;
+        c.model.backbone = args.backbone;
+        c.model.pose_net = args.pose_net;
+        c.model.inverse_pose = mode;
+        c.loss.preset = args.preset;
+        c.train.batch_size = args.batch_size;
+        let r = match args.device {
+            DeviceKind::Cpu => bench_on::<cbwloss::CpuTrainBackend>(&c, &args)?,
+            DeviceKind::Cuda => {
+                require_cuda_build()?;
+                #[cfg(feature = "cuda")]
+                {
+                    bench_on::<cbwloss::CudaTrainBackend>(&c, &args)?
+                }
+                #[cfg(not(feature = "cuda"))]
+                unreachable!()
+            }
+        };
+        println!(
+            "{} + {}, {}x{}, batch {}, {}-frame, preset {}, inverse pose {:?}: step {:.1} ms (forward {:.1}, backward {:.1}, optimizer {:.1}; min {:.1}, max {:.1}; {} runs after {} warm-up)",
+            c.model.backbone.name(),
+            c.model.pose_net.name(),
+            c.data.height,
+            c.data.width,
+            c.train.batch_size,
+            c.data.snippet_length,
+            c.loss.preset,
+            mode,
+            r.total.median_ms,
+            r.forward.median_ms,
+            r.backward.median_ms,
+            r.optimizer.median_ms,
+            r.total.min_ms,
+            r.total.max_ms,
+            r.iterations,
+            r.warmup
+        );
+        results.push(r);
+    }
+    if results.len() == 2 {
+        println!(
+            "Cinv / Pinv step time: {:.3}",
+            results[0].total.median_ms / results[1].total.median_ms
+        );
+    }
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&results)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn bench_on<B: AutodiffBackend>(c: &Config, args: &BenchArgs) -> Result<StepBench> {
+    Ok(bench_train_step::<B>(
+        c,
+        args.warmup,
+        args.iterations,
+        &Default::default(),
+    )?)
+}

@@ -1,0 +1,296 @@
+use std::{
+    path::{Path, PathBuf},
+    sync::atomic::{AtomicBool, Ordering},
+};
+
+use anyhow::{bail, Context, Result};
+use burn::tensor::{backend::AutodiffBackend, Device};
+use cbwloss::{
+    config::{Config, InversePose},
+    losses::Preset,
+    models::{Backbone, PoseNetKind},
+    train::{StepReport, TrainObserver, Trainer, ValidationReport},
+};
+use indicatif::ProgressBar;
+
+use super::{parse_size, require_cuda_build, DeviceKind};
+use crate::progress;
+
+/// Train DepthNet and CameraNet with the CbwLoss.
+///
+/// Settings come from the defaults, then `--config FILE.toml`, then the flags below. The
+/// resolved configuration is written to RUN_DIR/config.toml before the first step; checkpoints
+/// go to RUN_DIR/checkpoints/ and per-step metrics to RUN_DIR/metrics.jsonl. Ctrl-C writes a
+/// checkpoint and exits; `--resume` continues exactly where the run stopped.
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Dataset root: sequence folders under train/ (and optionally val/), as `cbw synth` writes.
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Loss-weight preset (see `cbw presets`); default: full.
+    #[arg(long)]
+    preset: Option<Preset>,
+    /// A TOML file overriding the defaults (unknown keys are an error).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The run directory (default: runs/PRESET).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Continue the run in --run-dir from its newest checkpoint, with its saved configuration.
+    #[arg(long)]
+    resume: bool,
+    /// Where to train.
+    #[arg(long, value_enum, default_value_t = DeviceKind::Cpu)]
+    device: DeviceKind,
+    /// DepthNet encoder: resnet18 or resnet50.
+    #[arg(long)]
+    backbone: Option<Backbone>,
+    /// CameraNet: pn7, pn7-gn or resnet18.
+    #[arg(long)]
+    pose_net: Option<PoseNetKind>,
+    /// Inverse pose: computed (closed form, "Cinv") or predicted (second pass, "Pinv").
+    #[arg(long)]
+    inverse_pose: Option<InversePose>,
+    /// Frames per snippet, target in the middle: 3 or 5.
+    #[arg(long)]
+    snippet_length: Option<usize>,
+    /// Input size HxW (multiples of 32); every frame must have it.
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(usize, usize)>,
+    /// Snippets per batch.
+    #[arg(long)]
+    batch_size: Option<usize>,
+    /// Epochs.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Stop after this many steps in total.
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// AdamW learning rate.
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Seed of initialisation and data order.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// torchvision-named ImageNet weights for the DepthNet encoder (.safetensors or .pth).
+    #[arg(long)]
+    encoder_weights: Option<PathBuf>,
+    /// Checkpoint every N steps.
+    #[arg(long)]
+    checkpoint_every: Option<usize>,
+}
+
+impl TrainArgs {
+    fn has_overrides(&self) -> bool {
+        self.data.is_some()
+            || self.preset.is_some()
+            || self.config.is_some()
+            || self.backbone.is_some()
+            || self.pose_net.is_some()
+            || self.inverse_pose.is_some()
+            || self.snippet_length.is_some()
+            || self.size.is_some()
+            || self.batch_size.is_some()
+            || self.epochs.is_some()
+            || self.max_steps.is_some()
+            || self.lr.is_some()
+            || self.seed.is_some()
+            || self.encoder_weights.is_some()
+            || self.checkpoint_every.is_some()
+    }
+
+    /// Defaults, then the TOML file, then the flags.
+    fn build_config(&self) -> Result<Config> {
+        let mut c = match &self.config {
+            Some(p) => Config::from_toml_file(p)?,
+            None => Config::default(),
+        };
+        if let Some(v) = &self.data {
+            c.data.path = v.clone();
+        }
+        if let Some(v) = self.preset {
+            c.loss.preset = v;
+            c.loss.weights = None;
+        }
+        if let Some(v) = self.backbone {
+            c.model.backbone = v;
+        }
+        if let Some(v) = self.pose_net {
+            c.model.pose_net = v;
+        }
+        if let Some(v) = self.inverse_pose {
+            c.model.inverse_pose = v;
+        }
+        if let Some(v) = self.snippet_length {
+            c.data.snippet_length = v;
+        }
+        if let Some((h, w)) = self.size {
+            c.data.height = h;
+            c.data.width = w;
+        }
+        if let Some(v) = self.batch_size {
+            c.train.batch_size = v;
+        }
+        if let Some(v) = self.epochs {
+            c.train.epochs = v;
+        }
+        if let Some(v) = self.max_steps {
+            c.train.max_steps = Some(v);
+        }
+        if let Some(v) = self.lr {
+            c.train.learning_rate = v;
+        }
+        if let Some(v) = self.seed {
+            c.train.seed = v;
+        }
+        if let Some(v) = &self.encoder_weights {
+            c.model.encoder_weights = Some(v.clone());
+        }
+        if let Some(v) = self.checkpoint_every {
+            c.train.checkpoint_every = v;
+        }
+        if c.data.path.as_os_str().is_empty() {
+            bail!("no dataset: pass --data DIR (or set data.path in --config)");
+        }
+        Ok(c)
+    }
+}
+
+/// Stop requests from Ctrl-C.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    let (config, run_dir) = if args.resume {
+        let run_dir = args
+            .run_dir
+            .clone()
+            .context("--resume needs --run-dir (the run to continue)")?;
+        if args.has_overrides() {
+            bail!("--resume continues a run with its saved configuration ({}); drop the other settings", run_dir.join("config.toml").display());
+        }
+        (Config::from_run_dir(&run_dir)?, run_dir)
+    } else {
+        let config = args.build_config()?;
+        let run_dir = args
+            .run_dir
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("runs").join(config.loss.preset.name()));
+        (config, run_dir)
+    };
+    ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\nstopping after this step and writing a checkpoint (Ctrl-C again to abort)");
+    })
+    .context("installing the Ctrl-C handler")?;
+    match args.device {
+        DeviceKind::Cpu => {
+            train_on::<cbwloss::CpuTrainBackend>(config, &run_dir, args.resume, Default::default())
+        }
+        DeviceKind::Cuda => {
+            require_cuda_build()?;
+            #[cfg(feature = "cuda")]
+            {
+                return train_on::<cbwloss::CudaTrainBackend>(
+                    config,
+                    &run_dir,
+                    args.resume,
+                    Default::default(),
+                );
+            }
+            #[allow(unreachable_code)]
+            Ok(())
+        }
+    }
+}
+
+fn train_on<B: AutodiffBackend>(
+    config: Config,
+    run_dir: &Path,
+    resume: bool,
+    device: Device<B>,
+) -> Result<()> {
+    let mut trainer = Trainer::<B>::new(config, run_dir, device, resume)
+        .with_context(|| format!("preparing the run in {}", run_dir.display()))?;
+    let c = trainer.config();
+    tracing::info!(
+        "training {} + {} with preset `{}` on {} at {}x{}, {}-frame snippets, batch {}; run dir {}",
+        c.model.backbone.name(),
+        c.model.pose_net.name(),
+        c.loss.preset,
+        c.data.path.display(),
+        c.data.height,
+        c.data.width,
+        c.data.snippet_length,
+        c.train.batch_size,
+        run_dir.display()
+    );
+    let observer = BarObserver {
+        bar: progress::bar(trainer.total_steps() as u64, "training"),
+    };
+    let summary = trainer.run(&STOP, &observer).context("training")?;
+    observer.bar.finish_and_clear();
+    if summary.stopped {
+        tracing::info!(
+            "stopped at step {}; resume with `cbw train --resume --run-dir {}`",
+            summary.steps,
+            run_dir.display()
+        );
+    } else {
+        tracing::info!(
+            "finished {} steps; run dir {}",
+            summary.steps,
+            run_dir.display()
+        );
+    }
+    if let Some(dir) = summary.checkpoint {
+        tracing::info!("checkpoint: {}", dir.display());
+    }
+    Ok(())
+}
+
+struct BarObserver {
+    bar: ProgressBar,
+}
+
+impl TrainObserver for BarObserver {
+    fn on_start(&self, start_step: usize, total_steps: usize) {
+        self.bar.set_length(total_steps as u64);
+        self.bar.set_position(start_step as u64);
+        self.bar.reset_eta();
+    }
+
+    fn on_step(&self, r: &StepReport) {
+        let terms: Vec<String> = r
+            .values
+            .terms
+            .iter()
+            .map(|(n, v)| format!("{}={v:.4}", n.name()))
+            .collect();
+        self.bar.set_position(r.step as u64);
+        self.bar.set_message(format!(
+            "epoch {} loss {:.4} [{}] data {:.0} ms",
+            r.epoch,
+            r.values.total,
+            terms.join(" "),
+            r.data_ms
+        ));
+    }
+
+    fn on_validation(&self, r: &ValidationReport) {
+        let depth = r
+            .depth
+            .map(|m| {
+                format!(
+                    ", AbsRel {:.4} RMSE {:.3} δ1 {:.4}",
+                    m.abs_rel, m.rmse, m.a1
+                )
+            })
+            .unwrap_or_default();
+        self.bar.println(format!(
+            "epoch {} (step {}): validation loss {:.4}{depth}",
+            r.epoch, r.step, r.loss
+        ));
+    }
+}

@@ -1,0 +1,93 @@
+//! The per-step metrics log of a run: JSON lines in `metrics.jsonl`, appended on resume.
+
+use std::{
+    fs::{File, OpenOptions},
+    io::Write,
+    path::{Path, PathBuf},
+};
+
+use serde::{Deserialize, Serialize};
+
+use crate::{
+    error::{CbwError, Result},
+    eval::DepthMetrics,
+};
+
+/// File name of the metrics log inside a run directory.
+pub const METRICS_FILE: &str = "metrics.jsonl";
+
+/// One line of the log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum LogRecord {
+    /// One optimisation step.
+    Train {
+        /// Step index (0-based).
+        step: usize,
+        /// Epoch index (0-based).
+        epoch: usize,
+        /// Total loss.
+        total: f32,
+        /// Named terms.
+        terms: std::collections::BTreeMap<String, f32>,
+        /// Time spent waiting for data, ms.
+        data_ms: f64,
+        /// Time of forward + backward + optimiser, ms.
+        step_ms: f64,
+    },
+    /// Validation at the end of an epoch.
+    Validation {
+        /// Steps done.
+        step: usize,
+        /// Epoch index (0-based).
+        epoch: usize,
+        /// Mean validation loss.
+        loss: f32,
+        /// Depth metrics on the validation targets, when they have ground truth.
+        depth: Option<DepthMetrics>,
+    },
+}
+
+/// Appends records to a run's metrics log.
+#[derive(Debug)]
+pub struct MetricsLog {
+    path: PathBuf,
+    file: File,
+}
+
+impl MetricsLog {
+    /// Opens (creating or appending) the log in `run_dir`.
+    pub fn open(run_dir: &Path) -> Result<Self> {
+        let path = run_dir.join(METRICS_FILE);
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(|e| CbwError::io(&path, e))?;
+        Ok(Self { path, file })
+    }
+
+    /// Appends one record (and flushes, so a crash loses nothing already logged).
+    pub fn write(&mut self, record: &LogRecord) -> Result<()> {
+        let line = serde_json::to_string(record).map_err(|e| CbwError::Invalid(e.to_string()))?;
+        writeln!(self.file, "{line}")
+            .and_then(|_| self.file.flush())
+            .map_err(|e| CbwError::io(&self.path, e))
+    }
+
+    /// Reads every record of a log.
+    pub fn read(path: &Path) -> Result<Vec<LogRecord>> {
+        let text = std::fs::read_to_string(path).map_err(|e| CbwError::io(path, e))?;
+        text.lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty())
+            .map(|(i, l)| {
+                serde_json::from_str(l).map_err(|e| CbwError::Parse {
+                    path: path.to_path_buf(),
+                    line: i + 1,
+                    message: e.to_string(),
+                })
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,181 @@
+//! The jointly trained model (DepthNet + CameraNet) and the forward pass of the loss.
+
+use burn::{
+    module::Module,
+    tensor::{backend::Backend, Device, Tensor},
+};
+
+use crate::{
+    config::{Config, InversePose},
+    data::batch::DeviceBatch,
+    geometry::{invert_pose, pose_vec_to_mat},
+    losses::{CbwLoss, LossInputs, LossOutput},
+    models::{CameraNet, CameraNetConfig, DepthNet, DepthNetConfig},
+};
+
+/// DepthNet and CameraNet, optimised together.
+#[derive(Module, Debug)]
+pub struct CbwModel<B: Backend> {
+    /// DepthNet.
+    pub depth: DepthNet<B>,
+    /// CameraNet.
+    pub camera: CameraNet<B>,
+}
+
+/// Serialises seeded initialisations: burn's backend RNG is global, so two models initialised
+/// at once (threads, parallel tests) would otherwise interleave their draws.
+static SEEDED_INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+impl<B: Backend> CbwModel<B> {
+    /// Fresh networks drawn from the backend RNG seeded with `seed`; the same seed gives the
+    /// same weights, whatever else runs concurrently.
+    pub fn init_seeded(config: &Config, device: &Device<B>, seed: u64) -> Self {
+        let _guard = SEEDED_INIT.lock().unwrap_or_else(|e| e.into_inner());
+        B::seed(device, seed);
+        Self::init(config, device)
+    }
+
+    /// Fresh networks for a configuration (from the backend RNG's current state).
+    pub fn init(config: &Config, device: &Device<B>) -> Self {
+        Self {
+            depth: DepthNetConfig {
+                backbone: config.model.backbone,
+            }
+            .init(device),
+            camera: CameraNetConfig {
+                kind: config.model.pose_net,
+                num_refs: config.num_refs(),
+            }
+            .init(device),
+        }
+    }
+}
+
+/// The poses of a batch in both directions.
+#[derive(Debug, Clone)]
+pub struct PoseOutput<B: Backend> {
+    /// CameraNet's pose vectors, `[B, N_ref, 6]`.
+    pub vectors: Tensor<B, 3>,
+    /// `T_tgt_to_ref` per reference, `N_ref × [B, 3, 4]`.
+    pub tgt_to_ref: Vec<Tensor<B, 3>>,
+    /// `T_ref_to_tgt` per reference, `N_ref × [B, 3, 4]`.
+    pub ref_to_tgt: Vec<Tensor<B, 3>>,
+}
+
+/// Runs CameraNet on a snippet batch and derives both directions.
+///
+/// `Computed` inverts `T_tgt_to_ref` in closed form; `Predicted` runs CameraNet a second time
+/// (one batched pass) with each reference as the anchor, `[ref_i, tgt, other refs]`, and takes
+/// its first output as `T_ref_i_to_tgt`.
+pub fn predict_poses<B: Backend>(
+    camera: &CameraNet<B>,
+    tgt: &Tensor<B, 4>,
+    refs: &[Tensor<B, 4>],
+    inverse: InversePose,
+) -> PoseOutput<B> {
+    let [b, ..] = tgt.dims();
+    let n = refs.len();
+    let mut stack = vec![tgt.clone()];
+    stack.extend(refs.iter().cloned());
+    let vectors = camera.forward(Tensor::cat(stack, 1)); // [B, N, 6]
+    let tgt_to_ref: Vec<_> = (0..n)
+        .map(|i| pose_vec_to_mat(vectors.clone().narrow(1, i, 1).reshape([b, 6])))
+        .collect();
+    let ref_to_tgt = match inverse {
+        InversePose::Computed => tgt_to_ref.iter().map(|t| invert_pose(t.clone())).collect(),
+        InversePose::Predicted => {
+            let anchored: Vec<Tensor<B, 4>> = (0..n)
+                .map(|i| {
+                    let mut s = vec![refs[i].clone(), tgt.clone()];
+                    s.extend(
+                        refs.iter()
+                            .enumerate()
+                            .filter(|(j, _)| *j != i)
+                            .map(|(_, r)| r.clone()),
+                    );
+                    Tensor::cat(s, 1)
+                })
+                .collect();
+            let out = camera.forward(Tensor::cat(anchored, 0)); // [N·B, N, 6]
+            (0..n)
+                .map(|i| {
+                    pose_vec_to_mat(
+                        out.clone()
+                            .narrow(0, i * b, b)
+                            .narrow(1, 0, 1)
+                            .reshape([b, 6]),
+                    )
+                })
+                .collect()
+        }
+    };
+    PoseOutput {
+        vectors,
+        tgt_to_ref,
+        ref_to_tgt,
+    }
+}
+
+/// What one forward pass of training computes.
+#[derive(Debug, Clone)]
+pub struct ForwardPass<B: Backend> {
+    /// The loss terms (and maps, when the loss collects them).
+    pub loss: LossOutput<B>,
+    /// The target's finest depth, `[B, 1, H, W]`.
+    pub tgt_depth: Tensor<B, 4>,
+    /// The poses in both directions.
+    pub poses: PoseOutput<B>,
+}
+
+/// The loss of one batch: DepthNet (on the target, and on the references when an active term
+/// needs them, in one batched pass), CameraNet, then every active CbwLoss term.
+pub fn forward_loss<B: Backend>(
+    model: &CbwModel<B>,
+    batch: &DeviceBatch<B>,
+    loss: &CbwLoss,
+    inverse: InversePose,
+) -> ForwardPass<B> {
+    let [b, _, h, w] = batch.tgt.dims();
+    let n = batch.refs.len();
+    let with_refs = loss.weights.needs_reference_depth();
+    let input = if with_refs {
+        let mut all = vec![batch.tgt.clone()];
+        all.extend(batch.refs.iter().cloned());
+        Tensor::cat(all, 0)
+    } else {
+        batch.tgt.clone()
+    };
+    let out = model.depth.forward(input);
+    let depths = out.depths_at(h, w); // S × [(1+N)·B, 1, H, W]
+    let frame = |t: &Tensor<B, 4>, f: usize| t.clone().narrow(0, f * b, b);
+    let tgt_depth: Vec<_> = depths.iter().map(|d| frame(d, 0)).collect();
+    let (ref_depth, ref_features) = if with_refs {
+        (
+            (1..=n)
+                .map(|f| depths.iter().map(|d| frame(d, f)).collect())
+                .collect(),
+            (1..=n).map(|f| frame(&out.features, f)).collect(),
+        )
+    } else {
+        (Vec::new(), Vec::new())
+    };
+    let poses = predict_poses(&model.camera, &batch.tgt, &batch.refs, inverse);
+    let finest = tgt_depth[0].clone();
+    let inputs = LossInputs {
+        tgt_image: batch.tgt.clone(),
+        ref_images: batch.refs.clone(),
+        tgt_depth,
+        ref_depth,
+        tgt_features: frame(&out.features, 0),
+        ref_features,
+        k: batch.k.clone(),
+        k_inv: batch.k_inv.clone(),
+        tgt_to_ref: poses.tgt_to_ref.clone(),
+        ref_to_tgt: poses.ref_to_tgt.clone(),
+    };
+    ForwardPass {
+        loss: loss.forward(&inputs),
+        tgt_depth: finest,
+        poses,
+    }
+}

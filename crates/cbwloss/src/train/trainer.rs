@@ -1,0 +1,487 @@
+//! The training loop: batches prefetched on a background thread, AdamW, per-step metrics log,
+//! validation every epoch, atomic checkpoints, clean stop on request, NaN/Inf detection.
+
+use std::{
+    path::{Path, PathBuf},
+    sync::{atomic::AtomicBool, atomic::Ordering, mpsc},
+    time::Instant,
+};
+
+use burn::{
+    module::AutodiffModule,
+    optim::{adaptor::OptimizerAdaptor, AdamW, AdamWConfig, GradientsParams, Optimizer},
+    tensor::{backend::AutodiffBackend, Device},
+};
+use rand::{seq::SliceRandom, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::{
+    checkpoint::{self, TrainState},
+    metrics_log::{LogRecord, MetricsLog},
+    model::{forward_loss, CbwModel},
+};
+use crate::{
+    config::{Config, RESOLVED_CONFIG_FILE},
+    data::{sequence::Sequence, HostBatch, SnippetDataset},
+    error::{CbwError, Result},
+    eval::{DepthEvalOptions, DepthMetrics, DepthMetricsAccumulator},
+    losses::{cbw::LossValues, CbwLoss},
+};
+
+/// What the loop reports after each step.
+#[derive(Debug, Clone)]
+pub struct StepReport {
+    /// Steps done (this one included).
+    pub step: usize,
+    /// Steps the run will do in total.
+    pub total_steps: usize,
+    /// Epoch of this step (0-based).
+    pub epoch: usize,
+    /// The loss values.
+    pub values: LossValues,
+    /// Time spent waiting for the batch, ms.
+    pub data_ms: f64,
+    /// Forward + backward + optimiser, ms.
+    pub step_ms: f64,
+}
+
+/// Validation at the end of an epoch.
+#[derive(Debug, Clone)]
+pub struct ValidationReport {
+    /// Epoch that ended (0-based).
+    pub epoch: usize,
+    /// Steps done.
+    pub step: usize,
+    /// Mean validation loss.
+    pub loss: f32,
+    /// Depth metrics (median-scaled) when the validation data has ground truth.
+    pub depth: Option<DepthMetrics>,
+}
+
+/// Receives progress from the loop (the CLI draws a progress bar with it).
+pub trait TrainObserver: Sync {
+    /// The loop starts at `start_step` of `total_steps`.
+    fn on_start(&self, _start_step: usize, _total_steps: usize) {}
+    /// A step finished.
+    fn on_step(&self, _report: &StepReport) {}
+    /// Validation finished.
+    fn on_validation(&self, _report: &ValidationReport) {}
+    /// A checkpoint was written.
+    fn on_checkpoint(&self, _dir: &Path) {}
+}
+
+/// An observer that ignores everything.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoopObserver;
+impl TrainObserver for NoopObserver {}
+
+/// What a finished (or stopped) run did.
+#[derive(Debug, Clone)]
+pub struct TrainSummary {
+    /// Steps done in total (including those before a resume).
+    pub steps: usize,
+    /// True when the run stopped on request before its end.
+    pub stopped: bool,
+    /// The last training loss values.
+    pub last: Option<LossValues>,
+    /// Every step's total loss in this invocation, in order.
+    pub losses: Vec<f32>,
+    /// The last checkpoint written.
+    pub checkpoint: Option<PathBuf>,
+    /// Validation results of this invocation.
+    pub validation: Vec<ValidationReport>,
+}
+
+type Optim<B> = OptimizerAdaptor<AdamW, CbwModel<B>, B>;
+
+/// A training run bound to its run directory.
+pub struct Trainer<B: AutodiffBackend> {
+    config: Config,
+    run_dir: PathBuf,
+    device: Device<B>,
+    train: SnippetDataset,
+    val: Option<SnippetDataset>,
+    model: Option<CbwModel<B>>,
+    optim: Optim<B>,
+    state: TrainState,
+    loss: CbwLoss,
+}
+
+fn optimizer<B: AutodiffBackend>(config: &Config) -> Optim<B> {
+    let t = &config.train;
+    AdamWConfig::new()
+        .with_beta_1(t.beta1 as f32)
+        .with_beta_2(t.beta2 as f32)
+        .with_epsilon(t.adam_epsilon as f32)
+        .with_weight_decay(t.weight_decay as f32)
+        .init()
+}
+
+/// Opens the `train` (required) and `val` (optional) splits of a dataset root.
+pub fn open_splits(config: &Config) -> Result<(SnippetDataset, Option<SnippetDataset>)> {
+    let root = &config.data.path;
+    if !root.is_dir() {
+        return Err(CbwError::Dataset(format!(
+            "{}: no such dataset folder",
+            root.display()
+        )));
+    }
+    let (h, w, l) = (
+        config.data.height,
+        config.data.width,
+        config.data.snippet_length,
+    );
+    let train_dir = root.join("train");
+    let train_seqs = if train_dir.is_dir() {
+        Sequence::open_split(&train_dir)?
+    } else {
+        // A bare folder of sequences, or a single sequence.
+        if root.join("image").is_dir() {
+            vec![Sequence::open(root)?]
+        } else {
+            Sequence::open_split(root)?
+        }
+    };
+    let train = SnippetDataset::new(train_seqs, l, h, w)?;
+    let val_dir = root.join("val");
+    let val = if val_dir.is_dir() {
+        Some(SnippetDataset::new(
+            Sequence::open_split(&val_dir)?,
+            l,
+            h,
+            w,
+        )?)
+    } else {
+        None
+    };
+    Ok((train, val))
+}
+
+impl<B: AutodiffBackend> Trainer<B> {
+    /// Prepares a run. A new run checks the data first, then creates `run_dir` and writes the
+    /// resolved configuration into it (before step 0); a resumed run reads the configuration
+    /// and the newest checkpoint from `run_dir`.
+    pub fn new(config: Config, run_dir: &Path, device: Device<B>, resume: bool) -> Result<Self> {
+        let config = config.resolve()?;
+        let (train, val) = open_splits(&config)?;
+        let config_path = run_dir.join(RESOLVED_CONFIG_FILE);
+        let mut model = CbwModel::<B>::init_seeded(&config, &device, config.train.seed);
+        if let Some(path) = &config.model.encoder_weights {
+            model.depth =
+                crate::models::depth_net::load_encoder_weights(model.depth, path, &device)?;
+        }
+        let mut optim = optimizer::<B>(&config);
+        let mut state = TrainState {
+            step: 0,
+            epoch: 0,
+            batch_in_epoch: 0,
+        };
+        if resume {
+            let ckpt = checkpoint::latest(run_dir)?.ok_or_else(|| CbwError::Checkpoint {
+                path: run_dir.to_path_buf(),
+                message: "--resume: the run has no checkpoint yet".into(),
+            })?;
+            let (m, o, s) = checkpoint::load(&ckpt, model, optim, &device)?;
+            model = m;
+            optim = o;
+            state = s;
+        } else {
+            if config_path.exists() {
+                return Err(CbwError::Config {
+                    path: Some(config_path),
+                    message: "the run directory already holds a run; pass --resume to continue it, or choose another --run-dir".into(),
+                });
+            }
+            std::fs::create_dir_all(run_dir).map_err(|e| CbwError::io(run_dir, e))?;
+            let tmp = run_dir.join(".config.toml.tmp");
+            std::fs::write(&tmp, config.to_toml()).map_err(|e| CbwError::io(&tmp, e))?;
+            std::fs::rename(&tmp, &config_path).map_err(|e| CbwError::io(&config_path, e))?;
+        }
+        let loss = CbwLoss::new(config.loss.resolved_weights());
+        Ok(Self {
+            config,
+            run_dir: run_dir.to_path_buf(),
+            device,
+            train,
+            val,
+            model: Some(model),
+            optim,
+            state,
+            loss,
+        })
+    }
+
+    /// The resolved configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Where the loop stands.
+    pub fn state(&self) -> TrainState {
+        self.state
+    }
+
+    /// The current model.
+    pub fn model(&self) -> Option<&CbwModel<B>> {
+        self.model.as_ref()
+    }
+
+    /// Batches per epoch (the last partial batch is dropped, so every batch has the same size).
+    pub fn steps_per_epoch(&self) -> usize {
+        (self.train.len() / self.config.train.batch_size).max(1)
+    }
+
+    /// Steps the whole run does.
+    pub fn total_steps(&self) -> usize {
+        let by_epochs = self
+            .config
+            .train
+            .epochs
+            .saturating_mul(self.steps_per_epoch());
+        match self.config.train.max_steps {
+            Some(m) if self.config.train.epochs == 0 => m,
+            Some(m) => m.min(by_epochs),
+            None => by_epochs,
+        }
+    }
+
+    fn epoch_order(&self, epoch: usize) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..self.train.len()).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            self.config.train.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        order.shuffle(&mut rng);
+        order
+    }
+
+    fn batch_indices(&self, order: &[usize], batch_in_epoch: usize) -> Vec<usize> {
+        let bs = self.config.train.batch_size.min(order.len());
+        order[batch_in_epoch * bs..(batch_in_epoch + 1) * bs].to_vec()
+    }
+
+    /// Runs until the end of the schedule or until `stop` is set (then a checkpoint is written
+    /// and the summary says `stopped`). A non-finite loss ends the run with
+    /// [`CbwError::NonFiniteLoss`] and writes no checkpoint.
+    pub fn run(&mut self, stop: &AtomicBool, observer: &dyn TrainObserver) -> Result<TrainSummary> {
+        let total = self.total_steps();
+        let spe = self.steps_per_epoch();
+        observer.on_start(self.state.step, total);
+        let mut log = MetricsLog::open(&self.run_dir)?;
+        let mut summary = TrainSummary {
+            steps: self.state.step,
+            stopped: false,
+            last: None,
+            losses: Vec::new(),
+            checkpoint: None,
+            validation: Vec::new(),
+        };
+        if self.state.step >= total {
+            return Ok(summary);
+        }
+        let start = self.state;
+        let (tx, rx) = mpsc::sync_channel::<Result<HostBatch>>(2);
+        let this: &Self = self;
+        let result = std::thread::scope(|scope| {
+            scope.spawn(move || {
+                let (mut epoch, mut bi) = (start.epoch, start.batch_in_epoch);
+                let mut order = this.epoch_order(epoch);
+                for _ in start.step..total {
+                    let batch = this.train.load(&this.batch_indices(&order, bi));
+                    if tx.send(batch).is_err() {
+                        return;
+                    }
+                    bi += 1;
+                    if bi == spe {
+                        bi = 0;
+                        epoch += 1;
+                        order = this.epoch_order(epoch);
+                    }
+                }
+            });
+            this.consume(rx, total, spe, stop, observer, &mut log, &mut summary)
+        });
+        let (model, optim, state) = result?;
+        self.model = Some(model);
+        self.optim = optim;
+        self.state = state;
+        summary.steps = state.step;
+        Ok(summary)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn consume(
+        &self,
+        rx: mpsc::Receiver<Result<HostBatch>>,
+        total: usize,
+        spe: usize,
+        stop: &AtomicBool,
+        observer: &dyn TrainObserver,
+        log: &mut MetricsLog,
+        summary: &mut TrainSummary,
+    ) -> Result<(CbwModel<B>, Optim<B>, TrainState)> {
+        let mut model = self
+            .model
+            .clone()
+            .ok_or_else(|| CbwError::Invalid("trainer has no model".into()))?;
+        let mut optim = self.optim.clone();
+        let mut state = self.state;
+        let lr = self.config.train.learning_rate;
+        while state.step < total {
+            if stop.load(Ordering::SeqCst) {
+                let dir = checkpoint::save(
+                    &self.run_dir,
+                    &model,
+                    &optim,
+                    state,
+                    self.config.train.keep_checkpoints,
+                )?;
+                observer.on_checkpoint(&dir);
+                summary.checkpoint = Some(dir);
+                summary.stopped = true;
+                break;
+            }
+            let t0 = Instant::now();
+            let host = rx
+                .recv()
+                .map_err(|_| CbwError::Dataset("the data loader stopped unexpectedly".into()))??;
+            let data_ms = t0.elapsed().as_secs_f64() * 1e3;
+            let t1 = Instant::now();
+            let batch = host.to_device::<B>(&self.device);
+            let pass = forward_loss(&model, &batch, &self.loss, self.config.model.inverse_pose);
+            let values = pass.loss.breakdown.values();
+            if let Some((term, value)) = values.first_non_finite() {
+                return Err(CbwError::NonFiniteLoss {
+                    step: state.step,
+                    term: term.to_string(),
+                    value,
+                });
+            }
+            let grads = pass.loss.breakdown.total.backward();
+            let grads = GradientsParams::from_grads(grads, &model);
+            model = optim.step(lr, model, grads);
+            let step_ms = t1.elapsed().as_secs_f64() * 1e3;
+            let epoch = state.epoch;
+            state.step += 1;
+            state.batch_in_epoch += 1;
+            let end_of_epoch = state.batch_in_epoch == spe;
+            if end_of_epoch {
+                state.epoch += 1;
+                state.batch_in_epoch = 0;
+            }
+            log.write(&LogRecord::Train {
+                step: state.step - 1,
+                epoch,
+                total: values.total,
+                terms: values
+                    .terms
+                    .iter()
+                    .map(|(n, v)| (n.name().to_string(), *v))
+                    .collect(),
+                data_ms,
+                step_ms,
+            })?;
+            summary.losses.push(values.total);
+            observer.on_step(&StepReport {
+                step: state.step,
+                total_steps: total,
+                epoch,
+                values: values.clone(),
+                data_ms,
+                step_ms,
+            });
+            summary.last = Some(values);
+            if end_of_epoch {
+                if let Some(report) = self.validate(&model, epoch, state.step)? {
+                    log.write(&LogRecord::Validation {
+                        step: report.step,
+                        epoch: report.epoch,
+                        loss: report.loss,
+                        depth: report.depth,
+                    })?;
+                    observer.on_validation(&report);
+                    summary.validation.push(report);
+                }
+            }
+            if state.step.is_multiple_of(self.config.train.checkpoint_every)
+                || end_of_epoch
+                || state.step == total
+            {
+                let dir = checkpoint::save(
+                    &self.run_dir,
+                    &model,
+                    &optim,
+                    state,
+                    self.config.train.keep_checkpoints,
+                )?;
+                observer.on_checkpoint(&dir);
+                summary.checkpoint = Some(dir);
+            }
+        }
+        Ok((model, optim, state))
+    }
+
+    /// Validation loss (and depth metrics when ground truth exists) over the validation split.
+    fn validate(
+        &self,
+        model: &CbwModel<B>,
+        epoch: usize,
+        step: usize,
+    ) -> Result<Option<ValidationReport>> {
+        let Some(val) = &self.val else {
+            return Ok(None);
+        };
+        let inner = model.valid();
+        let n = self
+            .config
+            .train
+            .val_max_snippets
+            .unwrap_or(val.len())
+            .min(val.len())
+            .max(1);
+        // Evenly spaced snippets, so a capped validation still spans every sequence.
+        let picks: Vec<usize> = (0..n).map(|i| i * val.len() / n).collect();
+        let bs = self.config.train.batch_size;
+        let mut loss_sum = 0.0f64;
+        let mut batches = 0usize;
+        let mut metrics = DepthMetricsAccumulator::default();
+        let opts = DepthEvalOptions::default();
+        for chunk in picks.chunks(bs) {
+            let host = val.load(chunk)?;
+            let batch = host.to_device::<B::InnerBackend>(&self.device);
+            let pass = forward_loss(&inner, &batch, &self.loss, self.config.model.inverse_pose);
+            let values = pass.loss.breakdown.values();
+            if let Some((term, value)) = values.first_non_finite() {
+                return Err(CbwError::NonFiniteLoss {
+                    step,
+                    term: format!("validation {term}"),
+                    value,
+                });
+            }
+            loss_sum += values.total as f64;
+            batches += 1;
+            if let Some(gt) = &host.gt_depth {
+                let pred = pass
+                    .tgt_depth
+                    .into_data()
+                    .to_vec::<f32>()
+                    .map_err(|e| CbwError::Invalid(format!("{e:?}")))?;
+                let px = host.height * host.width;
+                for b in 0..host.batch {
+                    metrics.add(
+                        &gt[b * px..(b + 1) * px],
+                        &pred[b * px..(b + 1) * px],
+                        None,
+                        &opts,
+                        chunk[b],
+                    )?;
+                }
+            }
+        }
+        Ok(Some(ValidationReport {
+            epoch,
+            step,
+            loss: (loss_sum / batches.max(1) as f64) as f32,
+            depth: metrics.mean(),
+        }))
+    }
+}

@@ -1,0 +1,112 @@
+//! Shared helpers and the one tolerance table of the test suite.
+
+#![allow(dead_code)]
+
+use burn::tensor::{DType, Tensor, TensorData};
+use cbwloss::{
+    config::Config,
+    data::synthetic_dataset::{generate, SynthConfig},
+    losses::Preset,
+};
+
+pub type B = cbwloss::CpuTrainBackend;
+pub type Inner = cbwloss::CpuBackend;
+
+pub fn dev() -> burn::tensor::Device<B> {
+    Default::default()
+}
+
+/// Tolerances, in one place.
+pub mod tol {
+    /// f32 geometry (pixels, metres) on small images.
+    pub const GEOMETRY_F32: f64 = 1e-3;
+    /// f32 loss values compared with a hand-derived value.
+    pub const LOSS_F32: f64 = 1e-6;
+    /// Central finite differences in f64 vs autodiff.
+    pub const GRADIENT_F64: f64 = 1e-6;
+    /// Rotation/pose algebra in f32.
+    pub const POSE_F32: f64 = 1e-5;
+    /// Resumed vs uninterrupted training loss (relative).
+    pub const RESUME_REL: f64 = 1e-4;
+    /// The paper's parameter counts are printed with two decimals of millions.
+    pub const PARAMS_MILLIONS: f64 = 0.005;
+}
+
+pub fn tensor<const D: usize>(data: Vec<f32>, shape: [usize; D]) -> Tensor<B, D> {
+    Tensor::from_data(TensorData::new(data, shape), &dev())
+}
+
+pub fn tensor_f64<const D: usize>(data: Vec<f64>, shape: [usize; D]) -> Tensor<B, D> {
+    Tensor::from_data(TensorData::new(data, shape), (&dev(), DType::F64))
+}
+
+pub fn to_vec<const D: usize, BK: burn::tensor::backend::Backend>(t: Tensor<BK, D>) -> Vec<f64> {
+    let data = t.into_data();
+    match data.dtype {
+        DType::F64 => data.to_vec::<f64>().expect("f64 data"),
+        _ => data
+            .convert::<f32>()
+            .to_vec::<f32>()
+            .expect("f32 data")
+            .into_iter()
+            .map(|v| v as f64)
+            .collect(),
+    }
+}
+
+pub fn scalar<BK: burn::tensor::backend::Backend>(t: Tensor<BK, 1>) -> f64 {
+    to_vec(t)[0]
+}
+
+pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len(), "length mismatch");
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+/// A deterministic pseudo-random sequence in [0, 1).
+pub fn pseudo_random(n: usize, seed: u64) -> Vec<f64> {
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (0..n)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        })
+        .collect()
+}
+
+/// A tiny world (one sequence per split, 64x128) for training tests.
+pub fn tiny_world(dir: &std::path::Path, frames: usize) -> SynthConfig {
+    let cfg = SynthConfig {
+        train_sequences: 1,
+        val_sequences: 1,
+        test_sequences: 1,
+        frames,
+        height: 64,
+        width: 128,
+        seed: 5,
+    };
+    generate(dir, &cfg, &|_, _| {}).expect("world generates");
+    cfg
+}
+
+/// A configuration that trains briefly on a tiny world.
+pub fn tiny_config(data: &std::path::Path, steps: usize) -> Config {
+    let mut c = Config::default();
+    c.data.path = data.to_path_buf();
+    c.data.height = 64;
+    c.data.width = 128;
+    c.loss.preset = Preset::Full;
+    c.train.batch_size = 2;
+    c.train.max_steps = Some(steps);
+    c.train.epochs = 1000;
+    c.train.checkpoint_every = 1000;
+    c.train.val_max_snippets = Some(2);
+    c
+}

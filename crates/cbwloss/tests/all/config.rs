@@ -1,0 +1,54 @@
+//! Configuration: defaults once, TOML overrides, unknown keys rejected by name.
+
+use cbwloss::{config::Config, losses::Preset};
+
+#[test]
+fn defaults_follow_the_paper() {
+    let c = Config::default().resolve().expect("defaults are valid");
+    assert_eq!(c.loss.preset, Preset::Full);
+    assert_eq!(c.loss.weights, Some(Preset::Full.weights()));
+    assert_eq!(c.train.learning_rate, 1e-4);
+    assert_eq!(c.train.batch_size, 2);
+    assert_eq!(c.train.epochs, 150);
+    // PyTorch's AdamW defaults, not burn's.
+    assert_eq!(c.train.adam_epsilon, 1e-8);
+    assert_eq!(c.train.weight_decay, 1e-2);
+}
+
+#[test]
+fn toml_overrides_and_round_trips() {
+    let c = Config::from_toml_str(
+        "[loss]\npreset = \"baseline\"\n[data]\nheight = 64\nsnippet_length = 5\n",
+    )
+    .expect("parses");
+    assert_eq!(c.loss.preset, Preset::Baseline);
+    assert_eq!(c.data.height, 64);
+    assert_eq!(c.data.width, 416, "unset keys keep their defaults");
+    let resolved = c.resolve().expect("valid");
+    let again = Config::from_toml_str(&resolved.to_toml()).expect("resolved config parses back");
+    assert_eq!(again, resolved);
+}
+
+#[test]
+fn unknown_keys_are_errors_that_name_the_key() {
+    let e = Config::from_toml_str("[train]\nlearning_rat = 0.1\n").expect_err("typo must fail");
+    assert!(e.contains("learning_rat"), "{e}");
+    let e = Config::from_toml_str("[trian]\n").expect_err("unknown section");
+    assert!(e.contains("trian"), "{e}");
+}
+
+#[test]
+fn bad_values_are_rejected() {
+    let mut c = Config::default();
+    c.data.height = 100;
+    assert!(c.clone().resolve().is_err());
+    c.data.height = 128;
+    c.data.snippet_length = 4;
+    assert!(c.clone().resolve().is_err());
+    c.data.snippet_length = 3;
+    let mut w = Preset::Full.weights();
+    w.photo_tgt = -1.0;
+    c.loss.weights = Some(w);
+    let e = c.resolve().expect_err("negative weight").to_string();
+    assert!(e.contains("p_t"), "{e}");
+}

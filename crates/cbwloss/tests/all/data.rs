@@ -1,0 +1,170 @@
+//! The synthetic world and the sequence folders: determinism, layout, and the oracle check that
+//! world, geometry and conventions agree.
+
+use cbwloss::{
+    data::{
+        sequence::Sequence,
+        synthetic::{kitti_like_intrinsics, Scene, SceneParams},
+        synthetic_dataset::{generate, SynthConfig},
+        SnippetDataset,
+    },
+    geometry::{bilinear_sample, camera_flow_warp, pose_vec_to_mat, Intrinsics},
+    losses::{occlusion::occlusion_mask, photometric::photometric_error},
+};
+
+use crate::common::*;
+
+#[test]
+fn the_world_is_deterministic_by_seed() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    tiny_world(&a, 4);
+    tiny_world(&b, 4);
+    for rel in [
+        "train/seq_000/image/000003.png",
+        "test/seq_000/depth/000001.png",
+        "val/seq_000/poses.txt",
+    ] {
+        assert_eq!(
+            std::fs::read(a.join(rel)).expect("a"),
+            std::fs::read(b.join(rel)).expect("b"),
+            "{rel}"
+        );
+    }
+    // Reusing a world with the same settings is a no-op; other settings are refused.
+    let cfg = tiny_world(&a, 4);
+    let other = SynthConfig { seed: 6, ..cfg };
+    assert!(generate(&a, &other, &|_, _| {}).is_err());
+    // The splits hold different sequences.
+    assert_ne!(
+        std::fs::read(a.join("train/seq_000/image/000000.png")).expect("train"),
+        std::fs::read(a.join("test/seq_000/image/000000.png")).expect("test")
+    );
+    let seq = Sequence::open(&a.join("train/seq_000")).expect("opens");
+    assert_eq!(seq.frames.len(), 4);
+    assert!(seq.poses.is_some() && seq.depth.is_some() && seq.moving.is_some());
+    let ds = SnippetDataset::new(vec![seq], 3, 64, 128).expect("snippets");
+    assert_eq!(ds.len(), 2);
+    let batch = ds.load(&[0, 1]).expect("loads");
+    assert_eq!(batch.frames.len(), 3);
+    assert_eq!(batch.frames[0].len(), 2 * 3 * 64 * 128);
+    assert!(batch.gt_depth.is_some() && batch.gt_tgt_to_ref.is_some());
+}
+
+/// Warping the reference into the target with ground-truth depth and pose reproduces the target
+/// on static, in-view pixels; the ground-truth occlusion check flags moving objects.
+#[test]
+fn oracle_warp_reproduces_the_target_on_static_pixels() {
+    let (h, w) = (96, 320);
+    let k = kitti_like_intrinsics(h, w);
+    let mut static_err = Vec::new();
+    let mut wrong_err = Vec::new();
+    let (mut occ_moving, mut n_moving, mut occ_static, mut n_static) =
+        (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for seed in [11u64, 12, 13] {
+        let scene = Scene::generate(SceneParams { frames: 3, seed });
+        let (tgt, refr) = (scene.render(1, &k, h, w), scene.render(2, &k, h, w));
+        let t_w_tgt = scene.camera_to_world[1];
+        let t_w_ref = scene.camera_to_world[2];
+        let tgt_to_ref = t_w_ref.inverse().compose(&t_w_tgt);
+        let ref_to_tgt = tgt_to_ref.inverse();
+        let planar = |rgb: &[u8]| -> Vec<f32> {
+            (0..3)
+                .flat_map(|c| {
+                    rgb.iter()
+                        .skip(c)
+                        .step_by(3)
+                        .map(|v| *v as f32 / 255.0)
+                        .collect::<Vec<_>>()
+                })
+                .collect()
+        };
+        // Sky has no depth: put it far away (it only rotates) and leave it out of the error.
+        let depth = |d: &[f32]| -> Vec<f32> {
+            d.iter()
+                .map(|v| if *v > 0.0 { *v } else { 1000.0 })
+                .collect()
+        };
+        let (kt, ki) = Intrinsics::batch_tensors::<B>(&[k], &dev());
+        let pose = |s: &cbwloss::geometry::Se3| {
+            pose_vec_to_mat(tensor(s.to_vec().map(|v| v as f32).to_vec(), [1, 6]))
+        };
+        let d_tgt = tensor(depth(&tgt.depth), [1, 1, h, w]);
+        let d_ref = tensor(depth(&refr.depth), [1, 1, h, w]);
+        let warp_b = camera_flow_warp(d_tgt.clone(), kt.clone(), ki.clone(), pose(&tgt_to_ref));
+        let warp_f = camera_flow_warp(d_ref, kt.clone(), ki.clone(), pose(&ref_to_tgt));
+        let i_tgt = tensor(planar(&tgt.rgb), [1, 3, h, w]);
+        let i_ref = tensor(planar(&refr.rgb), [1, 3, h, w]);
+        let synth = bilinear_sample(i_ref.clone(), warp_b.pixels.clone());
+        let err = to_vec(photometric_error(i_tgt.clone(), synth));
+        let valid = to_vec(warp_b.valid.clone());
+        let occ = to_vec(occlusion_mask(
+            warp_b.flow.clone(),
+            bilinear_sample(warp_f.flow.clone(), warp_b.pixels.clone()),
+        ));
+        // A wrong pose (the inverse) as the control.
+        let wrong = camera_flow_warp(d_tgt, kt, ki, pose(&ref_to_tgt));
+        let err_wrong = to_vec(photometric_error(
+            i_tgt,
+            bilinear_sample(i_ref, wrong.pixels.clone()),
+        ));
+        let valid_wrong = to_vec(wrong.valid);
+        for i in 0..h * w {
+            let is_static = tgt.moving[i] == 0 && tgt.depth[i] > 0.0;
+            let (x, y) = (i % w, i / w);
+            let interior = x > 2 && x < w - 3 && y > 2 && y < h - 3;
+            if valid[i] == 1.0 {
+                if tgt.moving[i] > 0 {
+                    occ_moving += occ[i];
+                    n_moving += 1.0;
+                } else if is_static {
+                    occ_static += occ[i];
+                    n_static += 1.0;
+                }
+            }
+            if is_static && interior && valid[i] == 1.0 && occ[i] == 0.0 {
+                static_err.push(err[i]);
+            }
+            if is_static && interior && valid_wrong[i] == 1.0 {
+                wrong_err.push(err_wrong[i]);
+            }
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (ok, bad) = (mean(&static_err), mean(&wrong_err));
+    assert!(
+        static_err.len() > 10_000,
+        "enough static pixels: {}",
+        static_err.len()
+    );
+    let mut sorted = static_err.clone();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let median = sorted[sorted.len() / 2];
+    assert!(
+        static_err.len() > 10_000,
+        "enough static pixels: {}",
+        static_err.len()
+    );
+    // Bilinear resampling of sharp texture edges leaves a tail (the mean); the typical static
+    // pixel is reproduced almost exactly (identical images score (1-α)·ε = 0.0015).
+    assert!(
+        median < 0.02,
+        "oracle median photometric error on static pixels {median} (mean {ok})"
+    );
+    assert!(
+        bad > 3.0 * ok,
+        "the wrong pose must be clearly worse: {bad} vs {ok}"
+    );
+    let (rate_moving, rate_static) = (
+        occ_moving / n_moving.max(1.0),
+        occ_static / n_static.max(1.0),
+    );
+    assert!(
+        n_moving > 100.0,
+        "the scenes show moving objects: {n_moving} pixels"
+    );
+    assert!(
+        rate_moving > 5.0 * rate_static,
+        "occlusion flags moving pixels {rate_moving} vs static {rate_static}"
+    );
+}

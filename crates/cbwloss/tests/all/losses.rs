@@ -1,0 +1,237 @@
+//! Loss terms with hand-derivable values.
+
+use cbwloss::{
+    geometry::{pose_vec_to_mat, Intrinsics},
+    losses::{
+        depth_structure::{adaptive_weights, depth_diff},
+        feature_perception::feature_error,
+        occlusion::{occlusion_mask, valid_weight, OCCLUSION_ALPHA1, OCCLUSION_ALPHA2},
+        photometric::{photometric_error, SSIM_WEIGHT},
+        reduce::masked_mean,
+        smoothness::{edge_aware_smoothness, mean_normalised},
+        CbwLoss, LossInputs, LossWeights, Preset, TermName, ERF_EPSILON,
+    },
+};
+
+use crate::common::*;
+
+fn image(seed: u64, b: usize, h: usize, w: usize) -> burn::tensor::Tensor<B, 4> {
+    tensor(
+        pseudo_random(b * 3 * h * w, seed)
+            .iter()
+            .map(|v| *v as f32)
+            .collect(),
+        [b, 3, h, w],
+    )
+}
+
+#[test]
+fn identical_images_give_photometric_error_one_minus_alpha_times_eps() {
+    let img = image(1, 2, 6, 7);
+    let err = to_vec(photometric_error(img.clone(), img));
+    let expected = (1.0 - SSIM_WEIGHT) * ERF_EPSILON; // SSIM = 1, ERF(a, a) = ε
+    assert!(
+        err.iter().all(|e| (e - expected).abs() < tol::LOSS_F32),
+        "{:?}",
+        &err[..4]
+    );
+}
+
+#[test]
+fn photometric_error_grows_with_the_difference() {
+    let a = image(1, 1, 6, 7);
+    let b = a.clone() + 0.1;
+    let c = a.clone() + 0.3;
+    let eb = scalar(photometric_error(a.clone(), b).mean());
+    let ec = scalar(photometric_error(a, c).mean());
+    assert!(eb > (1.0 - SSIM_WEIGHT) * ERF_EPSILON && ec > eb);
+}
+
+#[test]
+fn consistent_flows_are_not_occluded_and_opposite_ones_are() {
+    let (h, w) = (3, 4);
+    let n = h * w;
+    let v: Vec<f32> = pseudo_random(2 * n, 7)
+        .iter()
+        .map(|x| (x * 10.0 - 5.0) as f32)
+        .collect();
+    let flow = tensor(v.clone(), [1, 2, h, w]);
+    let back = tensor(v.iter().map(|x| -x).collect(), [1, 2, h, w]);
+    assert_eq!(
+        to_vec(occlusion_mask(flow.clone(), back)),
+        vec![0.0; n],
+        "u_b + û_f = 0 everywhere"
+    );
+    // The same flow both ways disagrees by 2|u|, far above α1·2|u|² + α2 for |u| >> 1.
+    let big = tensor(vec![6.0; 2 * n], [1, 2, h, w]);
+    assert_eq!(to_vec(occlusion_mask(big.clone(), big)), vec![1.0; n]);
+}
+
+#[test]
+fn occlusion_threshold_is_alpha1_norms_plus_alpha2() {
+    // u_b = (a, 0), û_f = 0: occluded iff a² >= α1·a² + α2, i.e. a >= sqrt(α2 / (1 - α1)).
+    let edge = (OCCLUSION_ALPHA2 / (1.0 - OCCLUSION_ALPHA1)).sqrt();
+    for (a, expected) in [(edge * 0.99, 0.0), (edge * 1.01, 1.0)] {
+        let flow = tensor(vec![a as f32, 0.0], [1, 2, 1, 1]);
+        let zero = tensor(vec![0.0, 0.0], [1, 2, 1, 1]);
+        assert_eq!(
+            to_vec(occlusion_mask(flow, zero)),
+            vec![expected],
+            "a = {a}"
+        );
+    }
+    let m = to_vec(valid_weight(tensor(vec![0.0, 1.0], [1, 1, 1, 2]), 1.0));
+    assert_eq!(m, vec![1.0, 0.0]);
+}
+
+#[test]
+fn equal_depths_give_eps_over_two_d() {
+    let d: Vec<f32> = vec![0.5, 2.0, 10.0, 80.0];
+    let t = tensor(d.clone(), [1, 1, 2, 2]);
+    let diff = to_vec(depth_diff(t.clone(), t));
+    for (x, d) in diff.iter().zip(&d) {
+        let expected = ERF_EPSILON / (2.0 * *d as f64);
+        assert!((x - expected).abs() < 1e-7, "{x} vs {expected}");
+    }
+    // ERF(4, 2) / 6 = sqrt(4 + ε²) / 6, and W_aw = 1 - λ·diff.
+    let diff = to_vec(depth_diff(
+        tensor(vec![4.0], [1, 1, 1, 1]),
+        tensor(vec![2.0], [1, 1, 1, 1]),
+    ));
+    let expected = (4.0 + ERF_EPSILON * ERF_EPSILON).sqrt() / 6.0;
+    assert!((diff[0] - expected).abs() < 1e-6);
+    let w = to_vec(adaptive_weights(tensor(vec![0.25], [1, 1, 1, 1]), 0.5));
+    assert!((w[0] - 0.875).abs() < 1e-7);
+}
+
+#[test]
+fn smoothness_of_a_ramp_on_a_flat_image_is_its_slope() {
+    // x = column index (slope 1 along x, 0 along y), constant image (weights e^0 = 1):
+    // mean |∂x| = 1 over the W-1 differences, mean |∂y| = 0.
+    let (h, w) = (4, 5);
+    let ramp = tensor((0..h * w).map(|i| (i % w) as f32).collect(), [1, 1, h, w]);
+    let flat = tensor(vec![0.5; 3 * h * w], [1, 3, h, w]);
+    let (v, map) = edge_aware_smoothness(ramp, flat.clone());
+    assert!((scalar(v) - 1.0).abs() < 1e-6);
+    assert_eq!(map.dims(), [1, 1, h, w]);
+    let (zero, _) = edge_aware_smoothness(tensor(vec![3.0; h * w], [1, 1, h, w]), flat);
+    assert!(scalar(zero).abs() < 1e-9);
+    // An image edge damps the penalty by e^{-|∂I|}.
+    let mut edge_img = vec![0.0f32; 3 * h * w];
+    for c in 0..3 {
+        for y in 0..h {
+            for x in 3..w {
+                edge_img[c * h * w + y * w + x] = 1.0;
+            }
+        }
+    }
+    let step = tensor(
+        (0..h * w)
+            .map(|i| if i % w >= 3 { 1.0 } else { 0.0 })
+            .collect(),
+        [1, 1, h, w],
+    );
+    let (damped, _) = edge_aware_smoothness(step, tensor(edge_img, [1, 3, h, w]));
+    let expected = (-1.0f64).exp() / (w - 1) as f64; // one unit step per row, weight e^-1
+    assert!((scalar(damped) - expected).abs() < 1e-6);
+    let norm = to_vec(mean_normalised(tensor(vec![1.0, 3.0], [1, 1, 1, 2])));
+    assert_eq!(norm, vec![0.5, 1.5]);
+}
+
+#[test]
+fn masked_mean_ignores_masked_pixels_and_never_divides_by_zero() {
+    let map = tensor(vec![1.0, 2.0, 3.0, 100.0], [1, 1, 2, 2]);
+    let mask = tensor(vec![1.0, 1.0, 1.0, 0.0], [1, 1, 2, 2]);
+    assert!((scalar(masked_mean(map.clone(), mask)) - 2.0).abs() < 1e-6);
+    let none = tensor(vec![0.0; 4], [1, 1, 2, 2]);
+    let v = scalar(masked_mean(map, none));
+    assert_eq!(v, 0.0);
+    let f = tensor(vec![0.2; 8], [1, 2, 2, 2]);
+    assert_eq!(to_vec(feature_error(f.clone(), f)), vec![0.0; 4]);
+}
+
+/// Identical frames, identity poses and constant depth: every term has a closed form.
+fn static_inputs(h: usize, w: usize, d: f32) -> LossInputs<B> {
+    let img = image(3, 1, h, w);
+    let depth = tensor(vec![d; h * w], [1, 1, h, w]);
+    let feat = tensor(
+        pseudo_random(4 * (h / 2) * (w / 2), 9)
+            .iter()
+            .map(|v| *v as f32)
+            .collect(),
+        [1, 4, h / 2, w / 2],
+    );
+    let (k, k_inv) = Intrinsics::batch_tensors::<B>(&[Intrinsics::new(8.0, 8.0, 3.5, 2.5)], &dev());
+    let eye = pose_vec_to_mat(tensor(vec![0.0; 6], [1, 6]));
+    LossInputs {
+        tgt_image: img.clone(),
+        ref_images: vec![img.clone(), img],
+        tgt_depth: vec![depth.clone(); 3],
+        ref_depth: vec![vec![depth.clone(); 3], vec![depth; 3]],
+        tgt_features: feat.clone(),
+        ref_features: vec![feat.clone(), feat],
+        k,
+        k_inv,
+        tgt_to_ref: vec![eye.clone(), eye.clone()],
+        ref_to_tgt: vec![eye.clone(), eye],
+    }
+}
+
+#[test]
+fn full_loss_on_a_static_identical_snippet_has_closed_form_terms() {
+    let d = 4.0;
+    let mut weights = Preset::Full.weights();
+    weights.smooth_feat_tgt = 0.0; // random features are not smooth; everything else is closed-form
+    weights.smooth_feat_ref = 0.0;
+    let out = CbwLoss::new(weights).forward(&static_inputs(6, 8, d));
+    let get = |t: TermName| scalar(out.breakdown.get(t).expect("term computed").clone());
+    let photo = (1.0 - SSIM_WEIGHT) * ERF_EPSILON;
+    let dd = ERF_EPSILON / (2.0 * d as f64);
+    let aw = 1.0 - dd; // λ_aw = 1
+                       // Two references, each weighted by W_aw (no occlusion: flows are zero).
+    assert!((get(TermName::PhotoTgt) - 2.0 * photo * aw).abs() < 1e-6);
+    assert!((get(TermName::PhotoRef) - 2.0 * photo * aw).abs() < 1e-6);
+    assert!((get(TermName::DscTgt) - 2.0 * 0.5 * dd).abs() < 1e-6);
+    assert!((get(TermName::DscRef) - 2.0 * 0.5 * dd).abs() < 1e-6);
+    assert!(get(TermName::FeatTgt).abs() < 1e-6 && get(TermName::FeatRef).abs() < 1e-6);
+    assert!(
+        get(TermName::SmoothDepthTgt).abs() < 1e-9 && get(TermName::SmoothDepthRef).abs() < 1e-9
+    );
+    assert!(out.breakdown.get(TermName::SmoothFeatTgt).is_none());
+    let sum: f64 = out.breakdown.iter().map(|(_, t)| scalar(t.clone())).sum();
+    assert!((scalar(out.breakdown.total.clone()) - sum).abs() < 1e-6);
+}
+
+#[test]
+fn zero_weights_skip_their_terms_entirely() {
+    // Baseline needs neither reference depth nor reference features: leave them out, and the
+    // loss must not touch them (it would panic).
+    let mut x = static_inputs(6, 8, 3.0);
+    x.ref_depth.clear();
+    x.ref_features.clear();
+    let w = Preset::Baseline.weights();
+    assert!(!w.needs_reference_depth());
+    let out = CbwLoss::new(w).forward(&x);
+    let names: Vec<_> = out.breakdown.iter().map(|(n, _)| n).collect();
+    assert_eq!(names, vec![TermName::PhotoTgt, TermName::SmoothDepthTgt]);
+    let zero = LossWeights::from_row([0.0; 14]);
+    let out = CbwLoss::new(zero).forward(&x);
+    assert_eq!(out.breakdown.iter().count(), 0);
+    assert_eq!(scalar(out.breakdown.total), 0.0);
+}
+
+#[test]
+fn maps_are_collected_at_the_finest_scale() {
+    let mut loss = CbwLoss::new(Preset::Full.weights());
+    loss.collect_maps = true;
+    let out = loss.forward(&static_inputs(6, 8, 2.0));
+    assert_eq!(out.tgt_maps.len(), 2);
+    assert_eq!(out.ref_maps.len(), 2);
+    let m = &out.tgt_maps[0];
+    assert_eq!(m.photometric.as_ref().map(|t| t.dims()), Some([1, 1, 6, 8]));
+    assert_eq!(
+        to_vec(m.occlusion.clone().expect("occlusion map")),
+        vec![0.0; 48]
+    );
+    assert!(m.adaptive_weights.is_some() && m.depth_diff.is_some() && m.synthesized.is_some());
+}

@@ -1,0 +1,14 @@
+//! The library's integration tests, in one binary (one link of burn instead of one per file).
+//!
+//! Tiers: analytic geometry and loss values, property tests, f64 finite-difference gradient
+//! checks, golden tables, model shapes and sizes, the synthetic world against the geometry,
+//! and end-to-end training (loss falls, resume reproduces the next loss).
+
+mod common;
+mod config;
+mod data;
+mod geometry;
+mod losses;
+mod models;
+mod presets;
+mod train;

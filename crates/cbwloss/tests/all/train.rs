@@ -1,0 +1,65 @@
+//! End to end: a few training steps on tiny synthetic snippets; resume; NaN detection.
+
+use std::sync::atomic::AtomicBool;
+
+use cbwloss::{
+    error::CbwError,
+    train::{checkpoint, NoopObserver, Trainer},
+};
+
+use crate::common::*;
+
+#[test]
+fn twenty_steps_with_the_full_preset_lower_the_loss() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let mut c = tiny_config(&world, 20);
+    c.train.learning_rate = 5e-4;
+    let run = tmp.path().join("run");
+    let mut t = Trainer::<B>::new(c, &run, dev(), false).expect("trainer");
+    let s = t
+        .run(&AtomicBool::new(false), &NoopObserver)
+        .expect("trains");
+    assert_eq!(s.steps, 20);
+    let first: f32 = s.losses[..4].iter().sum::<f32>() / 4.0;
+    let last: f32 = s.losses[16..].iter().sum::<f32>() / 4.0;
+    assert!(
+        last < first * 0.95,
+        "loss must fall: first {first}, last {last}, all {:?}",
+        s.losses
+    );
+    assert!(run.join("config.toml").exists() && run.join("metrics.jsonl").exists());
+    assert!(checkpoint::latest(&run).expect("reads").is_some());
+    // Validation ran at each epoch end (2 snippets -> 1 step per epoch), with depth metrics.
+    assert!(!s.validation.is_empty() && s.validation[0].depth.is_some());
+}
+
+#[test]
+fn a_diverging_run_stops_with_the_step_and_term_and_keeps_the_last_checkpoint() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let mut c = tiny_config(&world, 6);
+    c.train.learning_rate = 1e30;
+    c.train.checkpoint_every = 1;
+    let run = tmp.path().join("run");
+    let err = Trainer::<B>::new(c, &run, dev(), false)
+        .expect("trainer")
+        .run(&AtomicBool::new(false), &NoopObserver)
+        .expect_err("must diverge");
+    let CbwError::NonFiniteLoss { step, term, .. } = &err else {
+        panic!("unexpected error {err}")
+    };
+    assert!(*step >= 1, "the first step is finite");
+    assert!(!term.is_empty());
+    assert!(err.to_string().contains(&format!("step {step}")));
+    let last = checkpoint::latest(&run)
+        .expect("reads")
+        .expect("a checkpoint before the NaN");
+    assert!(
+        last.ends_with(format!("step-{step:08}")),
+        "{} vs step {step}",
+        last.display()
+    );
+}
