@@ -20,7 +20,15 @@ fn stderr(o: &Output) -> String {
 
 fn synth(dir: &Path, frames: &str) {
     let out = cbw(&[
-        "synth", "--out", dir.to_str().unwrap(), "--sequences", "1", "--frames", frames, "--size", "64x128",
+        "synth",
+        "--out",
+        dir.to_str().unwrap(),
+        "--sequences",
+        "1",
+        "--frames",
+        frames,
+        "--size",
+        "64x128",
     ]);
     assert!(out.status.success(), "synth failed: {}", stderr(&out));
 }
@@ -30,7 +38,15 @@ fn train(data: &Path, run: &Path, extra: &[&str]) -> Output {
 }
 
 fn train_sized(data: &Path, run: &Path, size: &str, extra: &[&str]) -> Output {
-    let mut args = vec!["train", "--data", data.to_str().unwrap(), "--run-dir", run.to_str().unwrap(), "--size", size];
+    let mut args = vec![
+        "train",
+        "--data",
+        data.to_str().unwrap(),
+        "--run-dir",
+        run.to_str().unwrap(),
+        "--size",
+        size,
+    ];
     args.extend_from_slice(extra);
     cbw(&args)
 }
@@ -51,7 +67,12 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = tmp.path().join("world");
     synth(&world, "5");
-    for rel in ["dataset.json", "train/seq_000/cam.txt", "train/seq_000/poses.txt", "test/seq_000/depth/000004.png"] {
+    for rel in [
+        "dataset.json",
+        "train/seq_000/cam.txt",
+        "train/seq_000/poses.txt",
+        "test/seq_000/depth/000004.png",
+    ] {
         assert!(world.join(rel).exists(), "{rel}");
     }
     let run = tmp.path().join("run");
@@ -60,23 +81,43 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
     let config = std::fs::read_to_string(run.join("config.toml")).expect("resolved config");
     assert!(config.contains("preset = \"baseline\""), "{config}");
     let log = std::fs::read_to_string(run.join("metrics.jsonl")).expect("metrics log");
-    assert_eq!(log.lines().filter(|l| l.contains("\"kind\":\"train\"")).count(), 2);
+    assert_eq!(
+        log.lines()
+            .filter(|l| l.contains("\"kind\":\"train\""))
+            .count(),
+        2
+    );
     assert!(run.join("checkpoints/latest").exists());
     // Resuming a finished run does nothing more and succeeds; settings with --resume are refused.
     let again = cbw(&["train", "--resume", "--run-dir", run.to_str().unwrap()]);
     assert!(again.status.success(), "{}", stderr(&again));
-    let bad = cbw(&["train", "--resume", "--run-dir", run.to_str().unwrap(), "--preset", "full"]);
+    let bad = cbw(&[
+        "train",
+        "--resume",
+        "--run-dir",
+        run.to_str().unwrap(),
+        "--preset",
+        "full",
+    ]);
     assert!(!bad.status.success() && stderr(&bad).contains("--resume"));
     // The run directory is not reused by accident.
     let reuse = train(&world, &run, &["--max-steps", "1"]);
-    assert!(!reuse.status.success() && stderr(&reuse).contains("--resume"), "{}", stderr(&reuse));
+    assert!(
+        !reuse.status.success() && stderr(&reuse).contains("--resume"),
+        "{}",
+        stderr(&reuse)
+    );
 }
 
 fn expect_failure_naming(out: &Output, needle: &str, run: &Path) {
     assert!(!out.status.success(), "must fail");
     let e = stderr(out);
     assert!(e.contains(needle), "message should name `{needle}`:\n{e}");
-    assert!(!run.join("config.toml").exists(), "nothing half-written in {}", run.display());
+    assert!(
+        !run.join("config.toml").exists(),
+        "nothing half-written in {}",
+        run.display()
+    );
 }
 
 #[test]
@@ -90,12 +131,20 @@ fn bad_inputs_fail_clearly_before_anything_is_written() {
     expect_failure_naming(&train(&missing, &run, &[]), "no-such-data", &run);
 
     // Frames of a size other than the configuration's.
-    expect_failure_naming(&train_sized(&world, &run, "64x192", &[]), "000000.png", &run);
+    expect_failure_naming(
+        &train_sized(&world, &run, "64x192", &[]),
+        "000000.png",
+        &run,
+    );
 
     // An unknown key in the config file names the key.
     let cfg = tmp.path().join("bad.toml");
     std::fs::write(&cfg, "[train]\nbatchsize = 4\n").expect("write");
-    expect_failure_naming(&train(&world, &run, &["--config", cfg.to_str().unwrap()]), "batchsize", &run);
+    expect_failure_naming(
+        &train(&world, &run, &["--config", cfg.to_str().unwrap()]),
+        "batchsize",
+        &run,
+    );
 
     // A corrupt frame names the file.
     let seq = world.join("train/seq_000");
@@ -110,16 +159,37 @@ fn bad_inputs_fail_clearly_before_anything_is_written() {
     let empty = tmp.path().join("empty/train/seq_000");
     std::fs::create_dir_all(empty.join("image")).expect("mkdir");
     std::fs::copy(world.join("val/seq_000/cam.txt"), empty.join("cam.txt")).expect("copy");
-    std::fs::copy(world.join("val/seq_000/image/000000.png"), empty.join("image/000000.png")).expect("copy");
-    expect_failure_naming(&train(&tmp.path().join("empty"), &run, &[]), "no snippet", &run);
+    std::fs::copy(
+        world.join("val/seq_000/image/000000.png"),
+        empty.join("image/000000.png"),
+    )
+    .expect("copy");
+    expect_failure_naming(
+        &train(&tmp.path().join("empty"), &run, &[]),
+        "no snippet",
+        &run,
+    );
 }
 
 #[test]
 fn synth_refuses_to_overwrite_other_data() {
     let tmp = tempfile::tempdir().expect("tempdir");
     std::fs::write(tmp.path().join("precious.txt"), "keep me").expect("write");
-    let out = cbw(&["synth", "--out", tmp.path().to_str().unwrap(), "--sequences", "1", "--frames", "3", "--size", "64x128"]);
+    let out = cbw(&[
+        "synth",
+        "--out",
+        tmp.path().to_str().unwrap(),
+        "--sequences",
+        "1",
+        "--frames",
+        "3",
+        "--size",
+        "64x128",
+    ]);
     assert!(!out.status.success());
     assert!(stderr(&out).contains("refusing"), "{}", stderr(&out));
-    assert_eq!(std::fs::read_to_string(tmp.path().join("precious.txt")).expect("kept"), "keep me");
+    assert_eq!(
+        std::fs::read_to_string(tmp.path().join("precious.txt")).expect("kept"),
+        "keep me"
+    );
 }

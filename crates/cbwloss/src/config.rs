@@ -209,7 +209,11 @@ impl Config {
         }
         self.loss.resolved_weights().validate().map_err(invalid)?;
         let d = &self.data;
-        if d.height < 64 || d.width < 64 || !d.height.is_multiple_of(32) || !d.width.is_multiple_of(32) {
+        if d.height < 64
+            || d.width < 64
+            || !d.height.is_multiple_of(32)
+            || !d.width.is_multiple_of(32)
+        {
             return Err(invalid(format!(
                 "data.height x data.width = {}x{}: both must be multiples of 32 and at least 64",
                 d.height, d.width

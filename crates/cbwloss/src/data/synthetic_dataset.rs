@@ -78,7 +78,11 @@ pub fn sequence_seed(master: u64, split_salt: u64, i: usize) -> u64 {
 impl SynthConfig {
     /// Checks the settings.
     pub fn validate(&self) -> Result<()> {
-        if self.height < 32 || self.width < 32 || !self.height.is_multiple_of(32) || !self.width.is_multiple_of(32) {
+        if self.height < 32
+            || self.width < 32
+            || !self.height.is_multiple_of(32)
+            || !self.width.is_multiple_of(32)
+        {
             return Err(CbwError::Invalid(format!(
                 "size {}x{}: height and width must be multiples of 32 and at least 32",
                 self.height, self.width

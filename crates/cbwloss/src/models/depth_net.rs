@@ -93,16 +93,96 @@ impl<B: Backend> DepthNet<B> {
 }
 
 /// Loads torchvision-named ResNet weights (`conv1.weight`, `bn1.running_mean`,
-/// `layer1.0.downsample.0.weight`, ...) into DepthNet's encoder from a `.safetensors` or `.pth`
-/// file. The classifier (`fc.*`) is ignored; any other missing or unexpected tensor is an error.
+/// `layer1.0.downsample.0.weight`, ...) into DepthNet's encoder from a `.safetensors` or
+/// `.pth`/`.pt` file (a monodepth2-style `encoder.` prefix is accepted too). The classifier
+/// (`fc.*`) and `num_batches_tracked` are ignored; any missing tensor, any other unexpected
+/// tensor, or a shape mismatch is an error naming the file and the tensors.
 pub fn load_encoder_weights<B: Backend>(
-    net: DepthNet<B>,
+    mut net: DepthNet<B>,
     path: &std::path::Path,
     _device: &Device<B>,
 ) -> crate::Result<DepthNet<B>> {
-    Err(crate::CbwError::Invalid(format!(
-        "{}: loading encoder weights is not available in this build yet",
+    use burn_store::{ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore};
+    let fail = |message: String| crate::CbwError::Checkpoint {
+        path: path.to_path_buf(),
+        message,
+    };
+    if !path.is_file() {
+        return Err(fail("no such weights file".into()));
+    }
+    let remaps = [
+        (r"^encoder\.", ""),
+        (r"\.downsample\.0\.", ".downsample.conv."),
+        (r"\.downsample\.1\.", ".downsample.bn."),
+    ];
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    let result = match ext.as_str() {
+        "safetensors" => {
+            let mut store = SafetensorsStore::from_file(path)
+                .with_from_adapter(PyTorchToBurnAdapter)
+                .allow_partial(true);
+            for (from, to) in remaps {
+                store = store.with_key_remapping(from, to);
+            }
+            net.encoder
+                .load_from(&mut store)
+                .map_err(|e| fail(e.to_string()))?
+        }
+        "pth" | "pt" => {
+            let mut store = PytorchStore::from_file(path).allow_partial(true);
+            for (from, to) in remaps {
+                store = store.with_key_remapping(from, to);
+            }
+            net.encoder
+                .load_from(&mut store)
+                .map_err(|e| fail(e.to_string()))?
+        }
+        _ => return Err(fail("expected a .safetensors, .pth or .pt file".into())),
+    };
+    // BatchNorm's `weight`/`bias` are applied under burn's names `gamma`/`beta` (the adapter's
+    // alternative names) but still listed as unused under the PyTorch names.
+    let applied_as = |k: &str| {
+        let burn_name = k
+            .strip_suffix(".weight")
+            .map(|p| format!("{p}.gamma"))
+            .or_else(|| k.strip_suffix(".bias").map(|p| format!("{p}.beta")));
+        burn_name.is_some_and(|n| result.applied.iter().any(|a| *a == n))
+    };
+    let ignorable =
+        |k: &str| k.starts_with("fc.") || k.ends_with("num_batches_tracked") || applied_as(k);
+    let unused: Vec<&String> = result.unused.iter().filter(|k| !ignorable(k)).collect();
+    if !result.errors.is_empty() {
+        return Err(fail(format!("cannot apply tensors: {:?}", result.errors)));
+    }
+    if !result.missing.is_empty() {
+        let names: Vec<&str> = result
+            .missing
+            .iter()
+            .take(5)
+            .map(|(k, _)| k.as_str())
+            .collect();
+        return Err(fail(format!(
+            "{} encoder tensors missing (e.g. {}); is this a torchvision ResNet of the configured depth?",
+            result.missing.len(),
+            names.join(", ")
+        )));
+    }
+    if !unused.is_empty() {
+        let names: Vec<&str> = unused.iter().take(5).map(|k| k.as_str()).collect();
+        return Err(fail(format!(
+            "{} unexpected tensors (e.g. {}); is this a torchvision ResNet of the configured depth?",
+            unused.len(),
+            names.join(", ")
+        )));
+    }
+    tracing::info!(
+        "loaded {} encoder tensors from {}",
+        result.applied.len(),
         path.display()
-    )))
-    .map(|()| net)
+    );
+    Ok(net)
 }

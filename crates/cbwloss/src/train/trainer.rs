@@ -402,7 +402,9 @@ impl<B: AutodiffBackend> Trainer<B> {
                     summary.validation.push(report);
                 }
             }
-            if state.step.is_multiple_of(self.config.train.checkpoint_every)
+            if state
+                .step
+                .is_multiple_of(self.config.train.checkpoint_every)
                 || end_of_epoch
                 || state.step == total
             {

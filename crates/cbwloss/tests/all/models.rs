@@ -62,3 +62,137 @@ fn parameter_counts_match_the_paper() {
     // burn's num_params also counts BatchNorm running statistics; trainable_params does not.
     assert!(depth.num_params() > cbwloss::models::trainable_params(&depth));
 }
+
+/// Writes a `.safetensors` file by hand (8-byte little-endian header length, JSON header,
+/// raw little-endian data), so the loader is tested against the format, not against itself.
+fn write_safetensors(path: &std::path::Path, tensors: &[(String, Vec<usize>, Vec<f32>)]) {
+    let mut header = serde_json::Map::new();
+    let mut data: Vec<u8> = Vec::new();
+    for (name, shape, values) in tensors {
+        let start = data.len();
+        for v in values {
+            data.extend_from_slice(&v.to_le_bytes());
+        }
+        header.insert(
+            name.clone(),
+            serde_json::json!({"dtype": "F32", "shape": shape, "data_offsets": [start, data.len()]}),
+        );
+    }
+    // torchvision state dicts carry an int64 counter per BatchNorm; the loader ignores it.
+    let start = data.len();
+    data.extend_from_slice(&7i64.to_le_bytes());
+    header.insert(
+        "bn1.num_batches_tracked".into(),
+        serde_json::json!({"dtype": "I64", "shape": [], "data_offsets": [start, data.len()]}),
+    );
+    let mut json = serde_json::to_string(&header).expect("json");
+    while json.len() % 8 != 0 {
+        json.push(' ');
+    }
+    let mut bytes = (json.len() as u64).to_le_bytes().to_vec();
+    bytes.extend_from_slice(json.as_bytes());
+    bytes.extend_from_slice(&data);
+    std::fs::write(path, bytes).expect("write safetensors");
+}
+
+/// The torchvision names and shapes of a ResNet-18 (from our encoder through the
+/// PyTorch-naming adapter, with torchvision's `downsample.0/1`), plus its classifier.
+fn torchvision_resnet18_tensors() -> Vec<(String, Vec<usize>, Vec<f32>)> {
+    use burn_store::{BurnToPyTorchAdapter, ModuleSnapshot};
+    let net = DepthNetConfig {
+        backbone: Backbone::Resnet18,
+    }
+    .init::<Inner>(&Default::default());
+    let mut out: Vec<_> = net
+        .encoder
+        .collect(None, Some(Box::new(BurnToPyTorchAdapter)), true)
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let name = s
+                .full_path()
+                .replace("downsample.conv.", "downsample.0.")
+                .replace("downsample.bn.", "downsample.1.");
+            let shape = s.shape.to_vec();
+            let n = shape.iter().product::<usize>();
+            let values = pseudo_random(n, 100 + i as u64)
+                .iter()
+                .map(|v| (v * 0.2 + 0.01) as f32)
+                .collect();
+            (name, shape, values)
+        })
+        .collect();
+    out.push(("fc.weight".into(), vec![10, 512], vec![0.0; 5120]));
+    out.push(("fc.bias".into(), vec![10], vec![0.0; 10]));
+    out
+}
+
+#[test]
+fn torchvision_named_weights_load_into_the_encoder() {
+    use burn_store::{BurnToPyTorchAdapter, ModuleSnapshot};
+    let tensors = torchvision_resnet18_tensors();
+    let names: Vec<&str> = tensors.iter().map(|t| t.0.as_str()).collect();
+    for expected in [
+        "conv1.weight",
+        "bn1.weight",
+        "bn1.running_var",
+        "layer1.0.conv1.weight",
+        "layer2.0.downsample.0.weight",
+        "layer4.1.bn2.bias",
+    ] {
+        assert!(
+            names.contains(&expected),
+            "torchvision name {expected} in {names:?}"
+        );
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let file = tmp.path().join("resnet18.safetensors");
+    write_safetensors(&file, &tensors);
+    let d = Default::default();
+    let net = DepthNetConfig {
+        backbone: Backbone::Resnet18,
+    }
+    .init::<Inner>(&d);
+    let loaded = cbwloss::models::depth_net::load_encoder_weights(net, &file, &d).expect("loads");
+    let after = loaded
+        .encoder
+        .collect(None, Some(Box::new(BurnToPyTorchAdapter)), true);
+    let mut checked = 0;
+    for s in &after {
+        let name = s
+            .full_path()
+            .replace("downsample.conv.", "downsample.0.")
+            .replace("downsample.bn.", "downsample.1.");
+        let (_, _, want) = tensors
+            .iter()
+            .find(|t| t.0 == name)
+            .expect("every encoder tensor is in the file");
+        let got: Vec<f32> = s.to_data().expect("data").to_vec().expect("f32");
+        assert_eq!(&got, want, "{name}");
+        checked += 1;
+    }
+    assert_eq!(checked, tensors.len() - 2, "all but fc.weight and fc.bias");
+
+    // A file that lacks tensors (or is another depth of ResNet) is refused, naming the file.
+    let partial = tmp.path().join("partial.safetensors");
+    write_safetensors(&partial, &tensors[..tensors.len() / 2]);
+    let net = DepthNetConfig {
+        backbone: Backbone::Resnet18,
+    }
+    .init::<Inner>(&d);
+    let e = cbwloss::models::depth_net::load_encoder_weights(net, &partial, &d)
+        .expect_err("incomplete")
+        .to_string();
+    assert!(
+        e.contains("partial.safetensors") && e.contains("missing"),
+        "{e}"
+    );
+    let net = DepthNetConfig {
+        backbone: Backbone::Resnet50,
+    }
+    .init::<Inner>(&d);
+    assert!(
+        cbwloss::models::depth_net::load_encoder_weights(net, &file, &d).is_err(),
+        "RN18 weights into RN50"
+    );
+}
