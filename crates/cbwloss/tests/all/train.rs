@@ -63,3 +63,32 @@ fn a_diverging_run_stops_with_the_step_and_term_and_keeps_the_last_checkpoint() 
         last.display()
     );
 }
+
+#[test]
+fn five_frame_snippets_predicted_inverse_and_other_pose_nets_train() {
+    use cbwloss::{config::InversePose, models::PoseNetKind};
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    for (i, (len, pose_net, inverse)) in [
+        (5, PoseNetKind::Pn7Gn, InversePose::Predicted),
+        (3, PoseNetKind::Resnet18, InversePose::Computed),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut c = tiny_config(&world, 2);
+        c.data.snippet_length = len;
+        c.model.pose_net = pose_net;
+        c.model.inverse_pose = inverse;
+        let run = tmp.path().join(format!("run{i}"));
+        let s = Trainer::<B>::new(c, &run, dev(), false)
+            .expect("trainer")
+            .run(&AtomicBool::new(false), &NoopObserver)
+            .expect("trains");
+        assert_eq!(s.steps, 2, "{pose_net:?}");
+        assert!(s.losses.iter().all(|l| l.is_finite()), "{:?}", s.losses);
+        let terms = s.last.expect("values").terms.len();
+        assert_eq!(terms, 10, "the full preset computes every term");
+    }
+}
