@@ -150,7 +150,7 @@ pub fn load_encoder_weights<B: Backend>(
             .strip_suffix(".weight")
             .map(|p| format!("{p}.gamma"))
             .or_else(|| k.strip_suffix(".bias").map(|p| format!("{p}.beta")));
-        burn_name.is_some_and(|n| result.applied.iter().any(|a| *a == n))
+        burn_name.is_some_and(|n| result.applied.contains(&n))
     };
     let ignorable =
         |k: &str| k.starts_with("fc.") || k.ends_with("num_batches_tracked") || applied_as(k);
