@@ -86,7 +86,7 @@ fn write_safetensors(path: &std::path::Path, tensors: &[(String, Vec<usize>, Vec
         serde_json::json!({"dtype": "I64", "shape": [], "data_offsets": [start, data.len()]}),
     );
     let mut json = serde_json::to_string(&header).expect("json");
-    while json.len() % 8 != 0 {
+    while !json.len().is_multiple_of(8) {
         json.push(' ');
     }
     let mut bytes = (json.len() as u64).to_le_bytes().to_vec();
