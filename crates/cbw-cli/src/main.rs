@@ -23,6 +23,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The main job: generate the synthetic world, train with the full CbwLoss, and write a
+    /// scored report with pictures (under 15 minutes on 2 CPU cores).
+    Demo(commands::demo::DemoArgs),
     /// Train DepthNet and CameraNet with the CbwLoss on a folder of sequences.
     Train(commands::train::TrainArgs),
     /// Print the paper's ten loss-weight presets (SPEC §6).
@@ -43,6 +46,7 @@ fn main() -> ExitCode {
         .with_target(false)
         .init();
     let result = match cli.command {
+        Command::Demo(a) => commands::demo::run(a),
         Command::Train(a) => commands::train::run(a),
         Command::Presets(a) => commands::presets::run(a),
         Command::Synth(a) => commands::synth::run(a),

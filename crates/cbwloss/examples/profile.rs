@@ -13,7 +13,15 @@ fn t<F: FnMut()>(name: &str, mut f: F) {
 }
 fn main() {
     let d = Default::default();
-    let (h, w) = (128, 416);
+    let args: Vec<usize> = std::env::args()
+        .skip(1)
+        .map(|a| a.parse().expect("h w"))
+        .collect();
+    let (h, w) = if args.len() == 2 {
+        (args[0], args[1])
+    } else {
+        (128, 416)
+    };
     let net = DepthNetConfig {
         backbone: Backbone::Resnet18,
     }

@@ -12,12 +12,14 @@
 pub mod bench;
 pub mod config;
 pub mod data;
+pub mod demo;
 pub mod error;
 pub mod eval;
 pub mod geometry;
 pub mod losses;
 pub mod models;
 pub mod train;
+pub mod viz;
 
 pub use error::{CbwError, Result};
 

@@ -1,6 +1,7 @@
 //! One module per subcommand; each parses its flags and makes one library call.
 
 pub mod bench;
+pub mod demo;
 pub mod presets;
 pub mod synth;
 pub mod train;

@@ -157,7 +157,18 @@ impl TrainArgs {
 }
 
 /// Stop requests from Ctrl-C.
-static STOP: AtomicBool = AtomicBool::new(false);
+pub static STOP: AtomicBool = AtomicBool::new(false);
+
+/// The first Ctrl-C asks the loop to checkpoint and stop; a second one aborts.
+pub fn install_ctrlc() -> Result<()> {
+    ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\nstopping after this step and writing a checkpoint (Ctrl-C again to abort)");
+    })
+    .context("installing the Ctrl-C handler")
+}
 
 pub fn run(args: TrainArgs) -> Result<()> {
     let (config, run_dir) = if args.resume {
@@ -177,13 +188,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             .unwrap_or_else(|| PathBuf::from("runs").join(config.loss.preset.name()));
         (config, run_dir)
     };
-    ctrlc::set_handler(|| {
-        if STOP.swap(true, Ordering::SeqCst) {
-            std::process::exit(130);
-        }
-        eprintln!("\nstopping after this step and writing a checkpoint (Ctrl-C again to abort)");
-    })
-    .context("installing the Ctrl-C handler")?;
+    install_ctrlc()?;
     match args.device {
         DeviceKind::Cpu => {
             train_on::<cbwloss::CpuTrainBackend>(config, &run_dir, args.resume, Default::default())

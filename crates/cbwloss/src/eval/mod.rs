@@ -1,6 +1,8 @@
-//! Evaluation: depth metrics with median scaling (SPEC §8). Training-time validation uses the
-//! same code.
+//! Evaluation: depth metrics with median scaling (SPEC §8) and the snippet ATE. Training-time
+//! validation and the demo's report use the same code.
 
 pub mod depth_metrics;
+pub mod pose;
+pub mod split;
 
 pub use depth_metrics::{DepthEvalOptions, DepthMetrics, DepthMetricsAccumulator};

@@ -1,0 +1,167 @@
+use std::{path::PathBuf, sync::Mutex};
+
+use anyhow::{Context, Result};
+use cbwloss::{
+    config::Config,
+    data::synthetic_dataset::SynthConfig,
+    demo::{run_demo, DemoObserver, DemoOptions},
+    losses::Preset,
+    models::Backbone,
+    train::{StepReport, TrainObserver, ValidationReport},
+};
+use indicatif::ProgressBar;
+
+use super::{parse_size, train::STOP};
+use crate::progress;
+
+/// The main job on a fresh machine: generate the built-in synthetic driving world (cached),
+/// train DepthNet + CameraNet with the full CbwLoss, score them on held-out test sequences
+/// against non-learned baselines, and write report.md, report.json and pictures/ into the run
+/// directory. Defaults finish in well under 15 minutes on 2 CPU cores.
+#[derive(clap::Args)]
+pub struct DemoArgs {
+    /// The run directory (report, pictures, checkpoints, metrics log).
+    #[arg(long, default_value = "runs/demo")]
+    out: PathBuf,
+    /// Where the world is generated (reused when it holds the same world).
+    #[arg(long, default_value = "data/demo-world")]
+    world: PathBuf,
+    /// Training steps.
+    #[arg(long, default_value_t = 600)]
+    steps: usize,
+    /// Image size HxW of the world and the networks.
+    #[arg(long, default_value = "64x224", value_parser = parse_size)]
+    size: (usize, usize),
+    /// Training sequences (plus one validation and two test sequences).
+    #[arg(long, default_value_t = 12)]
+    sequences: usize,
+    /// Frames per sequence.
+    #[arg(long, default_value_t = 40)]
+    frames: usize,
+    /// Seed of the world, the initialisation and the data order.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Loss preset.
+    #[arg(long, default_value = "full")]
+    preset: Preset,
+    /// DepthNet encoder.
+    #[arg(long, default_value = "resnet18")]
+    backbone: Backbone,
+    /// AdamW learning rate (higher than the paper's 1e-4: the demo trains for minutes, not days).
+    #[arg(long, default_value_t = 5e-4)]
+    lr: f64,
+    /// Snippets per batch.
+    #[arg(long, default_value_t = 4)]
+    batch_size: usize,
+    /// Test frames shown in pictures/depth.png.
+    #[arg(long, default_value_t = 4)]
+    pictures: usize,
+}
+
+pub fn run(args: DemoArgs) -> Result<()> {
+    let synth = SynthConfig {
+        train_sequences: args.sequences,
+        val_sequences: 1,
+        test_sequences: 2,
+        frames: args.frames,
+        height: args.size.0,
+        width: args.size.1,
+        seed: args.seed,
+    };
+    let mut config = Config::default();
+    config.loss.preset = args.preset;
+    config.model.backbone = args.backbone;
+    config.train.max_steps = Some(args.steps);
+    config.train.epochs = 10_000;
+    config.train.learning_rate = args.lr;
+    config.train.batch_size = args.batch_size;
+    config.train.seed = args.seed;
+    config.train.checkpoint_every = 200;
+    config.train.val_max_snippets = Some(16);
+    let opts = DemoOptions {
+        world_dir: args.world.clone(),
+        run_dir: args.out.clone(),
+        synth,
+        config,
+        pictures: args.pictures,
+    };
+    super::train::install_ctrlc()?;
+    let observer = StageBars {
+        bar: Mutex::new(None),
+    };
+    let report = run_demo::<cbwloss::CpuTrainBackend>(&opts, Default::default(), &STOP, &observer)
+        .with_context(|| format!("running the demo into {}", args.out.display()))?;
+    observer.finish();
+    let Some(report) = report else {
+        tracing::info!("stopped; run `cbw demo` again with the same flags to resume");
+        return Ok(());
+    };
+    println!("{}", report.markdown());
+    tracing::info!("report: {}", args.out.join("report.md").display());
+    Ok(())
+}
+
+struct StageBars {
+    bar: Mutex<Option<ProgressBar>>,
+}
+
+impl StageBars {
+    fn with(&self, f: impl FnOnce(&ProgressBar)) {
+        if let Ok(g) = self.bar.lock() {
+            if let Some(b) = g.as_ref() {
+                f(b);
+            }
+        }
+    }
+
+    fn finish(&self) {
+        if let Ok(mut g) = self.bar.lock() {
+            if let Some(b) = g.take() {
+                b.finish_and_clear();
+            }
+        }
+    }
+}
+
+impl DemoObserver for StageBars {
+    fn stage(&self, name: &str, total: usize) {
+        self.finish();
+        if let Ok(mut g) = self.bar.lock() {
+            *g = Some(progress::bar(total as u64, name));
+        }
+    }
+
+    fn progress(&self, done: usize) {
+        self.with(|b| b.set_position(done as u64));
+    }
+}
+
+impl TrainObserver for StageBars {
+    fn on_start(&self, start_step: usize, total_steps: usize) {
+        self.with(|b| {
+            b.set_length(total_steps as u64);
+            b.set_position(start_step as u64);
+            b.reset_eta();
+        });
+    }
+
+    fn on_step(&self, r: &StepReport) {
+        self.with(|b| {
+            b.set_position(r.step as u64);
+            b.set_message(format!("loss {:.4}", r.values.total));
+        });
+    }
+
+    fn on_validation(&self, r: &ValidationReport) {
+        let depth = r
+            .depth
+            .map(|m| format!(", AbsRel {:.4} δ1 {:.3}", m.abs_rel, m.a1))
+            .unwrap_or_default();
+        self.with(|b| {
+            b.println(format!(
+                "step {}: validation loss {:.4}{depth}",
+                r.step, r.loss
+            ))
+        });
+    }
+}
