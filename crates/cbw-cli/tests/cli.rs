@@ -193,3 +193,51 @@ fn synth_refuses_to_overwrite_other_data() {
         "keep me"
     );
 }
+
+#[test]
+fn demo_writes_a_scored_report_and_pictures() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (out, world) = (tmp.path().join("run"), tmp.path().join("world"));
+    let args = [
+        "demo",
+        "--out",
+        out.to_str().unwrap(),
+        "--world",
+        world.to_str().unwrap(),
+        "--steps",
+        "2",
+        "--size",
+        "64x128",
+        "--sequences",
+        "1",
+        "--frames",
+        "8",
+        "--pictures",
+        "2",
+    ];
+    let first = cbw(&args);
+    assert!(first.status.success(), "demo failed: {}", stderr(&first));
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    for needle in [
+        "AbsRel",
+        "per-pixel mean of training depths",
+        "Moving-object pixels",
+        "mean odometry",
+    ] {
+        assert!(md.contains(needle), "report lacks {needle}:\n{md}");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).expect("json"))
+            .expect("parses");
+    assert_eq!(json["steps"], 2);
+    assert!(json["depth"]["all"]["abs_rel"]
+        .as_f64()
+        .is_some_and(|v| v.is_finite() && v > 0.0));
+    assert!(json["ate"]["mean"].as_f64().is_some_and(|v| v.is_finite()));
+    for p in ["pictures/depth.png", "pictures/masks.png"] {
+        assert!(out.join(p).exists(), "{p}");
+    }
+    // Running it again reuses the world and the finished run.
+    let again = cbw(&args);
+    assert!(again.status.success(), "{}", stderr(&again));
+}

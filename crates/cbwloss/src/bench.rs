@@ -105,52 +105,106 @@ pub fn synthetic_batch(config: &Config, seed: u64) -> HostBatch {
     }
 }
 
-/// Times `iterations` training steps after `warmup` untimed ones.
-pub fn bench_train_step<B: AutodiffBackend>(
-    config: &Config,
-    warmup: usize,
-    iterations: usize,
-    device: &Device<B>,
-) -> Result<StepBench> {
-    let config = config.clone().resolve()?;
-    let mut model = CbwModel::<B>::init_seeded(&config, device, config.train.seed);
-    let t = &config.train;
-    let mut optim = AdamWConfig::new()
-        .with_epsilon(t.adam_epsilon as f32)
-        .with_weight_decay(t.weight_decay as f32)
-        .init::<B, CbwModel<B>>();
-    let loss = CbwLoss::new(config.loss.resolved_weights());
-    let batch = synthetic_batch(&config, 1).to_device::<B>(device);
-    let (mut fw, mut bw, mut op, mut tot) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for i in 0..warmup + iterations {
+struct Bencher<B: AutodiffBackend> {
+    config: Config,
+    model: Option<CbwModel<B>>,
+    optim: burn::optim::adaptor::OptimizerAdaptor<burn::optim::AdamW, CbwModel<B>, B>,
+    loss: CbwLoss,
+    batch: crate::data::batch::DeviceBatch<B>,
+    samples: [Vec<f64>; 4],
+}
+
+impl<B: AutodiffBackend> Bencher<B> {
+    fn new(config: &Config, device: &Device<B>) -> Result<Self> {
+        let config = config.clone().resolve()?;
+        let model = CbwModel::<B>::init_seeded(&config, device, config.train.seed);
+        let t = &config.train;
+        let optim = AdamWConfig::new()
+            .with_epsilon(t.adam_epsilon as f32)
+            .with_weight_decay(t.weight_decay as f32)
+            .init::<B, CbwModel<B>>();
+        let loss = CbwLoss::new(config.loss.resolved_weights());
+        let batch = synthetic_batch(&config, 1).to_device::<B>(device);
+        Ok(Self {
+            config,
+            model: Some(model),
+            optim,
+            loss,
+            batch,
+            samples: Default::default(),
+        })
+    }
+
+    fn step(&mut self, record: bool, device: &Device<B>) -> Result<()> {
+        let model = self
+            .model
+            .take()
+            .ok_or_else(|| crate::error::CbwError::Invalid("bench lost its model".into()))?;
         let t0 = Instant::now();
-        let pass = forward_loss(&model, &batch, &loss, config.model.inverse_pose);
-        // Reading the value forces the lazy forward to finish before the clock stops.
+        let pass = forward_loss(
+            &model,
+            &self.batch,
+            &self.loss,
+            self.config.model.inverse_pose,
+        );
+        // Reading the value forces the forward to finish before the clock stops.
         let _ = pass.loss.breakdown.total.clone().into_data();
         let t1 = Instant::now();
         let grads = pass.loss.breakdown.total.backward();
         let grads = GradientsParams::from_grads(grads, &model);
         let t2 = Instant::now();
-        model = optim.step(t.learning_rate, model, grads);
-        // Synchronise on a parameter-dependent value so the update is done.
-        let _ = model.camera.num_refs();
+        let model = self
+            .optim
+            .step(self.config.train.learning_rate, model, grads);
         B::sync(device).ok();
         let t3 = Instant::now();
-        if i >= warmup {
+        self.model = Some(model);
+        if record {
             let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
-            fw.push(ms(t0, t1));
-            bw.push(ms(t1, t2));
-            op.push(ms(t2, t3));
-            tot.push(ms(t0, t3));
+            for (v, x) in
+                self.samples
+                    .iter_mut()
+                    .zip([ms(t0, t1), ms(t1, t2), ms(t2, t3), ms(t0, t3)])
+            {
+                v.push(x);
+            }
+        }
+        Ok(())
+    }
+
+    fn report(&self, warmup: usize, iterations: usize) -> StepBench {
+        StepBench {
+            config: self.config.clone(),
+            forward: Timing::from_samples(&self.samples[0]),
+            backward: Timing::from_samples(&self.samples[1]),
+            optimizer: Timing::from_samples(&self.samples[2]),
+            total: Timing::from_samples(&self.samples[3]),
+            warmup,
+            iterations,
         }
     }
-    Ok(StepBench {
-        config,
-        forward: Timing::from_samples(&fw),
-        backward: Timing::from_samples(&bw),
-        optimizer: Timing::from_samples(&op),
-        total: Timing::from_samples(&tot),
-        warmup,
-        iterations,
-    })
+}
+
+/// Times `iterations` training steps of each configuration after `warmup` untimed ones.
+/// With several configurations the steps are interleaved (one of each per round), so a drift of
+/// the machine (allocator growth, other load) does not favour whichever runs last.
+pub fn bench_train_steps<B: AutodiffBackend>(
+    configs: &[Config],
+    warmup: usize,
+    iterations: usize,
+    device: &Device<B>,
+) -> Result<Vec<StepBench>> {
+    let mut benchers = configs
+        .iter()
+        .map(|c| Bencher::<B>::new(c, device))
+        .collect::<Result<Vec<_>>>()?;
+    for i in 0..warmup + iterations {
+        for b in benchers.iter_mut() {
+            b.step(i >= warmup, device)?;
+        }
+    }
+    Ok(benchers
+        .iter()
+        .map(|b| b.report(warmup, iterations))
+        .collect())
 }

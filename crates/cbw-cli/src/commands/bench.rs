@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use burn::tensor::backend::AutodiffBackend;
 use cbwloss::{
-    bench::{bench_train_step, StepBench},
+    bench::{bench_train_steps, StepBench},
     config::{Config, InversePose},
     losses::Preset,
     models::{Backbone, PoseNetKind},
@@ -33,7 +33,7 @@ pub struct BenchArgs {
     /// Frames per snippet.
     #[arg(long, default_value_t = 3)]
     snippet_length: usize,
-    /// Inverse pose: computed or predicted; `both` times each and prints the ratio.
+    /// Inverse pose: computed or predicted; `both` times each (interleaved) and prints the ratio.
     #[arg(long, default_value = "both")]
     inverse_pose: String,
     /// Untimed warm-up steps.
@@ -55,29 +55,35 @@ pub fn run(args: BenchArgs) -> Result<()> {
         "both" => vec![InversePose::Computed, InversePose::Predicted],
         s => vec![s.parse().map_err(anyhow::Error::msg)?],
     };
-    let mut results = Vec::new();
-    for mode in modes {
-        let mut c = Config::default();
-        c.data.height = args.size.0;
-        c.data.width = args.size.1;
-        c.data.snippet_length = args.snippet_length;
-        c.model.backbone = args.backbone;
-        c.model.pose_net = args.pose_net;
-        c.model.inverse_pose = mode;
-        c.loss.preset = args.preset;
-        c.train.batch_size = args.batch_size;
-        let r = match args.device {
-            DeviceKind::Cpu => bench_on::<cbwloss::CpuTrainBackend>(&c, &args)?,
-            DeviceKind::Cuda => {
-                require_cuda_build()?;
-                #[cfg(feature = "cuda")]
-                {
-                    bench_on::<cbwloss::CudaTrainBackend>(&c, &args)?
-                }
-                #[cfg(not(feature = "cuda"))]
-                unreachable!()
+    let configs: Vec<Config> = modes
+        .iter()
+        .map(|&mode| {
+            let mut c = Config::default();
+            c.data.height = args.size.0;
+            c.data.width = args.size.1;
+            c.data.snippet_length = args.snippet_length;
+            c.model.backbone = args.backbone;
+            c.model.pose_net = args.pose_net;
+            c.model.inverse_pose = mode;
+            c.loss.preset = args.preset;
+            c.train.batch_size = args.batch_size;
+            c
+        })
+        .collect();
+    let results = match args.device {
+        DeviceKind::Cpu => bench_on::<cbwloss::CpuTrainBackend>(&configs, &args)?,
+        DeviceKind::Cuda => {
+            require_cuda_build()?;
+            #[cfg(feature = "cuda")]
+            {
+                bench_on::<cbwloss::CudaTrainBackend>(&configs, &args)?
             }
-        };
+            #[cfg(not(feature = "cuda"))]
+            unreachable!()
+        }
+    };
+    for r in &results {
+        let c = &r.config;
         println!(
             "{} + {}, {}x{}, batch {}, {}-frame, preset {}, inverse pose {:?}: step {:.1} ms (forward {:.1}, backward {:.1}, optimizer {:.1}; min {:.1}, max {:.1}; {} runs after {} warm-up)",
             c.model.backbone.name(),
@@ -87,7 +93,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             c.train.batch_size,
             c.data.snippet_length,
             c.loss.preset,
-            mode,
+            c.model.inverse_pose,
             r.total.median_ms,
             r.forward.median_ms,
             r.backward.median_ms,
@@ -97,7 +103,6 @@ pub fn run(args: BenchArgs) -> Result<()> {
             r.iterations,
             r.warmup
         );
-        results.push(r);
     }
     if results.len() == 2 {
         println!(
@@ -112,9 +117,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-fn bench_on<B: AutodiffBackend>(c: &Config, args: &BenchArgs) -> Result<StepBench> {
-    Ok(bench_train_step::<B>(
-        c,
+fn bench_on<B: AutodiffBackend>(configs: &[Config], args: &BenchArgs) -> Result<Vec<StepBench>> {
+    Ok(bench_train_steps::<B>(
+        configs,
         args.warmup,
         args.iterations,
         &Default::default(),

@@ -17,7 +17,7 @@ use crate::progress;
 /// The main job on a fresh machine: generate the built-in synthetic driving world (cached),
 /// train DepthNet + CameraNet with the full CbwLoss, score them on held-out test sequences
 /// against non-learned baselines, and write report.md, report.json and pictures/ into the run
-/// directory. Defaults finish in well under 15 minutes on 2 CPU cores.
+/// directory. The defaults finish in about 12 minutes on 2 CPU cores.
 #[derive(clap::Args)]
 pub struct DemoArgs {
     /// The run directory (report, pictures, checkpoints, metrics log).
@@ -27,13 +27,13 @@ pub struct DemoArgs {
     #[arg(long, default_value = "data/demo-world")]
     world: PathBuf,
     /// Training steps.
-    #[arg(long, default_value_t = 600)]
+    #[arg(long, default_value_t = 200)]
     steps: usize,
     /// Image size HxW of the world and the networks.
-    #[arg(long, default_value = "64x224", value_parser = parse_size)]
+    #[arg(long, default_value = "64x160", value_parser = parse_size)]
     size: (usize, usize),
     /// Training sequences (plus one validation and two test sequences).
-    #[arg(long, default_value_t = 12)]
+    #[arg(long, default_value_t = 8)]
     sequences: usize,
     /// Frames per sequence.
     #[arg(long, default_value_t = 40)]
@@ -51,7 +51,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 5e-4)]
     lr: f64,
     /// Snippets per batch.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 2)]
     batch_size: usize,
     /// Test frames shown in pictures/depth.png.
     #[arg(long, default_value_t = 4)]

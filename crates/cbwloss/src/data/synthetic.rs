@@ -71,6 +71,10 @@ pub struct SceneBox {
     pub max: [f64; 3],
     /// Displacement per frame, metres (zero for static boxes).
     pub velocity: [f64; 3],
+    /// Moves with the camera (keeps its position relative to the camera's path): the vehicle
+    /// ahead driving at the camera's own velocity, which defeats photometric auto-masking.
+    #[serde(default)]
+    pub follows_camera: bool,
     /// Surface colouring.
     pub material: Material,
 }
@@ -78,12 +82,17 @@ pub struct SceneBox {
 impl SceneBox {
     /// True when the box moves independently of the static world.
     pub fn is_moving(&self) -> bool {
-        self.velocity.iter().any(|v| v.abs() > 1e-9)
+        self.follows_camera || self.velocity.iter().any(|v| v.abs() > 1e-9)
     }
 
-    fn at(&self, frame: usize) -> ([f64; 3], [f64; 3]) {
+    /// The box's corners at `frame`; `camera_offset` is the camera's displacement since frame 0.
+    fn at(&self, frame: usize, camera_offset: [f64; 3]) -> ([f64; 3], [f64; 3]) {
         let f = frame as f64;
-        let off = self.velocity.map(|v| v * f);
+        let off = if self.follows_camera {
+            [camera_offset[0], 0.0, camera_offset[2]]
+        } else {
+            self.velocity.map(|v| v * f)
+        };
         (
             [0, 1, 2].map(|i| self.min[i] + off[i]),
             [0, 1, 2].map(|i| self.max[i] + off[i]),
@@ -119,10 +128,14 @@ impl Scene {
     /// Generates a sequence deterministically from its seed.
     pub fn generate(p: SceneParams) -> Scene {
         let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
-        let speed = rng.gen_range(0.6..1.0); // metres per frame (KITTI: ~1 m at 10 Hz)
-        let yaw_amp = rng.gen_range(0.01..0.05);
-        let yaw_period = rng.gen_range(40.0..120.0);
+        let speed = rng.gen_range(0.5..1.0); // mean metres per frame (KITTI: ~1 m at 10 Hz)
+                                             // The speed varies (accelerating, braking), so that no constant motion fits a snippet.
+        let speed_amp = rng.gen_range(0.15..0.4);
+        let speed_period = rng.gen_range(20.0..45.0);
+        let yaw_amp = rng.gen_range(0.02..0.1);
+        let yaw_period = rng.gen_range(30.0..90.0);
         let phase = rng.gen_range(0.0..std::f64::consts::TAU);
+        let speed_phase = rng.gen_range(0.0..std::f64::consts::TAU);
         let lane_x = 1.75;
 
         // Camera path: forward with gentle turns, small pitch and roll.
@@ -130,15 +143,19 @@ impl Scene {
         let mut poses = Vec::with_capacity(p.frames);
         for f in 0..p.frames {
             let t = f as f64;
+            let v = speed
+                * (1.0
+                    + speed_amp * (std::f64::consts::TAU * t / speed_period + speed_phase).sin());
             let yaw = yaw_amp * (std::f64::consts::TAU * t / yaw_period + phase).sin();
             let pitch = 0.01 * (0.37 * t + phase).sin();
             let roll = 0.008 * (0.23 * t + 2.0 * phase).sin();
             let r = Se3::from_vec([0.0, 0.0, 0.0, pitch, yaw, roll]).r;
             poses.push(Se3 { r, t: pos });
-            pos[0] += speed * yaw.sin();
-            pos[2] += speed * yaw.cos();
+            pos[0] += v * yaw.sin();
+            pos[2] += v * yaw.cos();
         }
         let z_end = pos[2] + 90.0;
+        let mean_speed = speed;
 
         let mut boxes = Vec::new();
         // Buildings and walls on both sides.
@@ -180,6 +197,7 @@ impl Scene {
                     min: [x0, CAMERA_HEIGHT - height, z],
                     max: [x1, CAMERA_HEIGHT, z + len],
                     velocity: [0.0; 3],
+                    follows_camera: false,
                     material,
                 });
                 z += len + rng.gen_range(0.0..4.0);
@@ -207,12 +225,15 @@ impl Scene {
                 min: [x - sx / 2.0, CAMERA_HEIGHT - h, z - sz / 2.0],
                 max: [x + sx / 2.0, CAMERA_HEIGHT, z + sz / 2.0],
                 velocity,
+                follows_camera: false,
                 material,
             }
         };
         // A vehicle ahead at the camera's own velocity (defeats monodepth2's auto-mask).
         let ahead = rng.gen_range(9.0..16.0);
-        boxes.push(vehicle(&mut rng, lane_x, ahead, false, [0.0, 0.0, speed]));
+        let mut lead = vehicle(&mut rng, lane_x, ahead, false, [0.0; 3]);
+        lead.follows_camera = true;
+        boxes.push(lead);
         // Oncoming traffic in the other lane.
         for _ in 0..2 {
             let z = rng.gen_range(20.0..(z_end - 30.0).max(25.0));
@@ -221,7 +242,7 @@ impl Scene {
         }
         // A crossing vehicle.
         let zc = rng.gen_range(15.0..(pos[2] * 0.5 + 20.0));
-        let vx = rng.gen_range(0.3..0.7) * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+        let vx = rng.gen_range(0.3..0.7) * mean_speed * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
         let x_start = -vx * rng.gen_range(5.0..25.0);
         boxes.push(vehicle(&mut rng, x_start, zc, true, [vx, 0.0, 0.0]));
         // Parked (static) vehicles at the kerb.
@@ -241,11 +262,13 @@ impl Scene {
     /// supersampling), depth along the optical axis (0 where the ray sees sky), moving mask.
     pub fn render(&self, frame: usize, k: &Intrinsics, h: usize, w: usize) -> RenderedFrame {
         let pose = self.camera_to_world[frame];
+        let start = self.camera_to_world[0].t;
+        let camera_offset = [0, 1, 2].map(|i| pose.t[i] - start[i]);
         let boxes: Vec<_> = self
             .boxes
             .iter()
             .map(|b| {
-                let (lo, hi) = b.at(frame);
+                let (lo, hi) = b.at(frame, camera_offset);
                 (lo, hi, b)
             })
             .collect();

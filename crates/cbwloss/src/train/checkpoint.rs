@@ -2,7 +2,7 @@
 //!
 //! Layout inside a run directory:
 //! ```text
-//! checkpoints/step-00000123/{model.mpk, optimizer.mpk, state.json}
+//! checkpoints/step-00000123/{model.mpk, optimizer.mpk, state.json, config.toml}
 //! checkpoints/latest            the name of the newest complete checkpoint
 //! ```
 //! A checkpoint is written into `checkpoints/.tmp-step-…`, renamed into place, and only then
@@ -47,12 +47,14 @@ fn ckpt_err(path: &Path, e: impl std::fmt::Display) -> CbwError {
     }
 }
 
-/// Writes a checkpoint and prunes all but the `keep` newest. Returns its folder.
+/// Writes a checkpoint (with the run's resolved configuration `config_toml`, so a checkpoint
+/// folder is usable on its own) and prunes all but the `keep` newest. Returns its folder.
 pub fn save<B, M, O>(
     run_dir: &Path,
     model: &M,
     optim: &O,
     state: TrainState,
+    config_toml: &str,
     keep: usize,
 ) -> Result<PathBuf>
 where
@@ -77,6 +79,8 @@ where
     let state_path = tmp.join("state.json");
     let text = serde_json::to_string_pretty(&state).map_err(|e| ckpt_err(&state_path, e))?;
     std::fs::write(&state_path, text).map_err(|e| CbwError::io(&state_path, e))?;
+    let config_path = tmp.join(crate::config::RESOLVED_CONFIG_FILE);
+    std::fs::write(&config_path, config_toml).map_err(|e| CbwError::io(&config_path, e))?;
     let dest = root.join(&name);
     if dest.exists() {
         std::fs::remove_dir_all(&dest).map_err(|e| CbwError::io(&dest, e))?;

@@ -333,6 +333,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                     &model,
                     &optim,
                     state,
+                    &self.config.to_toml(),
                     self.config.train.keep_checkpoints,
                 )?;
                 observer.on_checkpoint(&dir);
@@ -413,6 +414,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                     &model,
                     &optim,
                     state,
+                    &self.config.to_toml(),
                     self.config.train.keep_checkpoints,
                 )?;
                 observer.on_checkpoint(&dir);

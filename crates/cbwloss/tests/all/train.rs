@@ -30,7 +30,12 @@ fn twenty_steps_with_the_full_preset_lower_the_loss() {
         s.losses
     );
     assert!(run.join("config.toml").exists() && run.join("metrics.jsonl").exists());
-    assert!(checkpoint::latest(&run).expect("reads").is_some());
+    let ckpt = checkpoint::latest(&run)
+        .expect("reads")
+        .expect("a checkpoint");
+    for f in ["model.mpk", "optimizer.mpk", "state.json", "config.toml"] {
+        assert!(ckpt.join(f).exists(), "checkpoint holds {f}");
+    }
     // Validation ran at each epoch end (2 snippets -> 1 step per epoch), with depth metrics.
     assert!(!s.validation.is_empty() && s.validation[0].depth.is_some());
 }
