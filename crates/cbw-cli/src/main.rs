@@ -26,6 +26,8 @@ enum Command {
     /// The main job: generate the synthetic world, train with the full CbwLoss, and write a
     /// scored report with pictures (under 15 minutes on 2 CPU cores).
     Demo(commands::demo::DemoArgs),
+    /// Train several loss presets on the same world and budget; print the ablation table.
+    Ablate(commands::ablate::AblateArgs),
     /// Train DepthNet and CameraNet with the CbwLoss on a folder of sequences.
     Train(commands::train::TrainArgs),
     /// Print the paper's ten loss-weight presets (SPEC §6).
@@ -47,6 +49,7 @@ fn main() -> ExitCode {
         .init();
     let result = match cli.command {
         Command::Demo(a) => commands::demo::run(a),
+        Command::Ablate(a) => commands::ablate::run(a),
         Command::Train(a) => commands::train::run(a),
         Command::Presets(a) => commands::presets::run(a),
         Command::Synth(a) => commands::synth::run(a),

@@ -241,3 +241,39 @@ fn demo_writes_a_scored_report_and_pictures() {
     let again = cbw(&args);
     assert!(again.status.success(), "{}", stderr(&again));
 }
+
+#[test]
+fn ablate_prints_a_side_by_side_table() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (out, world) = (tmp.path().join("abl"), tmp.path().join("world"));
+    let o = cbw(&[
+        "ablate",
+        "--presets",
+        "baseline,full",
+        "--out",
+        out.to_str().unwrap(),
+        "--world",
+        world.to_str().unwrap(),
+        "--steps",
+        "1",
+        "--size",
+        "64x128",
+        "--sequences",
+        "1",
+        "--frames",
+        "8",
+    ]);
+    assert!(o.status.success(), "ablate failed: {}", stderr(&o));
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        table.contains("| Baseline |") && table.contains("| full CbwLoss"),
+        "{table}"
+    );
+    assert!(
+        out.join("ablation.md").exists()
+            && out.join("baseline/report.md").exists()
+            && out.join("full/report.md").exists()
+    );
+    let bad = cbw(&["ablate", "--presets", "baseline,nonsense"]);
+    assert!(!bad.status.success() && stderr(&bad).contains("nonsense"));
+}

@@ -23,76 +23,97 @@ pub struct DemoArgs {
     /// The run directory (report, pictures, checkpoints, metrics log).
     #[arg(long, default_value = "runs/demo")]
     out: PathBuf,
-    /// Where the world is generated (reused when it holds the same world).
-    #[arg(long, default_value = "data/demo-world")]
-    world: PathBuf,
-    /// Training steps.
-    #[arg(long, default_value_t = 200)]
-    steps: usize,
-    /// Image size HxW of the world and the networks.
-    #[arg(long, default_value = "64x160", value_parser = parse_size)]
-    size: (usize, usize),
-    /// Training sequences (plus one validation and two test sequences).
-    #[arg(long, default_value_t = 8)]
-    sequences: usize,
-    /// Frames per sequence.
-    #[arg(long, default_value_t = 40)]
-    frames: usize,
-    /// Seed of the world, the initialisation and the data order.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
     /// Loss preset.
     #[arg(long, default_value = "full")]
     preset: Preset,
-    /// DepthNet encoder.
-    #[arg(long, default_value = "resnet18")]
-    backbone: Backbone,
-    /// AdamW learning rate (higher than the paper's 1e-4: the demo trains for minutes, not days).
-    #[arg(long, default_value_t = 5e-4)]
-    lr: f64,
-    /// Snippets per batch.
-    #[arg(long, default_value_t = 2)]
-    batch_size: usize,
     /// Test frames shown in pictures/depth.png.
     #[arg(long, default_value_t = 4)]
     pictures: usize,
+    #[command(flatten)]
+    common: WorldAndBudget,
 }
 
-pub fn run(args: DemoArgs) -> Result<()> {
-    let synth = SynthConfig {
-        train_sequences: args.sequences,
-        val_sequences: 1,
-        test_sequences: 2,
-        frames: args.frames,
-        height: args.size.0,
-        width: args.size.1,
-        seed: args.seed,
-    };
-    let mut config = Config::default();
-    config.loss.preset = args.preset;
-    config.model.backbone = args.backbone;
-    config.train.max_steps = Some(args.steps);
-    config.train.epochs = 10_000;
-    config.train.learning_rate = args.lr;
-    config.train.batch_size = args.batch_size;
-    config.train.seed = args.seed;
-    config.train.checkpoint_every = 200;
-    config.train.val_max_snippets = Some(16);
-    let opts = DemoOptions {
-        world_dir: args.world.clone(),
-        run_dir: args.out.clone(),
-        synth,
-        config,
-        pictures: args.pictures,
-    };
-    super::train::install_ctrlc()?;
+/// The world and the training budget, shared by `demo` and `ablate`.
+#[derive(clap::Args, Clone)]
+pub struct WorldAndBudget {
+    /// Where the world is generated (reused when it holds the same world).
+    #[arg(long, default_value = "data/demo-world")]
+    pub world: PathBuf,
+    /// Training steps.
+    #[arg(long, default_value_t = 200)]
+    pub steps: usize,
+    /// Image size HxW of the world and the networks.
+    #[arg(long, default_value = "64x160", value_parser = parse_size)]
+    pub size: (usize, usize),
+    /// Training sequences (plus one validation and two test sequences).
+    #[arg(long, default_value_t = 8)]
+    pub sequences: usize,
+    /// Frames per sequence.
+    #[arg(long, default_value_t = 40)]
+    pub frames: usize,
+    /// Seed of the world, the initialisation and the data order.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// DepthNet encoder.
+    #[arg(long, default_value = "resnet18")]
+    pub backbone: Backbone,
+    /// AdamW learning rate (higher than the paper's 1e-4: the demo trains for minutes, not days).
+    #[arg(long, default_value_t = 5e-4)]
+    pub lr: f64,
+    /// Snippets per batch.
+    #[arg(long, default_value_t = 2)]
+    pub batch_size: usize,
+}
+
+impl WorldAndBudget {
+    /// The demo options for one preset.
+    pub fn options(&self, preset: Preset, run_dir: PathBuf, pictures: usize) -> DemoOptions {
+        let synth = SynthConfig {
+            train_sequences: self.sequences,
+            val_sequences: 1,
+            test_sequences: 2,
+            frames: self.frames,
+            height: self.size.0,
+            width: self.size.1,
+            seed: self.seed,
+        };
+        let mut config = Config::default();
+        config.loss.preset = preset;
+        config.model.backbone = self.backbone;
+        config.train.max_steps = Some(self.steps);
+        config.train.epochs = 10_000;
+        config.train.learning_rate = self.lr;
+        config.train.batch_size = self.batch_size;
+        config.train.seed = self.seed;
+        config.train.checkpoint_every = 200;
+        config.train.val_max_snippets = Some(16);
+        DemoOptions {
+            world_dir: self.world.clone(),
+            run_dir,
+            synth,
+            config,
+            pictures,
+        }
+    }
+}
+
+/// Runs the demo pipeline for one set of options with progress bars; `None` when stopped.
+pub fn run_one(opts: &DemoOptions) -> Result<Option<cbwloss::demo::DemoReport>> {
     let observer = StageBars {
         bar: Mutex::new(None),
     };
-    let report = run_demo::<cbwloss::CpuTrainBackend>(&opts, Default::default(), &STOP, &observer)
-        .with_context(|| format!("running the demo into {}", args.out.display()))?;
+    let report = run_demo::<cbwloss::CpuTrainBackend>(opts, Default::default(), &STOP, &observer)
+        .with_context(|| format!("running into {}", opts.run_dir.display()))?;
     observer.finish();
-    let Some(report) = report else {
+    Ok(report)
+}
+
+pub fn run(args: DemoArgs) -> Result<()> {
+    let opts = args
+        .common
+        .options(args.preset, args.out.clone(), args.pictures);
+    super::train::install_ctrlc()?;
+    let Some(report) = run_one(&opts)? else {
         tracing::info!("stopped; run `cbw demo` again with the same flags to resume");
         return Ok(());
     };

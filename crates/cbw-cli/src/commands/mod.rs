@@ -1,5 +1,6 @@
 //! One module per subcommand; each parses its flags and makes one library call.
 
+pub mod ablate;
 pub mod bench;
 pub mod demo;
 pub mod presets;
