@@ -12,6 +12,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::{Intrinsics, Se3};
 
+/// Anti-aliasing: rays per pixel along each axis (a box filter over the pixel's footprint).
+pub const SUPERSAMPLING: usize = 3;
+
 /// Height of the camera above the road, metres (KITTI's is 1.65 m).
 pub const CAMERA_HEIGHT: f64 = 1.65;
 /// KITTI's normalised focal lengths (fx / W, fy / H), as monodepth2 uses them.
@@ -258,8 +261,8 @@ impl Scene {
         }
     }
 
-    /// Renders frame `frame` at `(h, w)` with intrinsics `k`: anti-aliased RGB (2x2
-    /// supersampling), depth along the optical axis (0 where the ray sees sky), moving mask.
+    /// Renders frame `frame` at `(h, w)` with intrinsics `k`: anti-aliased RGB (box-filtered
+    /// supersampling, [`SUPERSAMPLING`]² rays), depth along the optical axis (0 where the ray sees sky), moving mask.
     pub fn render(&self, frame: usize, k: &Intrinsics, h: usize, w: usize) -> RenderedFrame {
         let pose = self.camera_to_world[frame];
         let start = self.camera_to_world[0].t;
@@ -280,10 +283,15 @@ impl Scene {
                 let mut moving = Vec::with_capacity(w);
                 for x in 0..w {
                     let mut acc = [0.0; 3];
-                    for (dx, dy) in [(-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)] {
-                        let hit = self.trace(&pose, &boxes, k, x as f64 + dx, y as f64 + dy);
-                        for (a, c) in acc.iter_mut().zip(hit.color) {
-                            *a += c * 0.25;
+                    let w_sample = 1.0 / (SUPERSAMPLING * SUPERSAMPLING) as f64;
+                    for sy in 0..SUPERSAMPLING {
+                        for sx in 0..SUPERSAMPLING {
+                            let dx = (sx as f64 + 0.5) / SUPERSAMPLING as f64 - 0.5;
+                            let dy = (sy as f64 + 0.5) / SUPERSAMPLING as f64 - 0.5;
+                            let hit = self.trace(&pose, &boxes, k, x as f64 + dx, y as f64 + dy);
+                            for (a, c) in acc.iter_mut().zip(hit.color) {
+                                *a += c * w_sample;
+                            }
                         }
                     }
                     let centre = self.trace(&pose, &boxes, k, x as f64, y as f64);
@@ -452,6 +460,10 @@ fn road(x: f64, z: f64, seed: u32) -> [f64; 3] {
     [g, g, g * 1.03]
 }
 
+const BRICK_W: f64 = 0.8;
+const BRICK_H: f64 = 0.4;
+const BRICK_JOINT: f64 = 0.08;
+
 fn shade(m: &Material, u: f64, v: f64, height: f64, axis: usize) -> [f64; 3] {
     let shade = match axis {
         0 => 0.92,
@@ -476,13 +488,16 @@ fn shade(m: &Material, u: f64, v: f64, height: f64, axis: usize) -> [f64; 3] {
             }
         }
         Material::Brick { base, seed } => {
-            let row = v.div_euclid(0.25) as i64;
-            let shift = if row % 2 == 0 { 0.0 } else { 0.25 };
-            let mortar = v.rem_euclid(0.25) < 0.03 || (u + shift).rem_euclid(0.5) < 0.03;
+            // Bricks large enough (0.8 x 0.4 m, 8 cm joints) not to alias at the demo's
+            // resolutions: sub-pixel patterns cannot be reproduced by any warp.
+            let row = v.div_euclid(BRICK_H) as i64;
+            let shift = if row % 2 == 0 { 0.0 } else { BRICK_W / 2.0 };
+            let mortar = v.rem_euclid(BRICK_H) < BRICK_JOINT
+                || (u + shift).rem_euclid(BRICK_W) < BRICK_JOINT;
             if mortar {
                 [0.7, 0.68, 0.65]
             } else {
-                let n = 0.8 + 0.4 * hash(((u + shift) / 0.5).floor() as i64, row, seed);
+                let n = 0.8 + 0.4 * hash(((u + shift) / BRICK_W).floor() as i64, row, seed);
                 base.map(|c| c * n)
             }
         }

@@ -328,16 +328,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         let lr = self.config.train.learning_rate;
         while state.step < total {
             if stop.load(Ordering::SeqCst) {
-                let dir = checkpoint::save(
-                    &self.run_dir,
-                    &model,
-                    &optim,
-                    state,
-                    &self.config.to_toml(),
-                    self.config.train.keep_checkpoints,
-                )?;
-                observer.on_checkpoint(&dir);
-                summary.checkpoint = Some(dir);
+                self.checkpoint(&model, &optim, state, observer, summary)?;
                 summary.stopped = true;
                 break;
             }
@@ -409,19 +400,32 @@ impl<B: AutodiffBackend> Trainer<B> {
                 || end_of_epoch
                 || state.step == total
             {
-                let dir = checkpoint::save(
-                    &self.run_dir,
-                    &model,
-                    &optim,
-                    state,
-                    &self.config.to_toml(),
-                    self.config.train.keep_checkpoints,
-                )?;
-                observer.on_checkpoint(&dir);
-                summary.checkpoint = Some(dir);
+                self.checkpoint(&model, &optim, state, observer, summary)?;
             }
         }
         Ok((model, optim, state))
+    }
+
+    /// Writes a checkpoint of the current position and reports it.
+    fn checkpoint(
+        &self,
+        model: &CbwModel<B>,
+        optim: &Optim<B>,
+        state: TrainState,
+        observer: &dyn TrainObserver,
+        summary: &mut TrainSummary,
+    ) -> Result<()> {
+        let dir = checkpoint::save(
+            &self.run_dir,
+            model,
+            optim,
+            state,
+            &self.config.to_toml(),
+            self.config.train.keep_checkpoints,
+        )?;
+        observer.on_checkpoint(&dir);
+        summary.checkpoint = Some(dir);
+        Ok(())
     }
 
     /// Validation loss (and depth metrics when ground truth exists) over the validation split.

@@ -140,6 +140,10 @@ fn oracle_warp_reproduces_the_target_on_static_pixels() {
     let mut sorted = static_err.clone();
     sorted.sort_by(|a, b| a.total_cmp(b));
     let median = sorted[sorted.len() / 2];
+    eprintln!(
+        "oracle: median {median:.4}, mean {ok:.4}, wrong-pose mean {bad:.4}, {} static pixels",
+        static_err.len()
+    );
     assert!(
         static_err.len() > 10_000,
         "enough static pixels: {}",
