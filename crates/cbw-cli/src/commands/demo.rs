@@ -57,8 +57,9 @@ pub struct WorldAndBudget {
     /// DepthNet encoder.
     #[arg(long, default_value = "resnet18")]
     pub backbone: Backbone,
-    /// AdamW learning rate (higher than the paper's 1e-4: the demo trains for minutes, not days).
-    #[arg(long, default_value_t = 5e-4)]
+    /// AdamW learning rate (above the paper's 1e-4: the demo trains for minutes, not days;
+    /// 5e-4 diverged to NaN after ~120 steps in one trial).
+    #[arg(long, default_value_t = 2e-4)]
     pub lr: f64,
     /// Snippets per batch.
     #[arg(long, default_value_t = 2)]
@@ -85,7 +86,7 @@ impl WorldAndBudget {
         config.train.learning_rate = self.lr;
         config.train.batch_size = self.batch_size;
         config.train.seed = self.seed;
-        config.train.checkpoint_every = 200;
+        config.train.checkpoint_every = 50;
         config.train.val_max_snippets = Some(16);
         DemoOptions {
             world_dir: self.world.clone(),
