@@ -87,10 +87,7 @@ pub fn synthetic_batch(config: &Config, seed: u64) -> HostBatch {
             seed: seed + i as u64,
         });
         for (slot, buf) in frames.iter_mut().enumerate() {
-            let r = scene.render(slot, &k, h, w);
-            for c in 0..3 {
-                buf.extend(r.rgb.iter().skip(c).step_by(3).map(|&v| v as f32 / 255.0));
-            }
+            buf.extend(scene.render(slot, &k, h, w).planar_rgb());
         }
     }
     HostBatch {

@@ -24,6 +24,7 @@ use crate::{
     },
     error::{CbwError, Result},
     eval::{
+        depth_metrics::median,
         split::{
             evaluate_depth, evaluate_pose, mean_depth_prior, mean_odometry_ate, AteScores,
             DepthScores,
@@ -199,15 +200,6 @@ pub fn run_demo<B: AutodiffBackend>(
     Ok(Some(report))
 }
 
-fn planar_to_vec<BK: burn::tensor::backend::Backend, const D: usize>(
-    t: burn::tensor::Tensor<BK, D>,
-) -> Result<Vec<f32>> {
-    t.into_data()
-        .convert::<f32>()
-        .to_vec::<f32>()
-        .map_err(|e| CbwError::Invalid(format!("{e:?}")))
-}
-
 /// Depth panels (input | predicted depth | ground truth | AbsRel error) for `n` test targets and
 /// one panel of the loss's masks (target | synthesized | occlusion | adaptive weights | GT moving).
 fn write_pictures<BK: burn::tensor::backend::Backend>(
@@ -232,23 +224,22 @@ fn write_pictures<BK: burn::tensor::backend::Backend>(
         let host = ds.load(&[i])?;
         let batch = host.to_device::<BK>(device);
         let pass = forward_loss(model, &batch, &loss, config.model.inverse_pose);
-        let pred = planar_to_vec(pass.tgt_depth.clone())?;
+        let pred = crate::host_values(pass.tgt_depth.clone())?;
         let tgt = &host.frames[host.target_slot()];
         let input = Picture::from_planar(h, w, tgt);
         let gt = host.gt_depth.clone().unwrap_or_else(|| vec![0.0; h * w]);
         // Median-scale the prediction for the error map, as the metrics do.
-        let mut g: Vec<f32> = gt.iter().copied().filter(|v| *v > 0.0).collect();
-        let mut p: Vec<f32> = gt
+        let (mut g, mut p): (Vec<f64>, Vec<f64>) = gt
             .iter()
             .zip(&pred)
             .filter(|(g, _)| **g > 0.0)
-            .map(|(_, p)| *p)
-            .collect();
-        let med = |v: &mut Vec<f32>| {
-            v.sort_by(|a, b| a.total_cmp(b));
-            v.get(v.len() / 2).copied().unwrap_or(1.0)
+            .map(|(g, p)| (*g as f64, *p as f64))
+            .unzip();
+        let ratio = if g.is_empty() {
+            1.0
+        } else {
+            (median(&mut g) / median(&mut p).max(1e-6)) as f32
         };
-        let ratio = med(&mut g) / med(&mut p).max(1e-6);
         let err: Vec<f32> = gt
             .iter()
             .zip(&pred)
@@ -272,19 +263,19 @@ fn write_pictures<BK: burn::tensor::backend::Backend>(
                 let synth = m
                     .synthesized
                     .clone()
-                    .map(planar_to_vec)
+                    .map(crate::host_values)
                     .transpose()?
                     .unwrap_or_else(|| vec![0.0; 3 * h * w]);
                 let occ = m
                     .occlusion
                     .clone()
-                    .map(planar_to_vec)
+                    .map(crate::host_values)
                     .transpose()?
                     .unwrap_or_else(|| vec![0.0; h * w]);
                 let aw = m
                     .adaptive_weights
                     .clone()
-                    .map(planar_to_vec)
+                    .map(crate::host_values)
                     .transpose()?
                     .unwrap_or_else(|| vec![1.0; h * w]);
                 let moving: Vec<f32> = host

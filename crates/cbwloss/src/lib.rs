@@ -34,3 +34,13 @@ pub type CudaBackend = burn::backend::Cuda;
 /// The CUDA backend with autodiff, for training on a GPU.
 #[cfg(feature = "cuda")]
 pub type CudaTrainBackend = burn::backend::Autodiff<CudaBackend>;
+
+/// Copies a tensor's values to the host as f32 (any float dtype), row-major.
+pub fn host_values<B: burn::tensor::backend::Backend, const D: usize>(
+    t: burn::tensor::Tensor<B, D>,
+) -> Result<Vec<f32>> {
+    t.into_data()
+        .convert::<f32>()
+        .to_vec::<f32>()
+        .map_err(|e| CbwError::Invalid(format!("cannot read tensor values: {e:?}")))
+}

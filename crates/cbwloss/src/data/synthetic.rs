@@ -527,3 +527,18 @@ pub struct RenderedFrame {
     /// 255 where an independently moving object is seen, else 0; `h·w`.
     pub moving: Vec<u8>,
 }
+
+impl RenderedFrame {
+    /// The image as planar f32 in [0, 1], `3·h·w` (the layout the networks read).
+    pub fn planar_rgb(&self) -> Vec<f32> {
+        (0..3)
+            .flat_map(|c| {
+                self.rgb
+                    .iter()
+                    .skip(c)
+                    .step_by(3)
+                    .map(|&v| v as f32 / 255.0)
+            })
+            .collect()
+    }
+}

@@ -42,13 +42,6 @@ fn scores(all: &DepthMetricsAccumulator, moving: &DepthMetricsAccumulator) -> De
     }
 }
 
-fn to_vec<B: Backend, const D: usize>(t: Tensor<B, D>) -> Result<Vec<f32>> {
-    t.into_data()
-        .convert::<f32>()
-        .to_vec::<f32>()
-        .map_err(|e| CbwError::Invalid(format!("{e:?}")))
-}
-
 /// The per-pixel mean of the ground-truth depths of `sequences` (valid pixels only; pixels
 /// never valid get the global mean). All depth maps must be `(h, w)`.
 pub fn mean_depth_prior(sequences: &[Sequence], h: usize, w: usize) -> Result<Vec<f32>> {
@@ -132,7 +125,7 @@ pub fn evaluate_depth<B: Backend>(
         }
         let (h, w) = dims.unwrap_or((0, 0));
         let x = Tensor::<B, 4>::from_data(TensorData::new(imgs, [chunk.len(), 3, h, w]), device);
-        let pred = to_vec(net.forward(x).depth())?;
+        let pred = crate::host_values(net.forward(x).depth())?;
         for (b, &(si, f)) in chunk.iter().enumerate() {
             let s = &sequences[si];
             let gt_path = &s.depth.as_ref().map(|d| d[f].clone()).unwrap_or_default();
@@ -270,7 +263,7 @@ pub fn predict_steps<B: Backend>(
             TensorData::new(data, [chunk.len(), 3 * snippet_len, h, w]),
             device,
         );
-        let v = to_vec(pose_vec_to_mat(
+        let v = crate::host_values(pose_vec_to_mat(
             camera
                 .forward(x)
                 .reshape([chunk.len() * (snippet_len - 1), 6]),

@@ -468,11 +468,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             loss_sum += values.total as f64;
             batches += 1;
             if let Some(gt) = &host.gt_depth {
-                let pred = pass
-                    .tgt_depth
-                    .into_data()
-                    .to_vec::<f32>()
-                    .map_err(|e| CbwError::Invalid(format!("{e:?}")))?;
+                let pred = crate::host_values(pass.tgt_depth)?;
                 let px = host.height * host.width;
                 for b in 0..host.batch {
                     metrics.add(

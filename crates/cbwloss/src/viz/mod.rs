@@ -17,15 +17,6 @@ pub struct Picture {
 }
 
 impl Picture {
-    /// A blank (black) picture.
-    pub fn blank(height: usize, width: usize) -> Self {
-        Self {
-            height,
-            width,
-            rgb: vec![0; height * width * 3],
-        }
-    }
-
     /// From planar RGB in [0, 1] (`3·h·w`).
     pub fn from_planar(height: usize, width: usize, planar: &[f32]) -> Self {
         let n = height * width;

@@ -68,17 +68,6 @@ fn oracle_warp_reproduces_the_target_on_static_pixels() {
         let t_w_ref = scene.camera_to_world[2];
         let tgt_to_ref = t_w_ref.inverse().compose(&t_w_tgt);
         let ref_to_tgt = tgt_to_ref.inverse();
-        let planar = |rgb: &[u8]| -> Vec<f32> {
-            (0..3)
-                .flat_map(|c| {
-                    rgb.iter()
-                        .skip(c)
-                        .step_by(3)
-                        .map(|v| *v as f32 / 255.0)
-                        .collect::<Vec<_>>()
-                })
-                .collect()
-        };
         // Sky has no depth: put it far away (it only rotates) and leave it out of the error.
         let depth = |d: &[f32]| -> Vec<f32> {
             d.iter()
@@ -93,8 +82,8 @@ fn oracle_warp_reproduces_the_target_on_static_pixels() {
         let d_ref = tensor(depth(&refr.depth), [1, 1, h, w]);
         let warp_b = camera_flow_warp(d_tgt.clone(), kt.clone(), ki.clone(), pose(&tgt_to_ref));
         let warp_f = camera_flow_warp(d_ref, kt.clone(), ki.clone(), pose(&ref_to_tgt));
-        let i_tgt = tensor(planar(&tgt.rgb), [1, 3, h, w]);
-        let i_ref = tensor(planar(&refr.rgb), [1, 3, h, w]);
+        let i_tgt = tensor(tgt.planar_rgb(), [1, 3, h, w]);
+        let i_ref = tensor(refr.planar_rgb(), [1, 3, h, w]);
         let synth = bilinear_sample(i_ref.clone(), warp_b.pixels.clone());
         let err = to_vec(photometric_error(i_tgt.clone(), synth));
         let valid = to_vec(warp_b.valid.clone());
