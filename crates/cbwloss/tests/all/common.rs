@@ -30,6 +30,10 @@ pub mod tol {
     pub const RESUME_REL: f64 = 1e-4;
     /// The paper's parameter counts are printed with two decimals of millions.
     pub const PARAMS_MILLIONS: f64 = 0.005;
+    /// Convolution outputs and gradients in f32 vs direct f64 loops (relative to the largest).
+    pub const CONV_F32_REL: f64 = 1e-5;
+    /// The same in f64.
+    pub const CONV_F64_REL: f64 = 1e-12;
 }
 
 pub fn tensor<const D: usize>(data: Vec<f32>, shape: [usize; D]) -> Tensor<B, D> {

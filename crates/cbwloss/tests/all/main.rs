@@ -4,6 +4,7 @@
 //! checks, golden tables, model shapes and sizes, the synthetic world against the geometry,
 //! and end-to-end training (loss falls, resume reproduces the next loss).
 
+mod backend_patch;
 mod common;
 mod config;
 mod data;

@@ -1,0 +1,189 @@
+//! The patched CPU backend (`vendor/burn-flex`, see its PATCHES.md) against independent
+//! references: 2D convolution forward, input gradient, weight gradient and bias gradient
+//! against direct f64 loops written here, for strides, paddings (including padding beyond the
+//! kernel's reach), dilation, groups, 1x1 and even kernels and multi-tile images; and the
+//! strided element-wise paths (permuted and broadcast operands) against index arithmetic.
+
+use burn::tensor::{module::conv2d, ops::ConvOptions, DType, Tensor, TensorData};
+
+use crate::common::{dev, max_abs_diff, pseudo_random, to_vec, tol, B};
+
+/// `(batch, c_in, c_out, h, w, kernel, stride, padding, dilation, groups)`.
+type Case = (
+    usize,
+    usize,
+    usize,
+    usize,
+    usize,
+    usize,
+    usize,
+    usize,
+    usize,
+    usize,
+);
+
+const CASES: [Case; 10] = [
+    (2, 3, 4, 9, 11, 3, 1, 1, 1, 1),
+    (1, 3, 5, 13, 12, 7, 2, 3, 1, 1),
+    (2, 4, 6, 8, 9, 3, 2, 1, 1, 2),
+    (1, 2, 3, 10, 10, 3, 1, 2, 2, 1),
+    (2, 5, 3, 7, 6, 3, 1, 0, 1, 1),
+    (1, 4, 4, 6, 7, 1, 2, 0, 1, 1),
+    (1, 2, 2, 8, 8, 3, 3, 0, 1, 1),
+    (1, 2, 2, 5, 6, 2, 1, 0, 1, 1),
+    (1, 3, 2, 6, 6, 3, 1, 3, 1, 1),
+    // Many row tiles (c_in * 9 * out_w * rows > the 2^18-element tile).
+    (1, 64, 2, 6, 500, 3, 1, 1, 1, 1),
+];
+
+struct Naive {
+    y: Vec<f64>,
+    dx: Vec<f64>,
+    dw: Vec<f64>,
+    db: Vec<f64>,
+}
+
+/// Direct loops: `y = conv(x, w) + b` and the gradients of `sum(y * r)`.
+#[allow(clippy::needless_range_loop)] // index arithmetic is the point of the reference
+fn naive(case: Case, x: &[f64], w: &[f64], b: &[f64], r: &[f64]) -> Naive {
+    let (n, ci, co, h, wd, k, s, p, d, g) = case;
+    let (cpg, opg) = (ci / g, co / g);
+    let oh = (h + 2 * p - d * (k - 1) - 1) / s + 1;
+    let ow = (wd + 2 * p - d * (k - 1) - 1) / s + 1;
+    let mut out = Naive {
+        y: vec![0.0; n * co * oh * ow],
+        dx: vec![0.0; x.len()],
+        dw: vec![0.0; w.len()],
+        db: vec![0.0; co],
+    };
+    for bi in 0..n {
+        for o in 0..co {
+            let grp = o / opg;
+            for i in 0..oh {
+                for j in 0..ow {
+                    let yi = ((bi * co + o) * oh + i) * ow + j;
+                    let mut acc = b[o];
+                    for c in 0..cpg {
+                        for ki in 0..k {
+                            for kj in 0..k {
+                                let ih = (i * s + ki * d) as isize - p as isize;
+                                let iw = (j * s + kj * d) as isize - p as isize;
+                                if ih < 0 || iw < 0 || ih >= h as isize || iw >= wd as isize {
+                                    continue;
+                                }
+                                let xi = ((bi * ci + grp * cpg + c) * h + ih as usize) * wd
+                                    + iw as usize;
+                                let wi = ((o * cpg + c) * k + ki) * k + kj;
+                                acc += x[xi] * w[wi];
+                                out.dx[xi] += r[yi] * w[wi];
+                                out.dw[wi] += r[yi] * x[xi];
+                            }
+                        }
+                    }
+                    out.y[yi] = acc;
+                    out.db[o] += r[yi];
+                }
+            }
+        }
+    }
+    out
+}
+
+fn relative(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().map(|v| v.abs()).fold(1e-12, f64::max);
+    max_abs_diff(a, b) / scale
+}
+
+fn check_conv(dtype: DType, tolerance: f64) {
+    for (index, case) in CASES.into_iter().enumerate() {
+        let (n, ci, co, h, wd, k, s, p, d, g) = case;
+        let seed = index as u64 * 10;
+        let centred = |len: usize, seed: u64| -> Vec<f64> {
+            pseudo_random(len, seed)
+                .into_iter()
+                .map(|v| 2.0 * v - 1.0)
+                .collect()
+        };
+        let x = centred(n * ci * h * wd, seed);
+        let w = centred(co * (ci / g) * k * k, seed + 1);
+        let b = centred(co, seed + 2);
+        let make =
+            |v: &[f64], shape: Vec<usize>| TensorData::new(v.to_vec(), shape).convert_dtype(dtype);
+        let xt =
+            Tensor::<B, 4>::from_data(make(&x, vec![n, ci, h, wd]), (&dev(), dtype)).require_grad();
+        let wt = Tensor::<B, 4>::from_data(make(&w, vec![co, ci / g, k, k]), (&dev(), dtype))
+            .require_grad();
+        let bt = Tensor::<B, 1>::from_data(make(&b, vec![co]), (&dev(), dtype)).require_grad();
+        let y = conv2d(
+            xt.clone(),
+            wt.clone(),
+            Some(bt.clone()),
+            ConvOptions::new([s, s], [p, p], [d, d], g),
+        );
+        let r = centred(y.shape().num_elements(), seed + 3);
+        let rt = Tensor::<B, 4>::from_data(make(&r, y.dims().to_vec()), (&dev(), dtype));
+        let want = naive(case, &x, &w, &b, &r);
+        let grads = (y.clone() * rt).sum().backward();
+        let got_y = to_vec(y);
+        let got_dx = to_vec(xt.grad(&grads).expect("dx"));
+        let got_dw = to_vec(wt.grad(&grads).expect("dw"));
+        let got_db = to_vec(bt.grad(&grads).expect("db"));
+        for (what, got, want) in [
+            ("y", &got_y, &want.y),
+            ("dx", &got_dx, &want.dx),
+            ("dw", &got_dw, &want.dw),
+            ("db", &got_db, &want.db),
+        ] {
+            let err = relative(got, want);
+            assert!(
+                err < tolerance,
+                "{dtype:?} case {case:?}: {what} relative error {err:.2e} (tolerance {tolerance:.0e})"
+            );
+        }
+    }
+}
+
+#[test]
+fn conv2d_forward_and_gradients_match_direct_loops_f32() {
+    check_conv(DType::F32, tol::CONV_F32_REL);
+}
+
+#[test]
+fn conv2d_forward_and_gradients_match_direct_loops_f64() {
+    check_conv(DType::F64, tol::CONV_F64_REL);
+}
+
+#[test]
+fn strided_elementwise_ops_match_index_arithmetic() {
+    // lhs: [2, 3, 4, 5] viewed as [2, 4, 3, 5] (permuted, not contiguous);
+    // rhs: [1, 4, 1, 5] broadcast over dims 0 and 2.
+    let a: Vec<f64> = pseudo_random(120, 7);
+    let c: Vec<f64> = pseudo_random(20, 8);
+    let at =
+        Tensor::<B, 4>::from_data(TensorData::new(a.clone(), [2, 3, 4, 5]), &dev()).swap_dims(1, 2);
+    let ct = Tensor::<B, 4>::from_data(TensorData::new(c.clone(), [1, 4, 1, 5]), &dev());
+    let at_c = at.clone();
+    let got_sub = to_vec(at.clone() - ct.clone());
+    let got_pow = to_vec(at_c.clone().powf(ct.clone() + 1.0));
+    let got_sum = to_vec(at_c.sum_dim(1));
+    let mut want_sub = Vec::new();
+    let mut want_pow = Vec::new();
+    let mut want_sum = vec![0.0; 2 * 3 * 5];
+    for n in 0..2 {
+        for i in 0..4 {
+            for j in 0..3 {
+                for k in 0..5 {
+                    let av = a[((n * 3 + j) * 4 + i) * 5 + k] as f32 as f64;
+                    let cv = c[i * 5 + k] as f32 as f64;
+                    want_sub.push(av - cv);
+                    want_pow.push(av.powf(cv + 1.0));
+                    want_sum[(n * 3 + j) * 5 + k] += av;
+                }
+            }
+        }
+    }
+    // want_sum is laid out [2, 1, 3, 5] in the order (n, j, k), the same as sum_dim(1).
+    assert!(max_abs_diff(&got_sub, &want_sub) < tol::LOSS_F32);
+    assert!(max_abs_diff(&got_pow, &want_pow) < 1e-5);
+    assert!(max_abs_diff(&got_sum, &want_sum) < 1e-5);
+}
