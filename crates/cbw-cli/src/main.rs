@@ -34,6 +34,9 @@ enum Command {
     Presets(commands::presets::PresetsArgs),
     /// Generate the built-in synthetic driving world (frames, depth, poses, moving masks).
     Synth(commands::synth::SynthArgs),
+    /// Score depth and pose predictions exactly as the field's reference scripts do; export
+    /// KITTI velodyne ground truth.
+    Eval(commands::eval::EvalArgs),
     /// Time one training step (forward, backward, optimiser) on rendered frames.
     Bench(commands::bench::BenchArgs),
 }
@@ -54,6 +57,7 @@ fn main() -> ExitCode {
         Command::Presets(a) => commands::presets::run(a),
         Command::Synth(a) => commands::synth::run(a),
         Command::Bench(a) => commands::bench::run(a),
+        Command::Eval(a) => commands::eval::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

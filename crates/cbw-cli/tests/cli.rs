@@ -100,6 +100,43 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
         "full",
     ]);
     assert!(!bad.status.success() && stderr(&bad).contains("--resume"));
+    // Evaluation reads the run's config and newest checkpoint.
+    let json = tmp.path().join("depth.json");
+    let out = cbw(&[
+        "eval",
+        "depth",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--data",
+        world.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "eval depth failed: {}", stderr(&out));
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        table.contains("| all pixels |") && table.contains("Protocol `synthetic`"),
+        "{table}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("valid json");
+    assert!(report["scores"]["metrics"]["abs_rel"]
+        .as_f64()
+        .is_some_and(|v| v > 0.0));
+    let plot = tmp.path().join("top.png");
+    let out = cbw(&[
+        "eval",
+        "pose",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--data",
+        world.join("test/seq_000").to_str().unwrap(),
+        "--plot",
+        plot.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "eval pose failed: {}", stderr(&out));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("5-frame snippet ATE"));
+    assert!(plot.exists());
     // The run directory is not reused by accident.
     let reuse = train(&world, &run, &["--max-steps", "1"]);
     assert!(
@@ -276,4 +313,173 @@ fn ablate_prints_a_side_by_side_table() {
     );
     let bad = cbw(&["ablate", "--presets", "baseline,nonsense"]);
     assert!(!bad.status.success() && stderr(&bad).contains("nonsense"));
+}
+
+/// A float32 `.npy` written by hand (independently of the library's writer).
+fn write_npy(path: &Path, shape: &[usize], data: &[f32]) {
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let mut header = format!(
+        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}{}), }}",
+        dims.join(", "),
+        if shape.len() == 1 { "," } else { "" }
+    );
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    for v in data {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    std::fs::write(path, bytes).expect("write npy");
+}
+
+#[test]
+fn eval_depth_scores_npy_predictions_and_rejects_bad_input() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let gt_dir = tmp.path().join("gt");
+    std::fs::create_dir_all(&gt_dir).unwrap();
+    let gt: Vec<f32> = (0..24).map(|i| 2.0 + i as f32).collect();
+    write_npy(&gt_dir.join("000000.npy"), &[4, 6], &gt);
+    write_npy(&gt_dir.join("000001.npy"), &[4, 6], &gt);
+    // A constant factor is removed by per-image median scaling: 3 x gt scores exactly.
+    let pred: Vec<f32> = gt.iter().chain(&gt).map(|g| 3.0 * g).collect();
+    let preds = tmp.path().join("pred.npy");
+    write_npy(&preds, &[2, 4, 6], &pred);
+    let json = tmp.path().join("scores.json");
+    let out = cbw(&[
+        "eval",
+        "depth",
+        "--pred",
+        preds.to_str().unwrap(),
+        "--gt",
+        gt_dir.to_str().unwrap(),
+        "--protocol",
+        "synthetic",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("| all pixels | 0.0000 |"),
+        "3 x gt, median-scaled, is exact:\n{text}"
+    );
+    assert!(text.contains("Scaling ratios | med: 0.333"), "{text}");
+    assert!(json.exists());
+    // Three predictions for two ground-truth maps.
+    let three: Vec<f32> = pred.iter().chain(&gt).copied().collect();
+    write_npy(&preds, &[3, 4, 6], &three);
+    let out = cbw(&[
+        "eval",
+        "depth",
+        "--pred",
+        preds.to_str().unwrap(),
+        "--gt",
+        gt_dir.to_str().unwrap(),
+        "--protocol",
+        "eigen",
+    ]);
+    assert!(!out.status.success());
+    let e = stderr(&out);
+    assert!(
+        e.contains("pred.npy") && e.contains("3 predictions") && e.contains("gt"),
+        "{e}"
+    );
+    // A NaN names the prediction and pixel.
+    let mut bad = pred.clone();
+    bad[24 + 5] = f32::NAN;
+    write_npy(&preds, &[2, 4, 6], &bad);
+    let out = cbw(&[
+        "eval",
+        "depth",
+        "--pred",
+        preds.to_str().unwrap(),
+        "--gt",
+        gt_dir.to_str().unwrap(),
+        "--protocol",
+        "synthetic",
+    ]);
+    assert!(!out.status.success());
+    let e = stderr(&out);
+    assert!(
+        e.contains("prediction 1, pixel 5") && e.contains("NaN"),
+        "{e}"
+    );
+    // Missing --protocol is explained.
+    let out = cbw(&[
+        "eval",
+        "depth",
+        "--pred",
+        preds.to_str().unwrap(),
+        "--gt",
+        gt_dir.to_str().unwrap(),
+    ]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("--protocol"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
+fn eval_pose_scores_trajectory_files_in_both_formats() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let gt = tmp.path().join("gt.txt");
+    let pred = tmp.path().join("pred_tum.txt");
+    let mut kitti = String::new();
+    let mut tum = String::new();
+    for i in 0..150 {
+        let z = i as f64 * 1.0;
+        let x = (i as f64 * 0.05).sin();
+        kitti.push_str(&format!("1 0 0 {x} 0 1 0 0 0 0 1 {z}\n"));
+        // Half scale, slight drift: Sim(3) alignment removes the scale.
+        tum.push_str(&format!(
+            "{:.1} {} 0 {} 0 0 0 1\n",
+            i as f64 * 0.1,
+            0.5 * x,
+            0.5 * z * 1.001
+        ));
+    }
+    std::fs::write(&gt, kitti).unwrap();
+    std::fs::write(&pred, tum).unwrap();
+    let plot = tmp.path().join("plot.png");
+    let json = tmp.path().join("pose.json");
+    let out = cbw(&[
+        "eval",
+        "pose",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        pred.to_str().unwrap(),
+        "--plot",
+        plot.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("KITTI t_err (%)") && text.contains("scale 1.99"),
+        "{text}"
+    );
+    assert!(plot.exists() && json.exists());
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(report["trajectory"]["ate"]["rmse"].as_f64().unwrap() < 0.1);
+    // A malformed line names the file and line.
+    std::fs::write(&pred, "0.0 0 0 0 0 0 0 1\n0.1 0 0 oops 0 0 0 1\n").unwrap();
+    let out = cbw(&[
+        "eval",
+        "pose",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        pred.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let e = stderr(&out);
+    assert!(e.contains("pred_tum.txt:2") && e.contains("oops"), "{e}");
 }

@@ -139,6 +139,10 @@ pub struct TrainConfig {
     pub keep_checkpoints: usize,
     /// Validate on at most this many validation snippets per epoch (all if unset).
     pub val_max_snippets: Option<usize>,
+    /// Linear learning-rate warm-up over this many first steps (the paper: 0, none).
+    pub warmup_steps: usize,
+    /// Clip each parameter's gradient to this L2 norm (the paper: unset, no clipping).
+    pub grad_clip_norm: Option<f64>,
 }
 
 impl Default for TrainConfig {
@@ -156,6 +160,8 @@ impl Default for TrainConfig {
             checkpoint_every: 500,
             keep_checkpoints: 2,
             val_max_snippets: None,
+            warmup_steps: 0,
+            grad_clip_norm: None,
         }
     }
 }

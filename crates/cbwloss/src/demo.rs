@@ -94,9 +94,7 @@ pub struct StageSeconds {
 }
 
 fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).map_err(|e| CbwError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| CbwError::io(path, e))
+    crate::io::write_atomic(path, text.as_bytes())
 }
 
 /// Runs the demo. Returns `Ok(None)` when stopped on request during training (a checkpoint
@@ -362,7 +360,7 @@ impl DemoReport {
         ));
         if let Some((med, std)) = self.depth.scale_ratio {
             md.push_str(&format!(
-                "\nMedian-scaling ratio: median {med:.3}, std {std:.3} ({} images).\n",
+                "\nMedian-scaling ratio: median {med:.3}, std of ratio/median {std:.3} ({} images).\n",
                 self.depth.images
             ));
         }

@@ -64,6 +64,12 @@ pub struct WorldAndBudget {
     /// Snippets per batch.
     #[arg(long, default_value_t = 2)]
     pub batch_size: usize,
+    /// Linear learning-rate warm-up over the first N steps.
+    #[arg(long, default_value_t = 0)]
+    pub warmup_steps: usize,
+    /// Clip each parameter's gradient to this L2 norm (0 = no clipping).
+    #[arg(long, default_value_t = 0.0)]
+    pub grad_clip: f64,
 }
 
 impl WorldAndBudget {
@@ -85,6 +91,8 @@ impl WorldAndBudget {
         config.train.epochs = 10_000;
         config.train.learning_rate = self.lr;
         config.train.batch_size = self.batch_size;
+        config.train.warmup_steps = self.warmup_steps;
+        config.train.grad_clip_norm = (self.grad_clip > 0.0).then_some(self.grad_clip);
         config.train.seed = self.seed;
         config.train.checkpoint_every = 50;
         config.train.val_max_snippets = Some(16);

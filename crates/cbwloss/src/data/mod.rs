@@ -14,6 +14,7 @@
 
 pub mod batch;
 pub mod image_io;
+pub mod kitti;
 pub mod sequence;
 pub mod synthetic;
 pub mod synthetic_dataset;

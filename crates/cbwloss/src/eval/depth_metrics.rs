@@ -111,8 +111,9 @@ pub struct DepthMetricsAccumulator {
 
 impl DepthMetricsAccumulator {
     /// Scores one image. `gt`, `pred`: same length (`H·W`), metres; `mask`: extra pixels to
-    /// keep (e.g. moving objects only), or `None` for all. Returns `Ok(false)` when the image has
-    /// no valid pixel (it is then skipped), an error when a used prediction is NaN or <= 0.
+    /// keep (e.g. moving objects only), or `None` for all; ground truth is used where
+    /// `min_depth < gt < max_depth`. Returns `Ok(false)` when the image has no valid pixel (it is
+    /// then skipped), an error when a used prediction is NaN or <= 0.
     pub fn add(
         &mut self,
         gt: &[f32],
@@ -121,7 +122,37 @@ impl DepthMetricsAccumulator {
         opts: &DepthEvalOptions,
         image: usize,
     ) -> Result<bool> {
-        if gt.len() != pred.len() {
+        let valid: Vec<bool> = gt
+            .iter()
+            .enumerate()
+            .map(|(i, &g)| {
+                let g = g as f64;
+                g > opts.min_depth && g < opts.max_depth && mask.is_none_or(|m| m[i])
+            })
+            .collect();
+        self.add_masked(
+            gt,
+            pred,
+            &valid,
+            (opts.min_depth, opts.max_depth),
+            opts.median_scaling,
+            image,
+        )
+    }
+
+    /// Scores one image over the pixels where `valid` is true (monodepth2's order: select,
+    /// median-scale, clamp the prediction to `clamp`, compute). Returns `Ok(false)` when no pixel
+    /// is valid, an error when a used prediction is NaN or <= 0 or the lengths differ.
+    pub fn add_masked(
+        &mut self,
+        gt: &[f32],
+        pred: &[f32],
+        valid: &[bool],
+        clamp: (f64, f64),
+        median_scaling: bool,
+        image: usize,
+    ) -> Result<bool> {
+        if gt.len() != pred.len() || gt.len() != valid.len() {
             return Err(CbwError::Invalid(format!(
                 "image {image}: ground truth has {} pixels, prediction {}",
                 gt.len(),
@@ -130,30 +161,25 @@ impl DepthMetricsAccumulator {
         }
         let mut g = Vec::new();
         let mut p = Vec::new();
-        for i in 0..gt.len() {
-            let gv = gt[i] as f64;
-            if !(gv > opts.min_depth && gv < opts.max_depth) || mask.is_some_and(|m| !m[i]) {
-                continue;
-            }
+        for i in (0..gt.len()).filter(|&i| valid[i]) {
             let pv = pred[i] as f64;
             if !pv.is_finite() || pv <= 0.0 {
                 return Err(CbwError::Invalid(format!(
                     "image {image}, pixel {i}: prediction {pv} is not a positive finite depth"
                 )));
             }
-            g.push(gv);
+            g.push(gt[i] as f64);
             p.push(pv);
         }
         if g.is_empty() {
             return Ok(false);
         }
-        if opts.median_scaling {
+        if median_scaling {
             let ratio = median(&mut g.clone()) / median(&mut p.clone());
             self.ratios.push(ratio);
             p.iter_mut().for_each(|v| *v *= ratio);
         }
-        p.iter_mut()
-            .for_each(|v| *v = v.clamp(opts.min_depth, opts.max_depth));
+        p.iter_mut().for_each(|v| *v = v.clamp(clamp.0, clamp.1));
         let m = DepthMetrics::compute(&g, &p);
         for (s, v) in self.sum.iter_mut().zip(m.values()) {
             *s += v;
@@ -185,14 +211,17 @@ impl DepthMetricsAccumulator {
         })
     }
 
-    /// Median and standard deviation of the median-scaling ratios (as monodepth2 reports them).
+    /// The median of the median-scaling ratios and the standard deviation of
+    /// `ratio / median` (what monodepth2 prints as `Scaling ratios | med | std`).
     pub fn scale_ratio_stats(&self) -> Option<(f64, f64)> {
         if self.ratios.is_empty() {
             return None;
         }
-        let n = self.ratios.len() as f64;
-        let mean = self.ratios.iter().sum::<f64>() / n;
-        let std = (self.ratios.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-        Some((median(&mut self.ratios.clone()), std))
+        let med = median(&mut self.ratios.clone());
+        let normalised: Vec<f64> = self.ratios.iter().map(|r| r / med).collect();
+        let n = normalised.len() as f64;
+        let mean = normalised.iter().sum::<f64>() / n;
+        let std = (normalised.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+        Some((med, std))
     }
 }

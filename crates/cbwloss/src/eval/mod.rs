@@ -3,6 +3,8 @@
 
 pub mod depth_metrics;
 pub mod pose;
+pub mod protocol;
 pub mod split;
+pub mod trajectory;
 
 pub use depth_metrics::{DepthEvalOptions, DepthMetrics, DepthMetricsAccumulator};

@@ -55,6 +55,15 @@ pub fn chain_steps(steps: &[Se3]) -> Vec<Se3> {
     out
 }
 
+/// The relative motions `T_{i -> i+1}` (maps points of frame i into frame i+1) of a
+/// camera-to-world trajectory: the inverse of [`chain_steps`] up to the first pose.
+pub fn steps_of(camera_to_world: &[Se3]) -> Vec<Se3> {
+    camera_to_world
+        .windows(2)
+        .map(|w| w[1].inverse().compose(&w[0]))
+        .collect()
+}
+
 /// Mean and standard deviation of a list of values.
 pub fn mean_std(v: &[f64]) -> (f64, f64) {
     if v.is_empty() {

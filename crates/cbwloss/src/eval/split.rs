@@ -170,7 +170,8 @@ pub struct AteScores {
     pub snippets: usize,
 }
 
-fn ate_scores(values: &[f64]) -> AteScores {
+/// Mean, standard deviation and count of snippet ATEs.
+pub fn ate_scores(values: &[f64]) -> AteScores {
     let (mean, std) = mean_std(values);
     AteScores {
         mean,
@@ -188,7 +189,9 @@ fn gt_steps(s: &Sequence) -> Option<Vec<Se3>> {
     )
 }
 
-fn window_ates(gt_poses: &[Se3], steps: &[Se3]) -> Vec<f64> {
+/// The 5-frame snippet ATE of every window of a sequence: ground-truth camera-to-world poses
+/// (N) against predicted relative motions `T_{i -> i+1}` (N - 1).
+pub fn window_ates(gt_poses: &[Se3], steps: &[Se3]) -> Vec<f64> {
     let n = gt_poses.len();
     (0..(n + 1).saturating_sub(ATE_SNIPPET))
         .filter_map(|s| {

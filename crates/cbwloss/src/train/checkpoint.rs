@@ -141,6 +141,19 @@ pub fn load_model<B: burn::tensor::backend::Backend, M: Module<B>>(
         .map_err(|e| ckpt_err(&dir.join("model.mpk"), e))
 }
 
+/// The model of a run directory's newest checkpoint, with the run's resolved configuration
+/// (so inference and evaluation never repeat training flags).
+pub fn load_run<B: burn::tensor::backend::Backend>(
+    run_dir: &Path,
+    device: &Device<B>,
+) -> Result<(crate::config::Config, crate::train::CbwModel<B>)> {
+    let config = crate::config::Config::from_run_dir(run_dir)?;
+    let dir = latest(run_dir)?
+        .ok_or_else(|| ckpt_err(run_dir, "the run directory has no checkpoint yet"))?;
+    let model = load_model(&dir, crate::train::CbwModel::init(&config, device), device)?;
+    Ok((config, model))
+}
+
 /// Loads model, optimizer and state of a checkpoint folder.
 pub fn load<B, M, O>(
     dir: &Path,

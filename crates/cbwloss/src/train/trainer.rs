@@ -114,6 +114,10 @@ fn optimizer<B: AutodiffBackend>(config: &Config) -> Optim<B> {
         .with_beta_2(t.beta2 as f32)
         .with_epsilon(t.adam_epsilon as f32)
         .with_weight_decay(t.weight_decay as f32)
+        .with_grad_clipping(
+            t.grad_clip_norm
+                .map(|n| burn::grad_clipping::GradientClippingConfig::Norm(n as f32)),
+        )
         .init()
 }
 
@@ -325,8 +329,14 @@ impl<B: AutodiffBackend> Trainer<B> {
             .ok_or_else(|| CbwError::Invalid("trainer has no model".into()))?;
         let mut optim = self.optim.clone();
         let mut state = self.state;
-        let lr = self.config.train.learning_rate;
+        let base_lr = self.config.train.learning_rate;
+        let warmup = self.config.train.warmup_steps;
         while state.step < total {
+            let lr = if state.step < warmup {
+                base_lr * (state.step + 1) as f64 / warmup as f64
+            } else {
+                base_lr
+            };
             if stop.load(Ordering::SeqCst) {
                 self.checkpoint(&model, &optim, state, observer, summary)?;
                 summary.stopped = true;

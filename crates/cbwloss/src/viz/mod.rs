@@ -161,3 +161,55 @@ pub fn gray(t: f32) -> [u8; 3] {
     let v = (t.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
     [v, v, v]
 }
+
+/// A top view (x right, z forward: the ground plane of camera coordinates) of a ground-truth
+/// trajectory (black) and a prediction (red), scaled to fit a `size x size` white picture.
+pub fn trajectory_plot(gt: &[[f64; 3]], pred: &[[f64; 3]], size: usize) -> Picture {
+    let size = size.max(16);
+    let mut pic = Picture {
+        height: size,
+        width: size,
+        rgb: vec![255; size * size * 3],
+    };
+    let all = gt.iter().chain(pred);
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in all {
+        for (k, v) in [p[0], p[2]].into_iter().enumerate() {
+            if v.is_finite() {
+                lo[k] = lo[k].min(v);
+                hi[k] = hi[k].max(v);
+            }
+        }
+    }
+    if !(lo[0].is_finite() && lo[1].is_finite()) {
+        return pic;
+    }
+    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-9);
+    let margin = size as f64 * 0.05;
+    let scale = (size as f64 - 2.0 * margin) / span;
+    let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+    let to_px = |p: &[f64; 3]| -> (f64, f64) {
+        (
+            size as f64 / 2.0 + (p[0] - centre[0]) * scale,
+            size as f64 / 2.0 - (p[2] - centre[1]) * scale,
+        )
+    };
+    for (path, colour) in [(gt, [0u8, 0, 0]), (pred, [220u8, 30, 30])] {
+        for seg in path.windows(2) {
+            let (a, b) = (to_px(&seg[0]), to_px(&seg[1]));
+            let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
+            for s in 0..=steps {
+                let t = s as f64 / steps as f64;
+                let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+                for (dx, dy) in [(0i64, 0i64), (1, 0), (0, 1), (1, 1)] {
+                    let (px, py) = (x as i64 + dx, y as i64 + dy);
+                    if px >= 0 && py >= 0 && (px as usize) < size && (py as usize) < size {
+                        let i = (py as usize * size + px as usize) * 3;
+                        pic.rgb[i..i + 3].copy_from_slice(&colour);
+                    }
+                }
+            }
+        }
+    }
+    pic
+}

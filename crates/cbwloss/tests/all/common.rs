@@ -34,6 +34,8 @@ pub mod tol {
     pub const CONV_F32_REL: f64 = 1e-5;
     /// The same in f64.
     pub const CONV_F64_REL: f64 = 1e-12;
+    /// Evaluation results vs the NumPy golden file (relative; inputs are f32, sums in f64).
+    pub const EVAL_GOLDEN_REL: f64 = 1e-6;
 }
 
 pub fn tensor<const D: usize>(data: Vec<f32>, shape: [usize; D]) -> Tensor<B, D> {

@@ -1,0 +1,487 @@
+//! `cbw eval`: depth protocols, pose metrics and the KITTI ground-truth export.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use cbwloss::{
+    data::{image_io, kitti, sequence::Sequence},
+    eval::{
+        pose::{positions_relative_to_first, steps_of},
+        protocol::{
+            score_predictions, GroundTruthMap, PredictionMap, Protocol, ProtocolOptions,
+            ProtocolScores,
+        },
+        split::{ate_scores, evaluate_depth, predict_steps, window_ates, AteScores},
+        trajectory::{score_trajectory, Trajectory, TrajectoryFormat, TrajectoryScores},
+        DepthEvalOptions, DepthMetrics,
+    },
+    geometry::Se3,
+    io::{write_atomic, NpyArray},
+    train::checkpoint::load_run,
+    viz::trajectory_plot,
+};
+use serde::Serialize;
+
+use crate::progress;
+
+/// Score depth and pose predictions exactly as the field's reference scripts do.
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    #[command(subcommand)]
+    command: EvalCommand,
+}
+
+#[derive(clap::Subcommand)]
+enum EvalCommand {
+    /// Depth metrics (AbsRel, SqRel, RMSE, RMSElog, δ1-3) under a named protocol, for our
+    /// checkpoint or for anyone's predictions in a .npy file.
+    Depth(DepthArgs),
+    /// Pose metrics: 5-frame snippet ATE, KITTI t_err / r_err, Sim(3)-aligned ATE and RPE, and
+    /// a top-view plot, for trajectory files or a checkpoint over a sequence.
+    Pose(PoseArgs),
+    /// Export velodyne ground-truth depth for a KITTI raw split (monodepth2's export).
+    ExportGt(ExportGtArgs),
+}
+
+/// Depth evaluation.
+///
+/// Either `--pred FILE.npy --gt GT` (N predictions, N x H x W or N x 1 x H x W, depth or, with
+/// `--disparity`, disparity, in split order) or `--checkpoint RUN --data DIR` (our model on the
+/// sequences of DIR/SPLIT that have depth/ ground truth, in the layout `cbw synth` writes).
+/// GT is a folder of per-frame `.npy` (metres) or 16-bit `.png` (metres x 256) files sorted by
+/// name, as `cbw eval export-gt` writes, or one N x H x W `.npy`.
+#[derive(clap::Args)]
+pub struct DepthArgs {
+    /// Predictions to score (.npy, float32 or float64).
+    #[arg(long, conflicts_with_all = ["checkpoint", "data"], requires = "gt")]
+    pred: Option<PathBuf>,
+    /// The predictions are disparities (inverted after resizing), not depths.
+    #[arg(long, requires = "pred")]
+    disparity: bool,
+    /// Ground truth for --pred.
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// A run directory (its newest checkpoint and resolved config are used).
+    #[arg(long, requires = "data")]
+    checkpoint: Option<PathBuf>,
+    /// Dataset root for --checkpoint.
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Split of --data to score.
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Protocol: eigen, eigen-improved, ddad or synthetic (default: synthetic with
+    /// --checkpoint, required with --pred).
+    #[arg(long)]
+    protocol: Option<Protocol>,
+    /// Depth cap in metres (default: 80, or 200 for ddad).
+    #[arg(long)]
+    cap: Option<f64>,
+    /// Score metric-scale predictions as they are (no per-image median scaling).
+    #[arg(long)]
+    no_median_scaling: bool,
+    /// Also write the scores as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// Pose evaluation.
+#[derive(clap::Args)]
+pub struct PoseArgs {
+    /// Ground-truth trajectory (KITTI 12-number lines or TUM lines).
+    #[arg(long, conflicts_with_all = ["checkpoint", "data"], requires = "pred")]
+    gt: Option<PathBuf>,
+    /// Predicted trajectory, same number of frames.
+    #[arg(long)]
+    pred: Option<PathBuf>,
+    /// Format of both files (default: guessed per file from its first line).
+    #[arg(long)]
+    format: Option<TrajectoryFormat>,
+    /// A run directory whose CameraNet predicts the sequence in --data.
+    #[arg(long, requires = "data")]
+    checkpoint: Option<PathBuf>,
+    /// One sequence folder with poses.txt (the layout `cbw synth` writes).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Write a top view of ground truth (black) and the aligned prediction (red) here.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Also write the scores as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// Ground-truth export.
+#[derive(clap::Args)]
+pub struct ExportGtArgs {
+    /// KITTI raw root (holding DATE/calib_*.txt and DATE/DATE_drive_NNNN_sync/).
+    #[arg(long)]
+    raw: PathBuf,
+    /// Split file: `DATE/DRIVE FRAME [l|r]` per line (e.g. the Eigen test files).
+    #[arg(long)]
+    split: PathBuf,
+    /// Output folder: one float32 .npy depth map (metres, 0 = none) per split line.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn run(args: EvalArgs) -> Result<()> {
+    match args.command {
+        EvalCommand::Depth(a) => depth(a),
+        EvalCommand::Pose(a) => pose(a),
+        EvalCommand::ExportGt(a) => export_gt(a),
+    }
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+}
+
+fn metrics_table(rows: &[(&str, DepthMetrics)]) -> String {
+    let mut out = String::from(
+        "| method | AbsRel | SqRel | RMSE | RMSElog | δ<1.25 | δ<1.25² | δ<1.25³ |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for (name, m) in rows {
+        out.push_str(&format!(
+            "| {name} | {:.4} | {:.4} | {:.3} | {:.4} | {:.4} | {:.4} | {:.4} |\n",
+            m.abs_rel, m.sq_rel, m.rmse, m.rmse_log, m.a1, m.a2, m.a3
+        ));
+    }
+    out
+}
+
+/// Ground-truth maps from a folder of .npy / 16-bit .png files or one N x H x W .npy.
+fn read_ground_truth(path: &Path) -> Result<Vec<(usize, usize, Vec<f32>)>> {
+    if path.is_dir() {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+            .with_context(|| format!("reading {}", path.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                matches!(
+                    p.extension().and_then(|e| e.to_str()),
+                    Some("npy") | Some("png")
+                )
+            })
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            bail!("{}: no .npy or .png ground-truth files", path.display());
+        }
+        files
+            .iter()
+            .map(|f| {
+                if f.extension().and_then(|e| e.to_str()) == Some("npy") {
+                    let a = NpyArray::read(f)?;
+                    match a.shape.as_slice() {
+                        [h, w] | [1, h, w] => Ok((*h, *w, a.data)),
+                        s => bail!("{}: shape {s:?}, expected H x W", f.display()),
+                    }
+                } else {
+                    Ok(image_io::read_depth16(f)?)
+                }
+            })
+            .collect()
+    } else {
+        let a = NpyArray::read(path)?;
+        let (n, h, w) = match a.shape.as_slice() {
+            [n, h, w] | [n, 1, h, w] => (*n, *h, *w),
+            s => bail!("{}: shape {s:?}, expected N x H x W", path.display()),
+        };
+        Ok((0..n)
+            .map(|i| (h, w, a.data[i * h * w..(i + 1) * h * w].to_vec()))
+            .collect())
+    }
+}
+
+#[derive(Serialize)]
+struct DepthReport {
+    protocol: Protocol,
+    cap: f64,
+    median_scaling: bool,
+    scores: ProtocolScores,
+    moving_objects: Option<DepthMetrics>,
+}
+
+fn depth(a: DepthArgs) -> Result<()> {
+    let median_scaling = !a.no_median_scaling;
+    let report = if let Some(pred_path) = &a.pred {
+        let protocol = a.protocol.context(
+            "--protocol is required with --pred (eigen, eigen-improved, ddad, synthetic)",
+        )?;
+        let cap = a.cap.unwrap_or(protocol.default_cap());
+        let gt_path = a.gt.as_ref().context("--gt is required with --pred")?;
+        let pred = NpyArray::read(pred_path)?;
+        let (n, h, w) = match pred.shape.as_slice() {
+            [n, h, w] | [n, 1, h, w] => (*n, *h, *w),
+            s => bail!("{}: shape {s:?}, expected N x H x W", pred_path.display()),
+        };
+        let gts = read_ground_truth(gt_path)?;
+        if gts.len() != n {
+            bail!(
+                "{} holds {n} predictions but {} has {} ground-truth maps; they must match, in split order",
+                pred_path.display(),
+                gt_path.display(),
+                gts.len()
+            );
+        }
+        let preds: Vec<PredictionMap> = (0..n)
+            .map(|i| PredictionMap {
+                height: h,
+                width: w,
+                values: &pred.data[i * h * w..(i + 1) * h * w],
+                disparity: a.disparity,
+            })
+            .collect();
+        let gt_maps: Vec<GroundTruthMap> = gts
+            .iter()
+            .map(|(h, w, v)| GroundTruthMap {
+                height: *h,
+                width: *w,
+                values: v,
+            })
+            .collect();
+        let opts = ProtocolOptions {
+            protocol,
+            cap,
+            median_scaling,
+        };
+        let scores = score_predictions(&preds, &gt_maps, &opts).with_context(|| {
+            format!(
+                "scoring {} against {}",
+                pred_path.display(),
+                gt_path.display()
+            )
+        })?;
+        DepthReport {
+            protocol,
+            cap,
+            median_scaling,
+            scores,
+            moving_objects: None,
+        }
+    } else {
+        let (Some(run), Some(data)) = (&a.checkpoint, &a.data) else {
+            bail!("give either --pred FILE --gt GT, or --checkpoint RUN --data DIR");
+        };
+        let protocol = a.protocol.unwrap_or(Protocol::Synthetic);
+        if protocol != Protocol::Synthetic {
+            bail!(
+                "--checkpoint scores datasets in the sequence-folder layout with the synthetic protocol; \
+                 for KITTI, write predictions to a .npy and use --pred with --protocol {}",
+                protocol.name()
+            );
+        }
+        let cap = a.cap.unwrap_or(protocol.default_cap());
+        let device = Default::default();
+        let (_config, model) = load_run::<cbwloss::CpuBackend>(run, &device)
+            .with_context(|| format!("loading {}", run.display()))?;
+        let split_dir = data.join(&a.split);
+        let sequences = Sequence::open_split(&split_dir)
+            .with_context(|| format!("reading {}", split_dir.display()))?;
+        let opts = DepthEvalOptions {
+            max_depth: cap,
+            min_depth: cbwloss::eval::protocol::MIN_DEPTH,
+            median_scaling,
+        };
+        let total: usize = sequences.iter().map(|s| s.frames.len()).sum();
+        let bar = progress::bar(total as u64, "depth");
+        let (scores, _) =
+            evaluate_depth(&model.depth, &sequences, None, &opts, &device, &|d, _| {
+                bar.set_position(d as u64)
+            })?;
+        bar.finish_and_clear();
+        DepthReport {
+            protocol,
+            cap,
+            median_scaling,
+            scores: ProtocolScores {
+                metrics: scores
+                    .all
+                    .context("no frame of the split has valid ground truth")?,
+                images: scores.images,
+                ratio_median: scores.scale_ratio.map(|r| r.0),
+                ratio_std: scores.scale_ratio.map(|r| r.1),
+            },
+            moving_objects: scores.moving,
+        }
+    };
+    let mut rows = vec![("all pixels", report.scores.metrics)];
+    if let Some(m) = report.moving_objects {
+        rows.push(("moving objects", m));
+    }
+    println!(
+        "Protocol `{}`, cap {} m, {} images, median scaling {}\n",
+        report.protocol.name(),
+        report.cap,
+        report.scores.images,
+        if report.median_scaling { "on" } else { "off" }
+    );
+    println!("{}", metrics_table(&rows));
+    if let (Some(med), Some(std)) = (report.scores.ratio_median, report.scores.ratio_std) {
+        println!("Scaling ratios | med: {med:.3} | std: {std:.3}");
+    }
+    if let Some(path) = &a.json {
+        write_json(path, &report)?;
+    }
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct PoseReport {
+    snippet_ate: AteScores,
+    trajectory: TrajectoryScores,
+}
+
+fn pose(a: PoseArgs) -> Result<()> {
+    let (gt, pred) = if let (Some(gt), Some(pred)) = (&a.gt, &a.pred) {
+        let g = Trajectory::read(gt, a.format)?;
+        let p = Trajectory::read(pred, a.format)?;
+        if g.poses.len() != p.poses.len() {
+            bail!(
+                "{} has {} poses but {} has {}; they must cover the same frames",
+                gt.display(),
+                g.poses.len(),
+                pred.display(),
+                p.poses.len()
+            );
+        }
+        (g.poses, p.poses)
+    } else {
+        let (Some(run), Some(data)) = (&a.checkpoint, &a.data) else {
+            bail!("give either --gt FILE --pred FILE, or --checkpoint RUN --data SEQUENCE_DIR");
+        };
+        let device = Default::default();
+        let (config, model) = load_run::<cbwloss::CpuBackend>(run, &device)
+            .with_context(|| format!("loading {}", run.display()))?;
+        let seq = Sequence::open(data).with_context(|| format!("reading {}", data.display()))?;
+        let gt = seq
+            .poses
+            .clone()
+            .with_context(|| format!("{}: no poses.txt to compare with", data.display()))?;
+        let steps = predict_steps(&model.camera, &seq, config.data.snippet_length, &device)?;
+        if steps.is_empty() {
+            bail!(
+                "{}: {} frames is fewer than one {}-frame snippet",
+                data.display(),
+                seq.frames.len(),
+                config.data.snippet_length
+            );
+        }
+        let first = gt[0];
+        let pred: Vec<Se3> = cbwloss::eval::pose::chain_steps(&steps)
+            .iter()
+            .map(|p| first.compose(p))
+            .collect();
+        (gt, pred)
+    };
+    let snippet = ate_scores(&window_ates(&gt, &steps_of(&pred)));
+    let trajectory = score_trajectory(&gt, &pred)?;
+    println!("Pose over {} frames\n", trajectory.frames);
+    println!("| metric | value |\n|---|---|");
+    println!(
+        "| 5-frame snippet ATE (m) | {:.4} ± {:.4} ({} snippets) |",
+        snippet.mean, snippet.std, snippet.snippets
+    );
+    println!(
+        "| ATE after Sim(3) alignment, RMSE (m) | {:.4} (scale {:.4}) |",
+        trajectory.ate.rmse, trajectory.sim3_scale
+    );
+    println!(
+        "| RPE translation, RMSE (m) | {:.4} |",
+        trajectory.rpe_trans.rmse
+    );
+    println!(
+        "| RPE rotation, RMSE (°) | {:.4} |",
+        trajectory.rpe_rot_deg.rmse
+    );
+    match trajectory.kitti {
+        Some(k) => {
+            println!(
+                "| KITTI t_err (%) | {:.3} ({} segments) |",
+                k.t_err_percent, k.segments
+            );
+            println!("| KITTI r_err (°/100 m) | {:.3} |", k.r_err_deg_per_100m);
+        }
+        None => println!("| KITTI t_err / r_err | path shorter than 100 m |"),
+    }
+    if let Some(path) = &a.plot {
+        let g = positions_relative_to_first(&gt);
+        let sim = cbwloss::eval::trajectory::umeyama_sim3(
+            &pred.iter().map(|p| p.t).collect::<Vec<_>>(),
+            &gt.iter().map(|p| p.t).collect::<Vec<_>>(),
+        );
+        let aligned: Vec<Se3> = match sim {
+            Some(s) => pred.iter().map(|p| s.apply_pose(p)).collect(),
+            None => pred.clone(),
+        };
+        let first_inv = gt[0].inverse();
+        let p: Vec<[f64; 3]> = aligned.iter().map(|q| first_inv.compose(q).t).collect();
+        trajectory_plot(&g, &p, 512)
+            .save(path)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &a.json {
+        write_json(
+            path,
+            &PoseReport {
+                snippet_ate: snippet,
+                trajectory,
+            },
+        )?;
+    }
+    Ok(())
+}
+
+fn export_gt(a: ExportGtArgs) -> Result<()> {
+    let entries = kitti::read_split(&a.split)?;
+    if entries.is_empty() {
+        bail!("{}: no frames listed", a.split.display());
+    }
+    // Check every input first so nothing is half-written.
+    let mut jobs = Vec::new();
+    for (i, e) in entries.iter().enumerate() {
+        let velo = a
+            .raw
+            .join(&e.drive)
+            .join("velodyne_points/data")
+            .join(format!("{:010}.bin", e.frame));
+        if !velo.is_file() {
+            bail!(
+                "{} line {}: missing velodyne scan {}",
+                a.split.display(),
+                i + 1,
+                velo.display()
+            );
+        }
+        jobs.push((a.raw.join(e.date()), velo));
+    }
+    let tmp = a.out.with_extension("partial");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).with_context(|| format!("removing {}", tmp.display()))?;
+    }
+    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    let bar = progress::bar(jobs.len() as u64, "export");
+    let mut projections = std::collections::HashMap::new();
+    for (i, (calib, velo)) in jobs.iter().enumerate() {
+        if !projections.contains_key(calib) {
+            projections.insert(calib.clone(), kitti::VeloProjection::from_calib_dir(calib)?);
+        }
+        let proj = &projections[calib];
+        let depth = proj.depth_map(&kitti::read_velodyne(velo)?);
+        NpyArray {
+            shape: vec![proj.height, proj.width],
+            data: depth,
+        }
+        .write(&tmp.join(format!("{i:06}.npy")))?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    if a.out.exists() {
+        std::fs::remove_dir_all(&a.out)
+            .with_context(|| format!("replacing {}", a.out.display()))?;
+    }
+    std::fs::rename(&tmp, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
+    tracing::info!("{} ground-truth maps in {}", jobs.len(), a.out.display());
+    Ok(())
+}

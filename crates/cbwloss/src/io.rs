@@ -1,0 +1,156 @@
+//! File helpers shared by every writer: atomic writes (nothing half-written on failure) and
+//! NumPy `.npy` arrays (format versions 1-3, little-endian `f4`/`f8`, C order), the exchange
+//! format for predictions scored by `cbw eval depth --pred` and written by inference.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{CbwError, Result};
+
+/// The temporary sibling a file is written to before it is renamed into place.
+fn temporary_sibling(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so
+/// readers never see a partial file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = temporary_sibling(path);
+    std::fs::write(&tmp, bytes).map_err(|e| CbwError::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        CbwError::io(path, e)
+    })
+}
+
+/// An n-dimensional float array read from or written to `.npy`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NpyArray {
+    /// The shape, outermost first.
+    pub shape: Vec<usize>,
+    /// The values in C (row-major) order, converted to f32.
+    pub data: Vec<f32>,
+}
+
+impl NpyArray {
+    /// Encodes the array as a version 1.0 `.npy` file with `<f4` values.
+    pub fn to_npy_bytes(&self) -> Vec<u8> {
+        let shape = match self.shape.len() {
+            1 => format!("({},)", self.shape[0]),
+            _ => format!(
+                "({})",
+                self.shape
+                    .iter()
+                    .map(|d| d.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        };
+        let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
+        // magic (6) + version (2) + header length (2) + header + '\n', padded to 64 bytes.
+        let total = 10 + header.len() + 1;
+        header.push_str(&" ".repeat((64 - total % 64) % 64));
+        header.push('\n');
+        let mut out = Vec::with_capacity(10 + header.len() + self.data.len() * 4);
+        out.extend_from_slice(b"\x93NUMPY\x01\x00");
+        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        out.extend_from_slice(header.as_bytes());
+        for v in &self.data {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out
+    }
+
+    /// Writes the array to `path` atomically.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        write_atomic(path, &self.to_npy_bytes())
+    }
+
+    /// Reads a `.npy` file of little-endian `f4` or `f8` values in C order.
+    pub fn read(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| CbwError::io(path, e))?;
+        Self::from_npy_bytes(&bytes).map_err(|message| CbwError::Parse {
+            path: path.to_path_buf(),
+            line: 0,
+            message,
+        })
+    }
+
+    /// Decodes `.npy` bytes; the error says what is wrong with them.
+    pub fn from_npy_bytes(bytes: &[u8]) -> std::result::Result<Self, String> {
+        if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+            return Err("not a .npy file (no \\x93NUMPY magic)".into());
+        }
+        let (header_len, start) = match bytes[6] {
+            1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+            2 | 3 if bytes.len() >= 12 => (
+                u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+                12,
+            ),
+            v => return Err(format!("unsupported .npy format version {v}")),
+        };
+        let header = bytes
+            .get(start..start + header_len)
+            .ok_or("truncated .npy header")?;
+        let header = std::str::from_utf8(header).map_err(|_| "the .npy header is not text")?;
+        let field = |key: &str| -> std::result::Result<&str, String> {
+            let at = header
+                .find(&format!("'{key}'"))
+                .ok_or(format!("the .npy header has no '{key}'"))?;
+            let rest = &header[at + key.len() + 2..];
+            let colon = rest.find(':').ok_or("malformed .npy header")?;
+            Ok(rest[colon + 1..].trim_start())
+        };
+        let descr = field("descr")?;
+        let width = if descr.starts_with("'<f4'") {
+            4
+        } else if descr.starts_with("'<f8'") {
+            8
+        } else {
+            let d = descr.split(',').next().unwrap_or(descr);
+            return Err(format!(
+                "values of type {d}: expected little-endian float32 ('<f4') or float64 ('<f8')"
+            ));
+        };
+        if field("fortran_order")?.starts_with("True") {
+            return Err("Fortran-ordered arrays are not supported; save with C order".into());
+        }
+        let shape_text = field("shape")?;
+        let close = shape_text
+            .find(')')
+            .ok_or("malformed shape in the .npy header")?;
+        let shape = shape_text[1..close]
+            .split(',')
+            .map(str::trim)
+            .filter(|t| !t.is_empty())
+            .map(|t| {
+                t.parse::<usize>()
+                    .map_err(|_| format!("bad dimension `{t}`"))
+            })
+            .collect::<std::result::Result<Vec<usize>, String>>()?;
+        let count: usize = shape.iter().product();
+        let body = &bytes[start + header_len..];
+        if body.len() != count * width {
+            return Err(format!(
+                "shape {shape:?} needs {} bytes of data, the file has {}",
+                count * width,
+                body.len()
+            ));
+        }
+        let data = if width == 4 {
+            body.chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        } else {
+            body.chunks_exact(8)
+                .map(|c| {
+                    f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32
+                })
+                .collect()
+        };
+        Ok(Self { shape, data })
+    }
+}
