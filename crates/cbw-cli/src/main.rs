@@ -37,6 +37,9 @@ enum Command {
     /// Score depth and pose predictions exactly as the field's reference scripts do; export
     /// KITTI velodyne ground truth.
     Eval(commands::eval::EvalArgs),
+    /// Run trained networks: depth for images and videos, odometry for frame folders, point
+    /// clouds.
+    Infer(commands::infer::InferArgs),
     /// Time one training step (forward, backward, optimiser) on rendered frames.
     Bench(commands::bench::BenchArgs),
 }
@@ -58,6 +61,7 @@ fn main() -> ExitCode {
         Command::Synth(a) => commands::synth::run(a),
         Command::Bench(a) => commands::bench::run(a),
         Command::Eval(a) => commands::eval::run(a),
+        Command::Infer(a) => commands::infer::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -137,6 +137,34 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
     assert!(out.status.success(), "eval pose failed: {}", stderr(&out));
     assert!(String::from_utf8_lossy(&out.stdout).contains("5-frame snippet ATE"));
     assert!(plot.exists());
+    // A KITTI raw split scored with the eigen protocol (ground truth from the velodyne scan).
+    let raw = tmp.path().join("raw");
+    kitti_raw(&raw, Some(&world.join("train/seq_000/image/000000.png")));
+    let split = tmp.path().join("eigen_test.txt");
+    std::fs::write(
+        &split,
+        "2011_09_26/2011_09_26_drive_0002_sync 0000000069 l\n",
+    )
+    .unwrap();
+    let out = cbw(&[
+        "eval",
+        "depth",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--data",
+        raw.to_str().unwrap(),
+        "--split-file",
+        split.to_str().unwrap(),
+        "--protocol",
+        "eigen",
+    ]);
+    assert!(
+        out.status.success(),
+        "eval depth on KITTI raw failed: {}",
+        stderr(&out)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("Protocol `eigen`, cap 80 m, 1 images"));
+    infer_on_odd_inputs(tmp.path(), &run, &world);
     // The run directory is not reused by accident.
     let reuse = train(&world, &run, &["--max-steps", "1"]);
     assert!(
@@ -482,4 +510,229 @@ fn eval_pose_scores_trajectory_files_in_both_formats() {
     assert!(!out.status.success());
     let e = stderr(&out);
     assert!(e.contains("pred_tum.txt:2") && e.contains("oops"), "{e}");
+}
+
+#[test]
+fn export_gt_writes_one_map_per_split_line_and_names_missing_scans() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let raw = tmp.path().join("raw");
+    kitti_raw(&raw, None);
+    let split = tmp.path().join("test_files.txt");
+    std::fs::write(
+        &split,
+        "2011_09_26/2011_09_26_drive_0002_sync 0000000069 l\n",
+    )
+    .unwrap();
+    let out_dir = tmp.path().join("gt");
+    let out = cbw(&[
+        "eval",
+        "export-gt",
+        "--raw",
+        raw.to_str().unwrap(),
+        "--split",
+        split.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let bytes = std::fs::read(out_dir.join("000000.npy")).expect("one map");
+    assert!(String::from_utf8_lossy(&bytes[..80]).contains("'shape': (6, 10)"));
+    // A split line whose scan is missing: named, and nothing is written.
+    std::fs::write(
+        &split,
+        "2011_09_26/2011_09_26_drive_0002_sync 0000000070 l\n",
+    )
+    .unwrap();
+    let out_dir2 = tmp.path().join("gt2");
+    let out = cbw(&[
+        "eval",
+        "export-gt",
+        "--raw",
+        raw.to_str().unwrap(),
+        "--split",
+        split.to_str().unwrap(),
+        "--out",
+        out_dir2.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let e = stderr(&out);
+    assert!(e.contains("line 1") && e.contains("0000000070.bin"), "{e}");
+    assert!(!out_dir2.exists());
+}
+
+/// A one-frame KITTI raw layout (calibration of a 6x10 camera whose velodyne frame maps to
+/// camera coordinates as (-y, -z, x), one scan with a point 5 m ahead, and optionally a frame).
+fn kitti_raw(raw: &Path, frame: Option<&Path>) {
+    let date = raw.join("2011_09_26");
+    let drive = date.join("2011_09_26_drive_0002_sync");
+    std::fs::create_dir_all(drive.join("velodyne_points/data")).unwrap();
+    std::fs::write(
+        date.join("calib_cam_to_cam.txt"),
+        "calib_time: 09-Jan-2012 13:57:47\nS_rect_02: 10 6\nR_rect_00: 1 0 0 0 1 0 0 0 1\nP_rect_02: 10 0 4.5 0 0 10 3.5 0 0 0 1 0\n",
+    )
+    .unwrap();
+    std::fs::write(
+        date.join("calib_velo_to_cam.txt"),
+        "calib_time: 15-Mar-2012 11:37:16\nR: 0 -1 0 0 0 -1 1 0 0\nT: 0 0 0\n",
+    )
+    .unwrap();
+    let points: Vec<u8> = [[5.0f32, 0.0, 0.0, 1.0], [7.0, -0.2, 0.1, 1.0]]
+        .iter()
+        .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
+        .collect();
+    std::fs::write(drive.join("velodyne_points/data/0000000069.bin"), &points).unwrap();
+    if let Some(f) = frame {
+        std::fs::create_dir_all(drive.join("image_02/data")).unwrap();
+        std::fs::copy(f, drive.join("image_02/data/0000000069.png")).unwrap();
+    }
+}
+
+/// `cbw infer` on a checkpoint: every output exists at the input's size, 16-bit depth
+/// round-trips, the PLY is well-formed, trajectories parse in both formats; odd inputs work or
+/// fail naming the file.
+fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
+    let inputs = tmp.join("inputs");
+    std::fs::create_dir_all(&inputs).unwrap();
+    let gray =
+        image::GrayImage::from_fn(40, 30, |x, y| image::Luma([((x * 7 + y * 3) % 255) as u8]));
+    gray.save(inputs.join("gray.png")).unwrap();
+    let rgba = image::RgbaImage::from_fn(50, 20, |x, y| {
+        image::Rgba([x as u8 * 5, y as u8 * 9, 100, 200])
+    });
+    rgba.save(inputs.join("rgba.png")).unwrap();
+    let rgb = image::RgbImage::from_fn(1242, 375, |x, y| {
+        image::Rgb([(x % 256) as u8, (y % 256) as u8, 60])
+    });
+    rgb.save(inputs.join("kitti.jpg")).unwrap();
+    let tiny = image::RgbImage::from_fn(32, 32, |x, y| image::Rgb([x as u8 * 8, y as u8 * 8, 0]));
+    tiny.save(inputs.join("tiny.png")).unwrap();
+    let out = tmp.join("depth_out");
+    let o = cbw(&[
+        "infer",
+        "depth",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        inputs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--outputs",
+        "png,depth16,npy",
+    ]);
+    assert!(o.status.success(), "infer depth failed: {}", stderr(&o));
+    for (stem, w, h) in [
+        ("gray", 40, 30),
+        ("rgba", 50, 20),
+        ("kitti", 1242, 375),
+        ("tiny", 32, 32),
+    ] {
+        let colour = image::open(out.join(format!("{stem}.png"))).expect("colour png");
+        assert_eq!((colour.width(), colour.height()), (w, h), "{stem}");
+        let d16 = image::open(out.join(format!("{stem}_depth16.png")))
+            .expect("16-bit png")
+            .to_luma16();
+        assert_eq!((d16.width(), d16.height()), (w, h), "{stem}");
+        let npy = std::fs::read(out.join(format!("{stem}.npy"))).expect("npy");
+        let header_len = u16::from_le_bytes([npy[8], npy[9]]) as usize;
+        let values: Vec<f32> = npy[10 + header_len..]
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        assert_eq!(values.len(), (w * h) as usize);
+        for (v, p) in values.iter().zip(d16.as_raw()) {
+            assert!(
+                (*p as f32 / 256.0 - v).abs() <= 1.0 / 256.0,
+                "{stem}: {p} vs {v}"
+            );
+        }
+    }
+    // A point cloud from a world frame and its intrinsics.
+    let ply = tmp.join("cloud.ply");
+    let frame = world.join("test/seq_000/image/000000.png");
+    let o = cbw(&[
+        "infer",
+        "cloud",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        frame.to_str().unwrap(),
+        "--intrinsics",
+        world.join("test/seq_000/cam.txt").to_str().unwrap(),
+        "--out",
+        ply.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "infer cloud failed: {}", stderr(&o));
+    let bytes = std::fs::read(&ply).unwrap();
+    let end = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .expect("header")
+        + 11;
+    let header = String::from_utf8_lossy(&bytes[..end]);
+    assert!(
+        header.starts_with("ply\nformat binary_little_endian 1.0"),
+        "{header}"
+    );
+    assert!(
+        header.contains(&format!("element vertex {}", 64 * 128)),
+        "{header}"
+    );
+    assert_eq!(bytes.len() - end, 64 * 128 * 15);
+    // Odometry for a frame folder, in both formats, which parse and agree.
+    let traj = tmp.join("traj");
+    let o = cbw(&[
+        "infer",
+        "pose",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--frames",
+        world.join("test/seq_000/image").to_str().unwrap(),
+        "--out",
+        traj.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "infer pose failed: {}", stderr(&o));
+    assert!(traj.join("trajectory.png").exists());
+    let o = cbw(&[
+        "eval",
+        "pose",
+        "--gt",
+        traj.join("trajectory_kitti.txt").to_str().unwrap(),
+        "--pred",
+        traj.join("trajectory_tum.txt").to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.success(),
+        "trajectories must parse: {}",
+        stderr(&o)
+    );
+    assert!(String::from_utf8_lossy(&o.stdout).contains("Pose over 5 frames"));
+    // A missing checkpoint and an unreadable image are named.
+    let o = cbw(&[
+        "infer",
+        "depth",
+        "--checkpoint",
+        tmp.join("nope").to_str().unwrap(),
+        frame.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("nope"),
+        "{}",
+        stderr(&o)
+    );
+    let broken = inputs.join("broken.png");
+    std::fs::write(&broken, b"not a png").unwrap();
+    let o = cbw(&[
+        "infer",
+        "depth",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        broken.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("broken.png"),
+        "{}",
+        stderr(&o)
+    );
 }

@@ -16,6 +16,7 @@ pub mod demo;
 pub mod error;
 pub mod eval;
 pub mod geometry;
+pub mod infer;
 pub mod io;
 pub mod losses;
 pub mod models;

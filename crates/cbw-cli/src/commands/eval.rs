@@ -67,9 +67,14 @@ pub struct DepthArgs {
     /// Dataset root for --checkpoint.
     #[arg(long)]
     data: Option<PathBuf>,
-    /// Split of --data to score.
+    /// Split of --data to score (sequence-folder layout).
     #[arg(long, default_value = "test")]
     split: String,
+    /// With --checkpoint and a KITTI protocol: the split file (`DATE/DRIVE FRAME [l|r]` per
+    /// line); --data is then the KITTI raw root. Ground truth comes from --gt (in split order)
+    /// or, for `eigen`, is projected from the velodyne scans on the fly.
+    #[arg(long, requires = "checkpoint")]
+    split_file: Option<PathBuf>,
     /// Protocol: eigen, eigen-improved, ddad or synthetic (default: synthetic with
     /// --checkpoint, required with --pred).
     #[arg(long)]
@@ -265,10 +270,22 @@ fn depth(a: DepthArgs) -> Result<()> {
             bail!("give either --pred FILE --gt GT, or --checkpoint RUN --data DIR");
         };
         let protocol = a.protocol.unwrap_or(Protocol::Synthetic);
+        if let Some(split_file) = &a.split_file {
+            let report = kitti_checkpoint_depth(
+                run,
+                data,
+                split_file,
+                a.gt.as_deref(),
+                protocol,
+                a.cap,
+                median_scaling,
+            )?;
+            return print_depth_report(&report, a.json.as_deref());
+        }
         if protocol != Protocol::Synthetic {
             bail!(
-                "--checkpoint scores datasets in the sequence-folder layout with the synthetic protocol; \
-                 for KITTI, write predictions to a .npy and use --pred with --protocol {}",
+                "--checkpoint without --split-file scores datasets in the sequence-folder layout with the \
+                 synthetic protocol; for `{}` give --split-file (and --data = the KITTI raw root)",
                 protocol.name()
             );
         }
@@ -306,6 +323,10 @@ fn depth(a: DepthArgs) -> Result<()> {
             moving_objects: scores.moving,
         }
     };
+    print_depth_report(&report, a.json.as_deref())
+}
+
+fn print_depth_report(report: &DepthReport, json: Option<&Path>) -> Result<()> {
     let mut rows = vec![("all pixels", report.scores.metrics)];
     if let Some(m) = report.moving_objects {
         rows.push(("moving objects", m));
@@ -321,10 +342,113 @@ fn depth(a: DepthArgs) -> Result<()> {
     if let (Some(med), Some(std)) = (report.scores.ratio_median, report.scores.ratio_std) {
         println!("Scaling ratios | med: {med:.3} | std: {std:.3}");
     }
-    if let Some(path) = &a.json {
-        write_json(path, &report)?;
+    if let Some(path) = json {
+        write_json(path, report)?;
     }
     Ok(())
+}
+
+/// Our model on the frames of a KITTI raw split, scored with a KITTI protocol.
+fn kitti_checkpoint_depth(
+    run: &Path,
+    raw: &Path,
+    split_file: &Path,
+    gt_dir: Option<&Path>,
+    protocol: Protocol,
+    cap: Option<f64>,
+    median_scaling: bool,
+) -> Result<DepthReport> {
+    let entries = kitti::read_split(split_file)?;
+    if entries.is_empty() {
+        bail!("{}: no frames listed", split_file.display());
+    }
+    let gts = match gt_dir {
+        Some(g) => {
+            let gts = read_ground_truth(g)?;
+            if gts.len() != entries.len() {
+                bail!(
+                    "{} lists {} frames but {} has {} ground-truth maps",
+                    split_file.display(),
+                    entries.len(),
+                    g.display(),
+                    gts.len()
+                );
+            }
+            Some(gts)
+        }
+        None if protocol == Protocol::Eigen => None,
+        None => bail!("--gt is required for the `{}` protocol", protocol.name()),
+    };
+    let device = Default::default();
+    let (config, model) = load_run::<cbwloss::CpuBackend>(run, &device)
+        .with_context(|| format!("loading {}", run.display()))?;
+    let (h, w) = (config.data.height, config.data.width);
+    let bar = progress::bar(entries.len() as u64, "depth");
+    let mut preds = Vec::with_capacity(entries.len());
+    let mut gt_maps = Vec::with_capacity(entries.len());
+    for (i, e) in entries.iter().enumerate() {
+        let camera = if e.side == 'r' {
+            "image_03"
+        } else {
+            "image_02"
+        };
+        let frame = raw
+            .join(&e.drive)
+            .join(camera)
+            .join("data")
+            .join(format!("{:010}.png", e.frame));
+        let img = image_io::read_rgb_resized(&frame, h, w)
+            .with_context(|| format!("{} line {}", split_file.display(), i + 1))?;
+        let x = burn::tensor::Tensor::<cbwloss::CpuBackend, 4>::from_data(
+            burn::tensor::TensorData::new(img.data, [1, 3, h, w]),
+            &device,
+        );
+        preds.push(cbwloss::host_values(model.depth.forward(x).depth())?);
+        gt_maps.push(match &gts {
+            Some(g) => g[i].clone(),
+            None => {
+                let velo = raw
+                    .join(&e.drive)
+                    .join("velodyne_points/data")
+                    .join(format!("{:010}.bin", e.frame));
+                let proj = kitti::VeloProjection::from_calib_dir(&raw.join(e.date()))?;
+                let depth = proj.depth_map(&kitti::read_velodyne(&velo)?);
+                (proj.height, proj.width, depth)
+            }
+        });
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let pm: Vec<PredictionMap> = preds
+        .iter()
+        .map(|p| PredictionMap {
+            height: h,
+            width: w,
+            values: p,
+            disparity: false,
+        })
+        .collect();
+    let gm: Vec<GroundTruthMap> = gt_maps
+        .iter()
+        .map(|(gh, gw, v)| GroundTruthMap {
+            height: *gh,
+            width: *gw,
+            values: v,
+        })
+        .collect();
+    let cap = cap.unwrap_or(protocol.default_cap());
+    let opts = ProtocolOptions {
+        protocol,
+        cap,
+        median_scaling,
+    };
+    Ok(DepthReport {
+        protocol,
+        cap,
+        median_scaling,
+        scores: score_predictions(&pm, &gm, &opts)?,
+        moving_objects: None,
+    })
 }
 
 #[derive(Serialize)]

@@ -4,6 +4,7 @@ pub mod ablate;
 pub mod bench;
 pub mod demo;
 pub mod eval;
+pub mod infer;
 pub mod presets;
 pub mod synth;
 pub mod train;

@@ -25,28 +25,49 @@ fn image_err(path: &Path, e: impl std::fmt::Display) -> CbwError {
     }
 }
 
-/// Reads an image file (PNG or JPEG; grey, RGB or RGBA) as planar RGB.
-pub fn read_rgb(path: &Path) -> Result<RgbImage> {
-    let img = image::ImageReader::open(path)
+fn decode_rgb8(path: &Path) -> Result<image::RgbImage> {
+    Ok(image::ImageReader::open(path)
         .map_err(|e| CbwError::io(path, e))?
         .with_guessed_format()
         .map_err(|e| CbwError::io(path, e))?
         .decode()
         .map_err(|e| image_err(path, e))?
-        .to_rgb8();
+        .to_rgb8())
+}
+
+fn planar(img: &image::RgbImage) -> RgbImage {
     let (w, h) = (img.width() as usize, img.height() as usize);
-    let raw = img.as_raw();
     let mut data = vec![0.0f32; 3 * h * w];
-    for (i, px) in raw.chunks_exact(3).enumerate() {
+    for (i, px) in img.as_raw().chunks_exact(3).enumerate() {
         for c in 0..3 {
             data[c * h * w + i] = px[c] as f32 / 255.0;
         }
     }
-    Ok(RgbImage {
+    RgbImage {
         height: h,
         width: w,
         data,
-    })
+    }
+}
+
+/// Reads an image file (PNG or JPEG; grey, RGB or RGBA) as planar RGB.
+pub fn read_rgb(path: &Path) -> Result<RgbImage> {
+    Ok(planar(&decode_rgb8(path)?))
+}
+
+/// Reads an image and resizes it (bilinear) to `h x w` when its size differs.
+pub fn read_rgb_resized(path: &Path, h: usize, w: usize) -> Result<RgbImage> {
+    let img = decode_rgb8(path)?;
+    if (img.height() as usize, img.width() as usize) == (h, w) {
+        return Ok(planar(&img));
+    }
+    let resized = image::imageops::resize(
+        &img,
+        w as u32,
+        h as u32,
+        image::imageops::FilterType::Triangle,
+    );
+    Ok(planar(&resized))
 }
 
 /// Reads the size `(h, w)` of an image without decoding it.

@@ -240,17 +240,32 @@ pub fn predict_steps<B: Backend>(
     snippet_len: usize,
     device: &Device<B>,
 ) -> Result<Vec<Se3>> {
-    let n = seq.frames.len();
+    let size = match seq.frames.first() {
+        Some(f) => image_io::image_size(f)?,
+        None => return Ok(Vec::new()),
+    };
+    predict_frame_steps(camera, &seq.frames, snippet_len, size, device)
+}
+
+/// [`predict_steps`] for any list of frame files, each resized (bilinear) to `size` `(h, w)`
+/// (the network's input size) when it differs.
+pub fn predict_frame_steps<B: Backend>(
+    camera: &CameraNet<B>,
+    frames: &[std::path::PathBuf],
+    snippet_len: usize,
+    size: (usize, usize),
+    device: &Device<B>,
+) -> Result<Vec<Se3>> {
+    let n = frames.len();
     let half = snippet_len / 2;
     if n < snippet_len {
         return Ok(Vec::new());
     }
-    let images: Vec<Vec<f32>> = seq
-        .frames
+    let (h, w) = size;
+    let images: Vec<Vec<f32>> = frames
         .iter()
-        .map(|f| image_io::read_rgb(f).map(|i| i.data))
+        .map(|f| image_io::read_rgb_resized(f, h, w).map(|i| i.data))
         .collect::<Result<_>>()?;
-    let (h, w) = image_io::image_size(&seq.frames[0])?;
     let centres: Vec<usize> = (half..n - half).collect();
     // poses[c][j]: T_{c -> ref j}, refs in temporal order without the target.
     let mut poses: Vec<Vec<Se3>> = Vec::with_capacity(centres.len());

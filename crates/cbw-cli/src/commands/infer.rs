@@ -1,0 +1,314 @@
+//! `cbw infer`: depth for images and video, odometry for frame sequences, point clouds.
+
+use std::{
+    path::{Path, PathBuf},
+    time::Instant,
+};
+
+use anyhow::{bail, Context, Result};
+use cbwloss::{
+    data::{image_io, sequence},
+    eval::{
+        pose::chain_steps,
+        split::predict_frame_steps,
+        trajectory::{Trajectory, TrajectoryFormat},
+    },
+    infer::{point_cloud, predict_depth, read_image, write_ply},
+    io::NpyArray,
+    train::checkpoint::load_run,
+    viz::{trajectory_plot, Picture},
+};
+
+use crate::progress;
+
+/// Run trained networks on your own images and videos. The run directory's resolved config
+/// gives the network size and backbone, so no training flag is repeated.
+#[derive(clap::Args)]
+pub struct InferArgs {
+    #[command(subcommand)]
+    command: InferCommand,
+}
+
+#[derive(clap::Subcommand)]
+enum InferCommand {
+    /// Depth maps for images, folders of images, or videos (through ffmpeg when installed).
+    Depth(DepthArgs),
+    /// Visual odometry for a folder of frames: a trajectory in KITTI and TUM formats and a
+    /// top-view plot.
+    Pose(PoseArgs),
+    /// A coloured PLY point cloud from one image, its predicted depth and the intrinsics.
+    Cloud(CloudArgs),
+}
+
+/// Which depth files to write.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum DepthOutput {
+    /// Colour-mapped PNG, brighter = closer (as in the paper).
+    Png,
+    /// 16-bit PNG, value = depth x 256 (KITTI convention).
+    Depth16,
+    /// float32 .npy, metres.
+    Npy,
+}
+
+#[derive(clap::Args)]
+struct DepthArgs {
+    /// A run directory (its newest checkpoint and resolved config).
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Images (PNG/JPEG, any size, grey/RGB/RGBA), folders of images, or videos.
+    #[arg(required = true)]
+    inputs: Vec<PathBuf>,
+    /// Output folder (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// Outputs to write, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "png,depth16")]
+    outputs: Vec<DepthOutput>,
+    /// Multiply depths by this factor (a known metric scale; monocular depth is up to scale).
+    #[arg(long, default_value_t = 1.0)]
+    scale: f32,
+    /// Frames per second to take from a video (all frames when unset).
+    #[arg(long)]
+    fps: Option<f64>,
+}
+
+#[derive(clap::Args)]
+struct PoseArgs {
+    /// A run directory.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// A folder of frames in order (sorted by name).
+    #[arg(long)]
+    frames: PathBuf,
+    /// Output folder: trajectory_kitti.txt, trajectory_tum.txt, trajectory.png.
+    #[arg(long)]
+    out: PathBuf,
+    /// Seconds between frames, for the TUM timestamps.
+    #[arg(long, default_value_t = 0.1)]
+    frame_period: f64,
+}
+
+#[derive(clap::Args)]
+struct CloudArgs {
+    /// A run directory.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// The image.
+    image: PathBuf,
+    /// cam.txt: the 3x3 intrinsics in pixels at the image's size.
+    #[arg(long)]
+    intrinsics: PathBuf,
+    /// Output .ply file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Keep every N-th pixel in each direction.
+    #[arg(long, default_value_t = 1)]
+    stride: usize,
+    /// Multiply depths by this factor.
+    #[arg(long, default_value_t = 1.0)]
+    scale: f32,
+}
+
+pub fn run(args: InferArgs) -> Result<()> {
+    match args.command {
+        InferCommand::Depth(a) => depth(a),
+        InferCommand::Pose(a) => pose(a),
+        InferCommand::Cloud(a) => cloud(a),
+    }
+}
+
+fn is_video(p: &Path) -> bool {
+    matches!(
+        p.extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase())
+            .as_deref(),
+        Some("mp4" | "avi" | "mov" | "mkv" | "webm" | "m4v")
+    )
+}
+
+/// Decodes a video into PNG frames under `dir` with ffmpeg.
+fn decode_video(video: &Path, dir: &Path, fps: Option<f64>) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut cmd = std::process::Command::new("ffmpeg");
+    cmd.args(["-loglevel", "error", "-i"]).arg(video);
+    if let Some(f) = fps {
+        cmd.args(["-vf", &format!("fps={f}")]);
+    }
+    cmd.arg(dir.join("%06d.png"));
+    let status = match cmd.status() {
+        Ok(s) => s,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => bail!(
+            "{} is a video: decoding it needs `ffmpeg` on PATH, which was not found. Install it, \
+             or extract frames yourself (ffmpeg -i VIDEO frames/%06d.png) and pass the folder",
+            video.display()
+        ),
+        Err(e) => return Err(e).context("running ffmpeg"),
+    };
+    if !status.success() {
+        bail!("ffmpeg could not decode {} ({status})", video.display());
+    }
+    Ok(sequence::list_images(dir)?)
+}
+
+/// Expands the inputs into image files (folders to their sorted images, videos to frames).
+fn expand_inputs(inputs: &[PathBuf], scratch: &Path, fps: Option<f64>) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for (i, p) in inputs.iter().enumerate() {
+        if p.is_dir() {
+            let imgs = sequence::list_images(p)?;
+            if imgs.is_empty() {
+                bail!("{}: no PNG or JPEG images in the folder", p.display());
+            }
+            out.extend(imgs);
+        } else if !p.exists() {
+            bail!("{}: no such file or folder", p.display());
+        } else if is_video(p) {
+            out.extend(decode_video(p, &scratch.join(format!("video_{i}")), fps)?);
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}
+
+fn depth(a: DepthArgs) -> Result<()> {
+    if !(a.scale.is_finite() && a.scale > 0.0) {
+        bail!("--scale must be a positive number, got {}", a.scale);
+    }
+    let device = Default::default();
+    let (config, model) = load_run::<cbwloss::CpuBackend>(&a.checkpoint, &device)
+        .with_context(|| format!("loading {}", a.checkpoint.display()))?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let scratch = tempfile_dir(&a.out)?;
+    let files = expand_inputs(&a.inputs, &scratch, a.fps);
+    let files = match files {
+        Ok(f) => f,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&scratch);
+            return Err(e);
+        }
+    };
+    let bar = progress::bar(files.len() as u64, "depth");
+    let start = Instant::now();
+    let result = (|| -> Result<()> {
+        for f in &files {
+            let img = read_image(f)?;
+            let d = predict_depth(
+                &model.depth,
+                &img,
+                (config.data.height, config.data.width),
+                a.scale,
+                &device,
+            )?;
+            let stem = f
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "frame".into());
+            for o in &a.outputs {
+                match o {
+                    DepthOutput::Png => Picture::from_depth(img.height, img.width, &d)
+                        .save(&a.out.join(format!("{stem}.png")))?,
+                    DepthOutput::Depth16 => image_io::write_depth16(
+                        &a.out.join(format!("{stem}_depth16.png")),
+                        img.height,
+                        img.width,
+                        &d,
+                    )?,
+                    DepthOutput::Npy => NpyArray {
+                        shape: vec![img.height, img.width],
+                        data: d.clone(),
+                    }
+                    .write(&a.out.join(format!("{stem}.npy")))?,
+                }
+            }
+            bar.inc(1);
+        }
+        Ok(())
+    })();
+    bar.finish_and_clear();
+    let _ = std::fs::remove_dir_all(&scratch);
+    result?;
+    let secs = start.elapsed().as_secs_f64();
+    tracing::info!(
+        "{} images in {:.1} s ({:.2} frames/s) -> {}",
+        files.len(),
+        secs,
+        files.len() as f64 / secs.max(1e-9),
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// A scratch folder beside the outputs (for decoded video frames).
+fn tempfile_dir(out: &Path) -> Result<PathBuf> {
+    let dir = out.join(format!(".cbw-frames-{}", std::process::id()));
+    Ok(dir)
+}
+
+fn pose(a: PoseArgs) -> Result<()> {
+    let device = Default::default();
+    let (config, model) = load_run::<cbwloss::CpuBackend>(&a.checkpoint, &device)
+        .with_context(|| format!("loading {}", a.checkpoint.display()))?;
+    let frames = sequence::list_images(&a.frames)?;
+    let n = config.data.snippet_length;
+    if frames.len() < n {
+        bail!(
+            "{}: {} frames, fewer than one {n}-frame snippet",
+            a.frames.display(),
+            frames.len()
+        );
+    }
+    let start = Instant::now();
+    let steps = predict_frame_steps(
+        &model.camera,
+        &frames,
+        n,
+        (config.data.height, config.data.width),
+        &device,
+    )?;
+    let trajectory = Trajectory {
+        poses: chain_steps(&steps),
+        timestamps: None,
+    };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    trajectory.write(
+        &a.out.join("trajectory_kitti.txt"),
+        TrajectoryFormat::Kitti,
+        a.frame_period,
+    )?;
+    trajectory.write(
+        &a.out.join("trajectory_tum.txt"),
+        TrajectoryFormat::Tum,
+        a.frame_period,
+    )?;
+    let positions: Vec<[f64; 3]> = trajectory.poses.iter().map(|p| p.t).collect();
+    trajectory_plot(&[], &positions, 512).save(&a.out.join("trajectory.png"))?;
+    tracing::info!(
+        "{} poses in {:.1} s -> {}",
+        trajectory.poses.len(),
+        start.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn cloud(a: CloudArgs) -> Result<()> {
+    let device = Default::default();
+    let (config, model) = load_run::<cbwloss::CpuBackend>(&a.checkpoint, &device)
+        .with_context(|| format!("loading {}", a.checkpoint.display()))?;
+    let k = sequence::read_cam_txt(&a.intrinsics)?;
+    let img = read_image(&a.image)?;
+    let d = predict_depth(
+        &model.depth,
+        &img,
+        (config.data.height, config.data.width),
+        a.scale,
+        &device,
+    )?;
+    let (points, colours) = point_cloud(&img, &d, &k, a.stride);
+    write_ply(&a.out, &points, &colours)?;
+    tracing::info!("{} points -> {}", points.len(), a.out.display());
+    Ok(())
+}

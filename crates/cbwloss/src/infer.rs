@@ -1,0 +1,112 @@
+//! Inference on user images: depth at the input's own size (the network runs at its trained
+//! size; the disparity is resized back bilinearly, as evaluation does), coloured point clouds
+//! (binary little-endian PLY), and camera trajectories of frame sequences.
+
+use std::path::Path;
+
+use burn::tensor::{backend::Backend, Device, Tensor, TensorData};
+
+use crate::{
+    data::image_io::{self, RgbImage},
+    error::{CbwError, Result},
+    eval::protocol::resize_bilinear_half_pixel,
+    geometry::Intrinsics,
+    models::DepthNet,
+};
+
+/// Depth (metres up to the model's unknown scale, times `scale`) of an image at the image's own
+/// size: `h·w` values. The image is resized to `model_size` `(h, w)` for the network.
+pub fn predict_depth<B: Backend>(
+    net: &DepthNet<B>,
+    image: &RgbImage,
+    model_size: (usize, usize),
+    scale: f32,
+    device: &Device<B>,
+) -> Result<Vec<f32>> {
+    let (mh, mw) = model_size;
+    let input = resize_planar(image, mh, mw);
+    let x = Tensor::<B, 4>::from_data(TensorData::new(input, [1, 3, mh, mw]), device);
+    let depth = crate::host_values(net.forward(x).depth())?;
+    let disp: Vec<f32> = depth.iter().map(|d| 1.0 / d).collect();
+    let disp = resize_bilinear_half_pixel(&disp, mh, mw, image.height, image.width);
+    Ok(disp.iter().map(|d| scale / d).collect())
+}
+
+/// Bilinear (half-pixel) resize of a planar RGB image to `h x w`, channel by channel.
+fn resize_planar(image: &RgbImage, h: usize, w: usize) -> Vec<f32> {
+    let n = image.height * image.width;
+    (0..3)
+        .flat_map(|c| {
+            resize_bilinear_half_pixel(
+                &image.data[c * n..(c + 1) * n],
+                image.height,
+                image.width,
+                h,
+                w,
+            )
+        })
+        .collect()
+}
+
+/// Back-projects every `stride`-th pixel of a depth map into a coloured point cloud (camera
+/// coordinates: x right, y down, z forward, metres). Pixels without a positive finite depth
+/// are skipped.
+pub fn point_cloud(
+    image: &RgbImage,
+    depth: &[f32],
+    k: &Intrinsics,
+    stride: usize,
+) -> (Vec<[f32; 3]>, Vec<[u8; 3]>) {
+    let (h, w) = (image.height, image.width);
+    let n = h * w;
+    let stride = stride.max(1);
+    let mut points = Vec::new();
+    let mut colours = Vec::new();
+    for y in (0..h).step_by(stride) {
+        for x in (0..w).step_by(stride) {
+            let i = y * w + x;
+            let z = depth[i];
+            if !(z.is_finite() && z > 0.0) {
+                continue;
+            }
+            let px = ((x as f64 - k.cx) / k.fx) as f32 * z;
+            let py = ((y as f64 - k.cy) / k.fy) as f32 * z;
+            points.push([px, py, z]);
+            colours.push(
+                [0, 1, 2].map(|c| (image.data[c * n + i].clamp(0.0, 1.0) * 255.0).round() as u8),
+            );
+        }
+    }
+    (points, colours)
+}
+
+/// Writes a binary little-endian PLY of coloured vertices (`x y z` float, `red green blue`
+/// uchar), atomically.
+pub fn write_ply(path: &Path, points: &[[f32; 3]], colours: &[[u8; 3]]) -> Result<()> {
+    if points.len() != colours.len() {
+        return Err(CbwError::Invalid(format!(
+            "{} points but {} colours",
+            points.len(),
+            colours.len()
+        )));
+    }
+    let mut out = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment written by cbw (CbwLoss)\nelement vertex {}\n\
+         property float x\nproperty float y\nproperty float z\n\
+         property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
+        points.len()
+    )
+    .into_bytes();
+    for (p, c) in points.iter().zip(colours) {
+        for v in p {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out.extend_from_slice(c);
+    }
+    crate::io::write_atomic(path, &out)
+}
+
+/// Reads an image for inference (any size; grey and RGBA become RGB).
+pub fn read_image(path: &Path) -> Result<RgbImage> {
+    image_io::read_rgb(path)
+}
