@@ -51,7 +51,10 @@ pub enum CbwError {
         message: String,
     },
     /// A non-finite loss: training stops, the last good checkpoint stays intact.
-    #[error("non-finite loss at step {step}: term `{term}` = {value}")]
+    #[error("non-finite loss at step {step}: term `{term}` = {value}; {}", match .weights {
+        Some(p) => format!("the weights were already non-finite (first: `{p}`), so the previous update produced them"),
+        None => "the weights are finite, so this step's forward pass produced it".to_string(),
+    })]
     NonFiniteLoss {
         /// The optimisation step (0-based) at which it happened.
         step: usize,
@@ -59,6 +62,8 @@ pub enum CbwError {
         term: String,
         /// Its value.
         value: f32,
+        /// The first non-finite parameter, when the weights themselves are non-finite.
+        weights: Option<String>,
     },
     /// Invalid argument (shape, size, range) given to a library function.
     #[error("invalid input: {0}")]

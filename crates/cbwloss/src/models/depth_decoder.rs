@@ -6,7 +6,7 @@ use burn::{
     module::Module,
     nn::conv::Conv2d,
     tensor::{
-        activation::{elu, sigmoid},
+        activation::sigmoid,
         backend::Backend,
         module::interpolate,
         ops::{InterpolateMode, InterpolateOptions, PadMode},
@@ -81,7 +81,7 @@ impl<B: Backend> DepthDecoder<B> {
         let mut x = features[4].clone();
         let mut disps = vec![None; NUM_SCALES];
         for (j, i) in (0..5).rev().enumerate() {
-            x = elu(self.up0[j].forward(x), 1.0);
+            x = super::elu(self.up0[j].forward(x));
             x = interpolate(
                 x.clone(),
                 {
@@ -93,7 +93,7 @@ impl<B: Backend> DepthDecoder<B> {
             if i > 0 {
                 x = Tensor::cat(vec![x, features[i - 1].clone()], 1);
             }
-            x = elu(self.up1[j].forward(x), 1.0);
+            x = super::elu(self.up1[j].forward(x));
             if i < NUM_SCALES {
                 disps[i] = Some(sigmoid(self.heads[i].forward(x.clone())));
             }

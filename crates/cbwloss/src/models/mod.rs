@@ -54,3 +54,99 @@ pub fn trainable_params<B: burn::tensor::backend::AutodiffBackend, M: burn::modu
     module.visit(&mut c);
     c.0
 }
+
+/// The module path of the first parameter (or BatchNorm statistic) holding a NaN or an
+/// infinity, if any: tells a non-finite loss caused by the weights (a previous update) from one
+/// produced by the forward pass.
+pub fn first_non_finite_param<B: burn::tensor::backend::Backend, M: burn::module::Module<B>>(
+    module: &M,
+) -> Option<String> {
+    struct Find {
+        path: Vec<String>,
+        found: Option<String>,
+    }
+    impl<B: burn::tensor::backend::Backend> burn::module::ModuleVisitor<B> for Find {
+        fn enter_module(&mut self, name: &str, _container: &str) {
+            self.path.push(name.to_string());
+        }
+        fn exit_module(&mut self, _name: &str, _container: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<B, D>>,
+        ) {
+            if self.found.is_some() {
+                return;
+            }
+            let t = param.val();
+            // x - x is NaN exactly where x is NaN or infinite.
+            let probe = (t.clone() - t).sum();
+            let bad = crate::host_values(probe)
+                .map(|v| v.first().is_none_or(|x| !x.is_finite()))
+                .unwrap_or(true);
+            if bad {
+                self.found = Some(self.path.join("."));
+            }
+        }
+    }
+    let mut f = Find {
+        path: Vec::new(),
+        found: None,
+    };
+    module.visit(&mut f);
+    f.found
+}
+
+/// The module paths of the parameters whose gradient holds a NaN or an infinity.
+pub fn non_finite_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::module::Module<B>>(
+    module: &M,
+    grads: &burn::optim::GradientsParams,
+) -> Vec<String> {
+    struct Find<'a> {
+        path: Vec<String>,
+        grads: &'a burn::optim::GradientsParams,
+        found: Vec<String>,
+    }
+    impl<B: burn::tensor::backend::AutodiffBackend> burn::module::ModuleVisitor<B> for Find<'_> {
+        fn enter_module(&mut self, name: &str, _container: &str) {
+            self.path.push(name.to_string());
+        }
+        fn exit_module(&mut self, _name: &str, _container: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<B, D>>,
+        ) {
+            let Some(g) = self.grads.get::<B::InnerBackend, D>(param.id) else {
+                return;
+            };
+            let probe = (g.clone() - g).sum();
+            let bad = crate::host_values(probe)
+                .map(|v| v.first().is_none_or(|x| !x.is_finite()))
+                .unwrap_or(true);
+            if bad {
+                self.found.push(self.path.join("."));
+            }
+        }
+    }
+    let mut f = Find {
+        path: Vec::new(),
+        grads,
+        found: Vec::new(),
+    };
+    module.visit(&mut f);
+    f.found
+}
+
+/// ELU (α = 1) with a gradient that stays finite for large inputs: `relu(x) + exp(min(x, 0)) - 1`.
+///
+/// burn's `activation::elu` evaluates `exp(x)` everywhere and masks afterwards, so for an input
+/// above ~88 the forward value is right but the backward pass multiplies a zero gradient by
+/// `exp(x) = inf` and returns NaN. That is what stopped training once decoder activations grew.
+pub fn elu<B: burn::tensor::backend::Backend, const D: usize>(
+    x: burn::tensor::Tensor<B, D>,
+) -> burn::tensor::Tensor<B, D> {
+    burn::tensor::activation::relu(x.clone()) + x.clamp_max(0.0).exp() - 1.0
+}

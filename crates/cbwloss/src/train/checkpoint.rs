@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{CbwError, Result};
 
 /// Where the loop stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct TrainState {
     /// Optimisation steps done.
     pub step: usize,
@@ -30,6 +30,12 @@ pub struct TrainState {
     pub epoch: usize,
     /// Batches of that epoch already done.
     pub batch_in_epoch: usize,
+    /// Updates skipped because their gradient was non-finite (over the whole run).
+    #[serde(default)]
+    pub skipped_updates: usize,
+    /// Consecutive skipped updates just before this point.
+    #[serde(default)]
+    pub skipped_in_a_row: usize,
 }
 
 /// Folder of checkpoints inside a run directory.

@@ -107,6 +107,9 @@ pub struct Trainer<B: AutodiffBackend> {
     loss: CbwLoss,
 }
 
+/// Consecutive updates with a non-finite gradient after which training stops with an error.
+pub const MAX_SKIPPED_IN_A_ROW: usize = 5;
+
 fn optimizer<B: AutodiffBackend>(config: &Config) -> Optim<B> {
     let t = &config.train;
     AdamWConfig::new()
@@ -175,11 +178,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                 crate::models::depth_net::load_encoder_weights(model.depth, path, &device)?;
         }
         let mut optim = optimizer::<B>(&config);
-        let mut state = TrainState {
-            step: 0,
-            epoch: 0,
-            batch_in_epoch: 0,
-        };
+        let mut state = TrainState::default();
         if resume {
             let ckpt = checkpoint::latest(run_dir)?.ok_or_else(|| CbwError::Checkpoint {
                 path: run_dir.to_path_buf(),
@@ -356,11 +355,37 @@ impl<B: AutodiffBackend> Trainer<B> {
                     step: state.step,
                     term: term.to_string(),
                     value,
+                    weights: crate::models::first_non_finite_param(&model),
                 });
             }
             let grads = pass.loss.breakdown.total.backward();
             let grads = GradientsParams::from_grads(grads, &model);
-            model = optim.step(lr, model, grads);
+            // A finite loss can still have a non-finite gradient (an overflow somewhere in the
+            // backward pass); applying it would poison every weight. Skip such an update and
+            // say so; the run stops only if it keeps happening.
+            let bad = crate::models::non_finite_grads(&model, &grads);
+            if bad.is_empty() {
+                model = optim.step(lr, model, grads);
+                state.skipped_in_a_row = 0;
+            } else {
+                state.skipped_updates += 1;
+                state.skipped_in_a_row += 1;
+                tracing::warn!(
+                    "step {}: non-finite gradient in {} parameter tensors (first `{}`, last `{}`); update skipped",
+                    state.step,
+                    bad.len(),
+                    bad[0],
+                    bad[bad.len() - 1]
+                );
+                if state.skipped_in_a_row >= MAX_SKIPPED_IN_A_ROW {
+                    return Err(CbwError::NonFiniteLoss {
+                        step: state.step,
+                        term: format!("gradient of `{}`", bad[0]),
+                        value: f32::NAN,
+                        weights: crate::models::first_non_finite_param(&model),
+                    });
+                }
+            }
             let step_ms = t1.elapsed().as_secs_f64() * 1e3;
             let epoch = state.epoch;
             state.step += 1;
@@ -473,6 +498,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                     step,
                     term: format!("validation {term}"),
                     value,
+                    weights: crate::models::first_non_finite_param(&inner),
                 });
             }
             loss_sum += values.total as f64;

@@ -196,3 +196,20 @@ fn torchvision_named_weights_load_into_the_encoder() {
         "RN18 weights into RN50"
     );
 }
+
+#[test]
+fn elu_matches_the_definition_and_keeps_gradients_finite_for_large_inputs() {
+    // burn 0.21's elu gives NaN gradients above x ~ 88 (exp overflows before masking); ours
+    // must give d/dx = 1 there, e^x below 0, and the same values.
+    let x = crate::common::tensor_f64(vec![100.0, 3.0, 0.5, -1.0, -100.0], [5]).require_grad();
+    let y = cbwloss::models::elu(x.clone());
+    let grads = y.clone().sum().backward();
+    let values = crate::common::to_vec(y);
+    let g = crate::common::to_vec(x.grad(&grads).expect("grad"));
+    let want_v = [100.0, 3.0, 0.5, (-1.0f64).exp() - 1.0, (-100.0f64).exp() - 1.0];
+    let want_g = [1.0, 1.0, 1.0, (-1.0f64).exp(), (-100.0f64).exp()];
+    for i in 0..5 {
+        assert!((values[i] - want_v[i]).abs() < 1e-12, "value {i}: {}", values[i]);
+        assert!(g[i].is_finite() && (g[i] - want_g[i]).abs() < 1e-12, "grad {i}: {}", g[i]);
+    }
+}
