@@ -137,6 +137,23 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
     assert!(out.status.success(), "eval pose failed: {}", stderr(&out));
     assert!(String::from_utf8_lossy(&out.stdout).contains("5-frame snippet ATE"));
     assert!(plot.exists());
+    // The same from a bare frame folder and a pose file (the KITTI odometry layout's way).
+    let seq = world.join("test/seq_000");
+    let out = cbw(&[
+        "eval",
+        "pose",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--frames",
+        seq.join("image").to_str().unwrap(),
+        "--gt",
+        seq.join("poses.txt").to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "eval pose --frames failed: {}",
+        stderr(&out)
+    );
     // A KITTI raw split scored with the eigen protocol (ground truth from the velodyne scan).
     let raw = tmp.path().join("raw");
     kitti_raw(&raw, Some(&world.join("train/seq_000/image/000000.png")));

@@ -15,12 +15,18 @@ impl ModuleVisitor<B> for Show {
         let t = p.val();
         let m = cbwloss::host_values(t.clone().abs().max()).unwrap()[0];
         let mean = cbwloss::host_values(t.abs().mean()).unwrap()[0];
-        println!("{:<40} max {:>10.4} mean {:>10.5}", self.0.join("."), m, mean);
+        println!(
+            "{:<40} max {:>10.4} mean {:>10.5}",
+            self.0.join("."),
+            m,
+            mean
+        );
     }
 }
 fn main() {
     let run = std::env::args().nth(1).expect("RUN_DIR");
     let d = Default::default();
-    let (_c, model) = cbwloss::train::checkpoint::load_run::<B>(std::path::Path::new(&run), &d).unwrap();
+    let (_c, model) =
+        cbwloss::train::checkpoint::load_run::<B>(std::path::Path::new(&run), &d).unwrap();
     model.visit(&mut Show(Vec::new()));
 }

@@ -11,7 +11,7 @@ use cbwloss::{
             score_predictions, GroundTruthMap, PredictionMap, Protocol, ProtocolOptions,
             ProtocolScores,
         },
-        split::{ate_scores, evaluate_depth, predict_steps, window_ates, AteScores},
+        split::{ate_scores, evaluate_depth, predict_frame_steps, window_ates, AteScores},
         trajectory::{score_trajectory, Trajectory, TrajectoryFormat, TrajectoryScores},
         DepthEvalOptions, DepthMetrics,
     },
@@ -94,10 +94,10 @@ pub struct DepthArgs {
 #[derive(clap::Args)]
 pub struct PoseArgs {
     /// Ground-truth trajectory (KITTI 12-number lines or TUM lines).
-    #[arg(long, conflicts_with_all = ["checkpoint", "data"], requires = "pred")]
+    #[arg(long)]
     gt: Option<PathBuf>,
     /// Predicted trajectory, same number of frames.
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["checkpoint", "data", "frames"], requires = "gt")]
     pred: Option<PathBuf>,
     /// Format of both files (default: guessed per file from its first line).
     #[arg(long)]
@@ -106,8 +106,12 @@ pub struct PoseArgs {
     #[arg(long, requires = "data")]
     checkpoint: Option<PathBuf>,
     /// One sequence folder with poses.txt (the layout `cbw synth` writes).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "frames")]
     data: Option<PathBuf>,
+    /// With --checkpoint and --gt: a folder of frames in order, e.g. a KITTI odometry
+    /// `sequences/09/image_2` with `--gt poses/09.txt`.
+    #[arg(long, requires_all = ["checkpoint", "gt"])]
+    frames: Option<PathBuf>,
     /// Write a top view of ground truth (black) and the aligned prediction (red) here.
     #[arg(long)]
     plot: Option<PathBuf>,
@@ -472,23 +476,53 @@ fn pose(a: PoseArgs) -> Result<()> {
         }
         (g.poses, p.poses)
     } else {
-        let (Some(run), Some(data)) = (&a.checkpoint, &a.data) else {
-            bail!("give either --gt FILE --pred FILE, or --checkpoint RUN --data SEQUENCE_DIR");
+        let Some(run) = &a.checkpoint else {
+            bail!(
+                "give --gt FILE --pred FILE, --checkpoint RUN --data SEQUENCE_DIR, or \
+                 --checkpoint RUN --frames DIR --gt FILE"
+            );
         };
         let device = Default::default();
         let (config, model) = load_run::<cbwloss::CpuBackend>(run, &device)
             .with_context(|| format!("loading {}", run.display()))?;
-        let seq = Sequence::open(data).with_context(|| format!("reading {}", data.display()))?;
-        let gt = seq
-            .poses
-            .clone()
-            .with_context(|| format!("{}: no poses.txt to compare with", data.display()))?;
-        let steps = predict_steps(&model.camera, &seq, config.data.snippet_length, &device)?;
+        let (frames, gt, source) = match (&a.data, &a.frames, &a.gt) {
+            (Some(data), _, _) => {
+                let seq =
+                    Sequence::open(data).with_context(|| format!("reading {}", data.display()))?;
+                let gt = seq
+                    .poses
+                    .clone()
+                    .with_context(|| format!("{}: no poses.txt to compare with", data.display()))?;
+                (seq.frames, gt, data.clone())
+            }
+            (None, Some(dir), Some(gt)) => {
+                let frames = cbwloss::data::sequence::list_images(dir)?;
+                let gt_poses = Trajectory::read(gt, a.format)?.poses;
+                if gt_poses.len() != frames.len() {
+                    bail!(
+                        "{} has {} frames but {} has {} poses",
+                        dir.display(),
+                        frames.len(),
+                        gt.display(),
+                        gt_poses.len()
+                    );
+                }
+                (frames, gt_poses, dir.clone())
+            }
+            _ => bail!("--checkpoint needs --data SEQUENCE_DIR, or --frames DIR with --gt FILE"),
+        };
+        let steps = predict_frame_steps(
+            &model.camera,
+            &frames,
+            config.data.snippet_length,
+            (config.data.height, config.data.width),
+            &device,
+        )?;
         if steps.is_empty() {
             bail!(
                 "{}: {} frames is fewer than one {}-frame snippet",
-                data.display(),
-                seq.frames.len(),
+                source.display(),
+                frames.len(),
                 config.data.snippet_length
             );
         }

@@ -206,10 +206,24 @@ fn elu_matches_the_definition_and_keeps_gradients_finite_for_large_inputs() {
     let grads = y.clone().sum().backward();
     let values = crate::common::to_vec(y);
     let g = crate::common::to_vec(x.grad(&grads).expect("grad"));
-    let want_v = [100.0, 3.0, 0.5, (-1.0f64).exp() - 1.0, (-100.0f64).exp() - 1.0];
+    let want_v = [
+        100.0,
+        3.0,
+        0.5,
+        (-1.0f64).exp() - 1.0,
+        (-100.0f64).exp() - 1.0,
+    ];
     let want_g = [1.0, 1.0, 1.0, (-1.0f64).exp(), (-100.0f64).exp()];
     for i in 0..5 {
-        assert!((values[i] - want_v[i]).abs() < 1e-12, "value {i}: {}", values[i]);
-        assert!(g[i].is_finite() && (g[i] - want_g[i]).abs() < 1e-12, "grad {i}: {}", g[i]);
+        assert!(
+            (values[i] - want_v[i]).abs() < 1e-12,
+            "value {i}: {}",
+            values[i]
+        );
+        assert!(
+            g[i].is_finite() && (g[i] - want_g[i]).abs() < 1e-12,
+            "grad {i}: {}",
+            g[i]
+        );
     }
 }
