@@ -45,7 +45,7 @@ pub struct WorldAndBudget {
     /// Image size HxW of the world and the networks.
     #[arg(long, default_value = "64x160", value_parser = parse_size)]
     pub size: (usize, usize),
-    /// Training sequences (plus one validation and two test sequences).
+    /// Training sequences (plus one validation and four test sequences).
     #[arg(long, default_value_t = 8)]
     pub sequences: usize,
     /// Frames per sequence.
@@ -78,7 +78,7 @@ impl WorldAndBudget {
         let synth = SynthConfig {
             train_sequences: self.sequences,
             val_sequences: 1,
-            test_sequences: 2,
+            test_sequences: 4,
             frames: self.frames,
             height: self.size.0,
             width: self.size.1,

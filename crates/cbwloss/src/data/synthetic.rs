@@ -232,11 +232,14 @@ impl Scene {
                 material,
             }
         };
-        // A vehicle ahead at the camera's own velocity (defeats monodepth2's auto-mask).
+        // In about half of the sequences, a vehicle ahead at the camera's own velocity (the
+        // case that defeats monodepth2's auto-mask).
         let ahead = rng.gen_range(9.0..16.0);
         let mut lead = vehicle(&mut rng, lane_x, ahead, false, [0.0; 3]);
         lead.follows_camera = true;
-        boxes.push(lead);
+        if rng.gen_bool(0.5) {
+            boxes.push(lead);
+        }
         // Oncoming traffic in the other lane.
         for _ in 0..2 {
             let z = rng.gen_range(20.0..(z_end - 30.0).max(25.0));
@@ -451,7 +454,12 @@ fn road(x: f64, z: f64, seed: u32) -> [f64; 3] {
         let g = 0.55 + 0.05 * tile + 0.12 * fbm(x, z, 0.25, seed ^ 7);
         return [g, g * 0.98, g * 0.95];
     }
-    let g = 0.22 + 0.16 * fbm(x, z, 0.3, seed);
+    // Fine grain plus metre-scale patches and stains: the patches stay visible at demo sizes,
+    // where the road is strongly foreshortened.
+    let g = 0.17
+        + 0.10 * fbm(x, z, 0.3, seed)
+        + 0.14 * noise(x, z, 1.7, seed ^ 0x2c1b)
+        + 0.08 * noise(x, z, 4.3, seed ^ 0x91e7);
     let centre_dash = ax < 0.08 && z.rem_euclid(6.0) < 3.0;
     let edge = (ax - 3.6).abs() < 0.08;
     if centre_dash || edge {

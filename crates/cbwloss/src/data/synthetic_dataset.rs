@@ -111,6 +111,11 @@ impl SynthConfig {
     }
 }
 
+/// Version of the renderer: a world cached by an older renderer (same settings) is regenerated.
+/// 2: coarser road texture (visible at demo sizes); the camera-following lead vehicle in about
+/// half of the sequences instead of all.
+pub const WORLD_VERSION: u32 = 2;
+
 /// Reads the manifest of a generated world, if `dir` holds one.
 pub fn read_manifest(dir: &Path) -> Result<Option<SynthManifest>> {
     let path = dir.join("dataset.json");
@@ -139,8 +144,17 @@ pub fn generate(
     cfg.validate()?;
     if out.exists() {
         if let Some(m) = read_manifest(out)? {
-            if m.config == *cfg {
+            if m.config == *cfg && m.version == WORLD_VERSION {
                 return Ok(false);
+            }
+            if m.config == *cfg && m.format == "cbw-synthetic" && m.version < WORLD_VERSION {
+                tracing::info!(
+                    "{} holds this world from an older renderer (version {}); regenerating",
+                    out.display(),
+                    m.version
+                );
+                std::fs::remove_dir_all(out).map_err(|e| CbwError::io(out, e))?;
+                return generate(out, cfg, progress);
             }
             return Err(CbwError::Dataset(format!(
                 "{} holds a world generated with other settings ({:?}); choose another --out",
@@ -210,7 +224,7 @@ pub fn generate(
     }
     let manifest = SynthManifest {
         format: "cbw-synthetic".into(),
-        version: 1,
+        version: WORLD_VERSION,
         config: *cfg,
     };
     let mpath = tmp.join("dataset.json");
