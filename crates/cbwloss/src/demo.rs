@@ -110,6 +110,21 @@ pub fn run_demo<B: AutodiffBackend>(
         (opts.synth.train_sequences + opts.synth.val_sequences + opts.synth.test_sequences)
             * opts.synth.frames;
     observer.stage("world", frames);
+    // The world folder is the demo's cache: a world of ours with other settings (or from an
+    // older renderer) is replaced; anything that is not a generated world is left alone (and
+    // `generate` refuses it).
+    if let Some(m) = crate::data::synthetic_dataset::read_manifest(&opts.world_dir)? {
+        let current = m.config == opts.synth
+            && m.version == crate::data::synthetic_dataset::WORLD_VERSION;
+        if m.format == "cbw-synthetic" && !current {
+            tracing::info!(
+                "{} holds a world with other settings; regenerating it",
+                opts.world_dir.display()
+            );
+            std::fs::remove_dir_all(&opts.world_dir)
+                .map_err(|e| CbwError::io(&opts.world_dir, e))?;
+        }
+    }
     generate(&opts.world_dir, &opts.synth, &|done, _| {
         observer.progress(done)
     })?;
