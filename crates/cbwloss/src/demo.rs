@@ -114,8 +114,8 @@ pub fn run_demo<B: AutodiffBackend>(
     // older renderer) is replaced; anything that is not a generated world is left alone (and
     // `generate` refuses it).
     if let Some(m) = crate::data::synthetic_dataset::read_manifest(&opts.world_dir)? {
-        let current = m.config == opts.synth
-            && m.version == crate::data::synthetic_dataset::WORLD_VERSION;
+        let current =
+            m.config == opts.synth && m.version == crate::data::synthetic_dataset::WORLD_VERSION;
         if m.format == "cbw-synthetic" && !current {
             tracing::info!(
                 "{} holds a world with other settings; regenerating it",

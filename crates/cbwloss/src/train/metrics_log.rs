@@ -67,6 +67,29 @@ impl MetricsLog {
         Ok(Self { path, file })
     }
 
+    /// Opens the log of a run resuming at `step`: records of later steps (logged after the
+    /// checkpoint by a run that then stopped or failed) and unreadable lines (a line cut by a
+    /// crash) are dropped first, so the log holds each step once.
+    pub fn open_at(run_dir: &Path, step: usize) -> Result<Self> {
+        let path = run_dir.join(METRICS_FILE);
+        if path.exists() {
+            let text = std::fs::read_to_string(&path).map_err(|e| CbwError::io(&path, e))?;
+            let kept: String = text
+                .lines()
+                .filter(|l| match serde_json::from_str::<LogRecord>(l) {
+                    Ok(LogRecord::Train { step: s, .. }) => s < step,
+                    Ok(LogRecord::Validation { step: s, .. }) => s <= step,
+                    Err(_) => false,
+                })
+                .flat_map(|l| [l, "\n"])
+                .collect();
+            if kept.len() != text.len() {
+                crate::io::write_atomic(&path, kept.as_bytes())?;
+            }
+        }
+        Self::open(run_dir)
+    }
+
     /// Appends one record (and flushes, so a crash loses nothing already logged).
     pub fn write(&mut self, record: &LogRecord) -> Result<()> {
         let line = serde_json::to_string(record).map_err(|e| CbwError::Invalid(e.to_string()))?;

@@ -269,7 +269,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         let total = self.total_steps();
         let spe = self.steps_per_epoch();
         observer.on_start(self.state.step, total);
-        let mut log = MetricsLog::open(&self.run_dir)?;
+        let mut log = MetricsLog::open_at(&self.run_dir, self.state.step)?;
         let mut summary = TrainSummary {
             steps: self.state.step,
             stopped: false,

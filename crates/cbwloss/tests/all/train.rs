@@ -97,3 +97,45 @@ fn five_frame_snippets_predicted_inverse_and_other_pose_nets_train() {
         assert_eq!(terms, 10, "the full preset computes every term");
     }
 }
+
+#[test]
+fn resuming_drops_log_records_after_the_checkpoint() {
+    use cbwloss::train::metrics_log::{LogRecord, MetricsLog, METRICS_FILE};
+    let dir = tempfile::tempdir().unwrap();
+    let mut log = MetricsLog::open(dir.path()).unwrap();
+    for step in 0..6 {
+        log.write(&LogRecord::Train {
+            step,
+            epoch: 0,
+            total: 1.0,
+            terms: Default::default(),
+            data_ms: 0.0,
+            step_ms: 1.0,
+        })
+        .unwrap();
+        if step == 2 || step == 4 {
+            log.write(&LogRecord::Validation {
+                step: step + 1,
+                epoch: 0,
+                loss: 1.0,
+                depth: None,
+            })
+            .unwrap();
+        }
+    }
+    drop(log);
+    let path = dir.path().join(METRICS_FILE);
+    let mut text = std::fs::read_to_string(&path).unwrap();
+    text.push_str("{\"kind\":\"train\",\"st"); // a line cut by a crash
+    std::fs::write(&path, text).unwrap();
+    drop(MetricsLog::open_at(dir.path(), 3).unwrap());
+    let kept = MetricsLog::read(&path).unwrap();
+    let steps: Vec<(bool, usize)> = kept
+        .iter()
+        .map(|r| match r {
+            LogRecord::Train { step, .. } => (true, *step),
+            LogRecord::Validation { step, .. } => (false, *step),
+        })
+        .collect();
+    assert_eq!(steps, vec![(true, 0), (true, 1), (true, 2), (false, 3)]);
+}
