@@ -40,6 +40,9 @@ enum Command {
     /// Run trained networks: depth for images and videos, odometry for frame folders, point
     /// clouds.
     Infer(commands::infer::InferArgs),
+    /// The paper's figures for one snippet: flows, occlusion masks, depth structure, adaptive
+    /// weights, feature PCA, depth and error.
+    Explain(commands::infer::ExplainArgs),
     /// Time one training step (forward, backward, optimiser) on rendered frames.
     Bench(commands::bench::BenchArgs),
 }
@@ -62,6 +65,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => commands::bench::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Infer(a) => commands::infer::run(a),
+        Command::Explain(a) => commands::infer::explain(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

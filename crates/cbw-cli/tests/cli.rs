@@ -721,6 +721,51 @@ fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
         stderr(&o)
     );
     assert!(String::from_utf8_lossy(&o.stdout).contains("Pose over 5 frames"));
+    // The paper's figures for one snippet.
+    let fig = tmp.join("explain");
+    let o = cbw(&[
+        "explain",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--data",
+        world.join("test/seq_000").to_str().unwrap(),
+        "--frame",
+        "2",
+        "--out",
+        fig.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "explain failed: {}", stderr(&o));
+    for name in [
+        "composite",
+        "flow_forward",
+        "flow_backward",
+        "occlusion_forward",
+        "adaptive_weights",
+        "features_pca",
+        "abs_rel_error",
+    ] {
+        let p =
+            image::open(fig.join(format!("{name}.png"))).unwrap_or_else(|e| panic!("{name}: {e}"));
+        if name != "composite" {
+            assert_eq!((p.width(), p.height()), (128, 64), "{name}");
+        }
+    }
+    let o = cbw(&[
+        "explain",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--data",
+        world.join("test/seq_000").to_str().unwrap(),
+        "--frame",
+        "0",
+        "--out",
+        fig.to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("frame 0"),
+        "{}",
+        stderr(&o)
+    );
     // A missing checkpoint and an unreadable image are named.
     let o = cbw(&[
         "infer",

@@ -15,6 +15,7 @@ pub mod data;
 pub mod demo;
 pub mod error;
 pub mod eval;
+pub mod explain;
 pub mod geometry;
 pub mod infer;
 pub mod io;

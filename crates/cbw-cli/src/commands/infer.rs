@@ -312,3 +312,32 @@ fn cloud(a: CloudArgs) -> Result<()> {
     tracing::info!("{} points -> {}", points.len(), a.out.display());
     Ok(())
 }
+
+/// The paper's figures for one snippet of a sequence: camera flows, occlusion masks, depth by
+/// projection, depth structure difference and adaptive weights, PCA of the encoder features,
+/// depth and (with ground truth) the error map; one PNG each plus composite.png.
+#[derive(clap::Args)]
+pub struct ExplainArgs {
+    /// A run directory.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// A sequence folder (cam.txt, image/, optional depth/), e.g. DATA/test/seq_000.
+    #[arg(long)]
+    data: PathBuf,
+    /// The target frame's index in the sequence.
+    #[arg(long, default_value_t = 1)]
+    frame: usize,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn explain(a: ExplainArgs) -> Result<()> {
+    let device = Default::default();
+    let (config, model) = load_run::<cbwloss::CpuBackend>(&a.checkpoint, &device)
+        .with_context(|| format!("loading {}", a.checkpoint.display()))?;
+    let seq = sequence::Sequence::open(&a.data)?;
+    let files = cbwloss::explain::explain(&model, &config, &seq, a.frame, &a.out, &device)?;
+    tracing::info!("{} pictures in {}", files.len(), a.out.display());
+    Ok(())
+}

@@ -488,3 +488,28 @@ fn split_files_parse_and_bad_lines_name_the_line() {
         "{err}"
     );
 }
+
+#[test]
+fn flow_colour_wheel_and_feature_pca_follow_their_definitions() {
+    use cbwloss::explain::{first_principal_component, flow_picture};
+    // 1x3 flow: zero, the largest to the right (+u, hue 0 = red), half of it downwards (+v).
+    let flow = [0.0, 2.0, 0.0, 0.0, 0.0, 1.0];
+    let p = flow_picture(1, 3, &flow);
+    assert_eq!(&p.rgb[0..3], &[255, 255, 255], "zero flow is white");
+    assert_eq!(&p.rgb[3..6], &[255, 0, 0], "the largest rightward flow is saturated red");
+    assert!(p.rgb[6] < 255 && p.rgb[7] == 255, "downward flow is half-saturated yellow-green");
+    // Features varying along one direction of channel space: the first component recovers it.
+    let (c, n) = (3usize, 5usize);
+    let t = [0.0f32, 1.0, 2.0, 3.0, 4.0];
+    let mut feats = vec![0.0f32; c * n];
+    for i in 0..n {
+        feats[i] = 2.0 * t[i];
+        feats[n + i] = -t[i] + 7.0;
+        feats[2 * n + i] = 0.5 * t[i];
+    }
+    let pc = first_principal_component(c, 1, n, &feats);
+    let increasing = pc.windows(2).all(|w| w[1] > w[0]);
+    let decreasing = pc.windows(2).all(|w| w[1] < w[0]);
+    assert!(increasing || decreasing, "{pc:?}");
+    assert!(pc.contains(&0.0) && pc.iter().any(|v| (*v - 1.0).abs() < 1e-6));
+}
