@@ -88,6 +88,8 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
         2
     );
     assert!(run.join("checkpoints/latest").exists());
+    let curve = image::open(run.join("pictures/loss.png")).expect("loss curve");
+    assert_eq!((curve.width(), curve.height()), (640, 320));
     // Resuming a finished run does nothing more and succeeds; settings with --resume are refused.
     let again = cbw(&["train", "--resume", "--run-dir", run.to_str().unwrap()]);
     assert!(again.status.success(), "{}", stderr(&again));

@@ -15,6 +15,8 @@ use burn::{
 use rand::{seq::SliceRandom, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::viz::Picture;
+
 use super::{
     checkpoint::{self, TrainState},
     metrics_log::{LogRecord, MetricsLog},
@@ -106,6 +108,9 @@ pub struct Trainer<B: AutodiffBackend> {
     state: TrainState,
     loss: CbwLoss,
 }
+
+/// Validation targets shown in each epoch's `pictures/val_epoch_NNN.png`.
+const VAL_PANEL_ROWS: usize = 4;
 
 /// Consecutive updates with a non-finite gradient after which training stops with an error.
 pub const MAX_SKIPPED_IN_A_ROW: usize = 5;
@@ -308,6 +313,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         self.optim = optim;
         self.state = state;
         summary.steps = state.step;
+        self.write_loss_curve(None)?;
         Ok(summary)
     }
 
@@ -463,6 +469,27 @@ impl<B: AutodiffBackend> Trainer<B> {
         Ok(())
     }
 
+    /// Writes `RUN/pictures/loss.png` from the metrics log (plus a validation point not yet
+    /// logged).
+    fn write_loss_curve(&self, pending: Option<(usize, f32)>) -> Result<()> {
+        let path = self.run_dir.join(super::metrics_log::METRICS_FILE);
+        if !path.exists() {
+            return Ok(());
+        }
+        let mut train = Vec::new();
+        let mut val = Vec::new();
+        for r in MetricsLog::read(&path)? {
+            match r {
+                LogRecord::Train { step, total, .. } => train.push((step, total)),
+                LogRecord::Validation { step, loss, .. } => val.push((step, loss)),
+            }
+        }
+        val.extend(pending);
+        let dir = self.run_dir.join("pictures");
+        std::fs::create_dir_all(&dir).map_err(|e| CbwError::io(&dir, e))?;
+        crate::viz::loss_curve(&train, &val, 640, 320).save(&dir.join("loss.png"))
+    }
+
     /// Validation loss (and depth metrics when ground truth exists) over the validation split.
     fn validate(
         &self,
@@ -488,6 +515,8 @@ impl<B: AutodiffBackend> Trainer<B> {
         let mut batches = 0usize;
         let mut metrics = DepthMetricsAccumulator::default();
         let opts = DepthEvalOptions::default();
+        // A panel of the first few validation targets: input | predicted depth (| ground truth).
+        let mut panel_rows = Vec::new();
         for chunk in picks.chunks(bs) {
             let host = val.load(chunk)?;
             let batch = host.to_device::<B::InnerBackend>(&self.device);
@@ -503,6 +532,21 @@ impl<B: AutodiffBackend> Trainer<B> {
             }
             loss_sum += values.total as f64;
             batches += 1;
+            if panel_rows.len() < VAL_PANEL_ROWS {
+                let pred = crate::host_values(pass.tgt_depth.clone())?;
+                let (h, w) = (host.height, host.width);
+                let tgt = &host.frames[host.target_slot()];
+                for b in 0..host.batch.min(VAL_PANEL_ROWS - panel_rows.len()) {
+                    let mut row = vec![
+                        Picture::from_planar(h, w, &tgt[b * 3 * h * w..(b + 1) * 3 * h * w]),
+                        Picture::from_depth(h, w, &pred[b * h * w..(b + 1) * h * w]),
+                    ];
+                    if let Some(gt) = &host.gt_depth {
+                        row.push(Picture::from_depth(h, w, &gt[b * h * w..(b + 1) * h * w]));
+                    }
+                    panel_rows.push(Picture::hstack(&row));
+                }
+            }
             if let Some(gt) = &host.gt_depth {
                 let pred = crate::host_values(pass.tgt_depth)?;
                 let px = host.height * host.width;
@@ -517,6 +561,10 @@ impl<B: AutodiffBackend> Trainer<B> {
                 }
             }
         }
+        let dir = self.run_dir.join("pictures");
+        std::fs::create_dir_all(&dir).map_err(|e| CbwError::io(&dir, e))?;
+        Picture::vstack(&panel_rows).save(&dir.join(format!("val_epoch_{epoch:03}.png")))?;
+        self.write_loss_curve(Some((step, (loss_sum / batches.max(1) as f64) as f32)))?;
         Ok(Some(ValidationReport {
             epoch,
             step,

@@ -213,3 +213,88 @@ pub fn trajectory_plot(gt: &[[f64; 3]], pred: &[[f64; 3]], size: usize) -> Pictu
     }
     pic
 }
+
+/// Loss curves on a white `width x height` picture with a light 4x4 grid: the training loss
+/// (moving average over 20 steps, blue) and validation losses (red squares), against the step.
+/// The vertical range runs from the smallest value to the 98th percentile (early spikes clipped).
+pub fn loss_curve(
+    train: &[(usize, f32)],
+    val: &[(usize, f32)],
+    width: usize,
+    height: usize,
+) -> Picture {
+    let (w, h) = (width.max(32), height.max(32));
+    let mut pic = Picture {
+        height: h,
+        width: w,
+        rgb: vec![255; w * h * 3],
+    };
+    let put = |pic: &mut Picture, x: i64, y: i64, c: [u8; 3]| {
+        if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+            let i = (y as usize * w + x as usize) * 3;
+            pic.rgb[i..i + 3].copy_from_slice(&c);
+        }
+    };
+    for k in 1..4 {
+        for x in 0..w {
+            put(&mut pic, x as i64, (k * h / 4) as i64, [225, 225, 225]);
+        }
+        for y in 0..h {
+            put(&mut pic, (k * w / 4) as i64, y as i64, [225, 225, 225]);
+        }
+    }
+    let smooth: Vec<(usize, f32)> = (0..train.len())
+        .map(|i| {
+            let lo = i.saturating_sub(19);
+            let win = &train[lo..=i];
+            (
+                train[i].0,
+                win.iter().map(|v| v.1).sum::<f32>() / win.len() as f32,
+            )
+        })
+        .collect();
+    let mut all: Vec<f32> = smooth
+        .iter()
+        .chain(val)
+        .map(|v| v.1)
+        .filter(|v| v.is_finite())
+        .collect();
+    if all.is_empty() {
+        return pic;
+    }
+    all.sort_by(|a, b| a.total_cmp(b));
+    let lo = all[0];
+    let hi = all[(all.len() - 1) * 98 / 100].max(lo + 1e-6);
+    let max_step = smooth
+        .iter()
+        .chain(val)
+        .map(|v| v.0)
+        .max()
+        .unwrap_or(1)
+        .max(1);
+    let margin = 4.0;
+    let to_px = |s: usize, v: f32| -> (f64, f64) {
+        let x = margin + (w as f64 - 2.0 * margin) * s as f64 / max_step as f64;
+        let t = ((v.clamp(lo, hi) - lo) / (hi - lo)) as f64;
+        (x, margin + (h as f64 - 2.0 * margin) * (1.0 - t))
+    };
+    for seg in smooth.windows(2) {
+        let (a, b) = (to_px(seg[0].0, seg[0].1), to_px(seg[1].0, seg[1].1));
+        let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
+        for s in 0..=n {
+            let t = s as f64 / n as f64;
+            let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+            put(&mut pic, x as i64, y as i64, [30, 80, 200]);
+            put(&mut pic, x as i64, y as i64 + 1, [30, 80, 200]);
+        }
+    }
+    for &(s, v) in val {
+        let (x, y) = to_px(s, v);
+        for dx in -2..=2 {
+            for dy in -2..=2 {
+                put(&mut pic, x as i64 + dx, y as i64 + dy, [210, 30, 30]);
+            }
+        }
+    }
+    pic
+}

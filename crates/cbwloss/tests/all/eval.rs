@@ -496,8 +496,15 @@ fn flow_colour_wheel_and_feature_pca_follow_their_definitions() {
     let flow = [0.0, 2.0, 0.0, 0.0, 0.0, 1.0];
     let p = flow_picture(1, 3, &flow);
     assert_eq!(&p.rgb[0..3], &[255, 255, 255], "zero flow is white");
-    assert_eq!(&p.rgb[3..6], &[255, 0, 0], "the largest rightward flow is saturated red");
-    assert!(p.rgb[6] < 255 && p.rgb[7] == 255, "downward flow is half-saturated yellow-green");
+    assert_eq!(
+        &p.rgb[3..6],
+        &[255, 0, 0],
+        "the largest rightward flow is saturated red"
+    );
+    assert!(
+        p.rgb[6] < 255 && p.rgb[7] == 255,
+        "downward flow is half-saturated yellow-green"
+    );
     // Features varying along one direction of channel space: the first component recovers it.
     let (c, n) = (3usize, 5usize);
     let t = [0.0f32, 1.0, 2.0, 3.0, 4.0];
