@@ -664,6 +664,32 @@ fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
             );
         }
     }
+    // Metric depth from the camera height (the world's camera is 1.65 m above the road).
+    let metric = tmp.join("metric");
+    let o = cbw(&[
+        "infer",
+        "depth",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        world
+            .join("test/seq_000/image/000000.png")
+            .to_str()
+            .unwrap(),
+        "--out",
+        metric.to_str().unwrap(),
+        "--outputs",
+        "npy",
+        "--camera-height",
+        "1.65",
+        "--intrinsics",
+        world.join("test/seq_000/cam.txt").to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.success(),
+        "infer depth --camera-height failed: {}",
+        stderr(&o)
+    );
+    assert!(metric.join("000000.npy").exists());
     // A point cloud from a world frame and its intrinsics.
     let ply = tmp.join("cloud.ply");
     let frame = world.join("test/seq_000/image/000000.png");
@@ -741,6 +767,7 @@ fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
         "composite",
         "flow_forward",
         "flow_backward",
+        "flow_backward_synthesized",
         "occlusion_forward",
         "adaptive_weights",
         "features_pca",

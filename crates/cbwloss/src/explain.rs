@@ -108,6 +108,33 @@ pub fn first_principal_component(c: usize, h: usize, w: usize, features: &[f32])
     proj.iter().map(|x| ((x - lo) / span) as f32).collect()
 }
 
+/// The backward flow synthesized on the target grid: `f̂(p) = f_bwd(p + f_fwd(p))`, bilinear,
+/// zero where `p + f_fwd(p)` leaves the image (the flow the occlusion check compares with the
+/// forward flow). Flows are `[2, h, w]` planar.
+pub fn synthesized_backward_flow(h: usize, w: usize, fwd: &[f32], bwd: &[f32]) -> Vec<f32> {
+    let n = h * w;
+    let mut out = vec![0.0f32; 2 * n];
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let (qx, qy) = (x as f32 + fwd[i], y as f32 + fwd[n + i]);
+            if !(qx >= 0.0 && qy >= 0.0 && qx <= (w - 1) as f32 && qy <= (h - 1) as f32) {
+                continue;
+            }
+            let (x0, y0) = (qx.floor() as usize, qy.floor() as usize);
+            let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+            let (fx, fy) = (qx - x0 as f32, qy - y0 as f32);
+            for c in 0..2 {
+                let at = |yy: usize, xx: usize| bwd[c * n + yy * w + xx];
+                let top = at(y0, x0) * (1.0 - fx) + at(y0, x1) * fx;
+                let bottom = at(y1, x0) * (1.0 - fx) + at(y1, x1) * fx;
+                out[c * n + i] = top * (1.0 - fy) + bottom * fy;
+            }
+        }
+    }
+    out
+}
+
 /// Nearest-neighbour upsampling of a map `h x w` by an integer factor.
 fn upsample(map: &[f32], h: usize, w: usize, f: usize) -> Vec<f32> {
     (0..h * f * w * f)
@@ -173,7 +200,10 @@ pub fn explain<B: Backend>(
         ("flow_forward", flow_picture(h, w, &to(fwd.flow.clone())?)),
     ];
     if let Some(b) = bwd {
-        panels.push(("flow_backward", flow_picture(h, w, &to(b.flow.clone())?)));
+        let bflow = to(b.flow.clone())?;
+        let synth = synthesized_backward_flow(h, w, &to(fwd.flow.clone())?, &bflow);
+        panels.push(("flow_backward", flow_picture(h, w, &bflow)));
+        panels.push(("flow_backward_synthesized", flow_picture(h, w, &synth)));
         panels.push((
             "occlusion_backward",
             Picture::from_scalar(h, w, &opt(&b.occlusion, 0.0)?, 0.0, 1.0, gray),

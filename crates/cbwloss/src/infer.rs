@@ -110,3 +110,29 @@ pub fn write_ply(path: &Path, points: &[[f32; 3]], colours: &[[u8; 3]]) -> Resul
 pub fn read_image(path: &Path) -> Result<RgbImage> {
     image_io::read_rgb(path)
 }
+
+/// The factor that makes a depth map metric from a known camera height above a flat road:
+/// the pixels of the bottom fifth of the image's central half are taken as road, their height
+/// below the camera `Y = (y - cy) / fy · z` estimated by the median, and `known / median`
+/// returned. `None` when no such pixel lies below the horizon.
+pub fn camera_height_scale(
+    depth: &[f32],
+    h: usize,
+    w: usize,
+    k: &Intrinsics,
+    known_height: f64,
+) -> Option<f32> {
+    let mut heights: Vec<f64> = (h * 4 / 5..h)
+        .flat_map(|y| (w / 4..w * 3 / 4).map(move |x| (y, x)))
+        .filter_map(|(y, x)| {
+            let z = depth[y * w + x] as f64;
+            let below = (y as f64 - k.cy) / k.fy * z;
+            (z.is_finite() && z > 0.0 && below > 0.0).then_some(below)
+        })
+        .collect();
+    if heights.is_empty() {
+        return None;
+    }
+    let med = crate::eval::depth_metrics::median(&mut heights);
+    (med > 0.0).then(|| (known_height / med) as f32)
+}

@@ -13,7 +13,7 @@ use cbwloss::{
         split::predict_frame_steps,
         trajectory::{Trajectory, TrajectoryFormat},
     },
-    infer::{point_cloud, predict_depth, read_image, write_ply},
+    infer::{camera_height_scale, point_cloud, predict_depth, read_image, write_ply},
     io::NpyArray,
     train::checkpoint::load_run,
     viz::{trajectory_plot, Picture},
@@ -66,8 +66,15 @@ struct DepthArgs {
     #[arg(long, value_enum, value_delimiter = ',', default_value = "png,depth16")]
     outputs: Vec<DepthOutput>,
     /// Multiply depths by this factor (a known metric scale; monocular depth is up to scale).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, conflicts_with = "camera_height")]
     scale: f32,
+    /// Make depth metric per image from the camera's height above the road, metres (KITTI:
+    /// 1.65); needs --intrinsics.
+    #[arg(long, requires = "intrinsics")]
+    camera_height: Option<f64>,
+    /// cam.txt (3x3 intrinsics in pixels at the inputs' size), for --camera-height.
+    #[arg(long)]
+    intrinsics: Option<PathBuf>,
     /// Frames per second to take from a video (all frames when unset).
     #[arg(long)]
     fps: Option<f64>,
@@ -180,6 +187,10 @@ fn depth(a: DepthArgs) -> Result<()> {
     let device = Default::default();
     let (config, model) = load_run::<cbwloss::CpuBackend>(&a.checkpoint, &device)
         .with_context(|| format!("loading {}", a.checkpoint.display()))?;
+    let intrinsics = match &a.intrinsics {
+        Some(p) => Some(sequence::read_cam_txt(p)?),
+        None => None,
+    };
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let scratch = tempfile_dir(&a.out)?;
     let files = expand_inputs(&a.inputs, &scratch, a.fps);
@@ -195,13 +206,24 @@ fn depth(a: DepthArgs) -> Result<()> {
     let result = (|| -> Result<()> {
         for f in &files {
             let img = read_image(f)?;
-            let d = predict_depth(
+            let mut d = predict_depth(
                 &model.depth,
                 &img,
                 (config.data.height, config.data.width),
                 a.scale,
                 &device,
             )?;
+            if let (Some(known), Some(k)) = (a.camera_height, &intrinsics) {
+                let s = camera_height_scale(&d, img.height, img.width, k, known).with_context(
+                    || {
+                        format!(
+                            "{}: no road pixels below the horizon to measure the camera height",
+                            f.display()
+                        )
+                    },
+                )?;
+                d.iter_mut().for_each(|v| *v *= s);
+            }
             let stem = f
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())

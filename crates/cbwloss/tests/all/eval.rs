@@ -520,3 +520,51 @@ fn flow_colour_wheel_and_feature_pca_follow_their_definitions() {
     assert!(increasing || decreasing, "{pc:?}");
     assert!(pc.contains(&0.0) && pc.iter().any(|v| (*v - 1.0).abs() < 1e-6));
 }
+
+#[test]
+fn camera_height_recovers_the_metric_scale_of_a_flat_road() {
+    use cbwloss::{geometry::Intrinsics, infer::camera_height_scale};
+    let (h, w) = (40usize, 60usize);
+    let k = Intrinsics::new(50.0, 50.0, 30.0, 15.0);
+    let height = 1.65;
+    // A road plane 1.65 m below the camera: z = fy·H / (y - cy) below the horizon; sky above.
+    // The prediction is the same up to a factor 0.1.
+    let depth: Vec<f32> = (0..h * w)
+        .map(|i| {
+            let y = (i / w) as f64;
+            if y > k.cy + 0.5 {
+                (0.1 * k.fy * height / (y - k.cy)) as f32
+            } else {
+                100.0
+            }
+        })
+        .collect();
+    let s = camera_height_scale(&depth, h, w, &k, height).expect("road pixels");
+    assert!((s - 10.0).abs() < 1e-3, "scale {s}");
+    assert!(camera_height_scale(
+        &vec![1.0; h * w],
+        h,
+        w,
+        &Intrinsics::new(50.0, 50.0, 30.0, 45.0),
+        1.65
+    )
+    .is_none());
+}
+
+#[test]
+fn synthesized_backward_flow_samples_the_backward_flow_at_the_forward_target() {
+    use cbwloss::explain::synthesized_backward_flow;
+    let (h, w) = (3usize, 4usize);
+    let n = h * w;
+    // Forward: one pixel right; backward: one pixel left (consistent) everywhere.
+    let fwd: Vec<f32> = (0..2 * n).map(|i| if i < n { 1.0 } else { 0.0 }).collect();
+    let bwd: Vec<f32> = (0..2 * n).map(|i| if i < n { -1.0 } else { 0.0 }).collect();
+    let s = synthesized_backward_flow(h, w, &fwd, &bwd);
+    for y in 0..h {
+        for x in 0..w {
+            let want = if x + 1 < w { -1.0 } else { 0.0 }; // the last column maps outside
+            assert_eq!(s[y * w + x], want, "({y}, {x})");
+            assert_eq!(s[n + y * w + x], 0.0);
+        }
+    }
+}
