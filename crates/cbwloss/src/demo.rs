@@ -24,7 +24,6 @@ use crate::{
     },
     error::{CbwError, Result},
     eval::{
-        depth_metrics::median,
         split::{
             evaluate_depth, evaluate_pose, mean_depth_prior, mean_odometry_ate, AteScores,
             DepthScores,
@@ -241,29 +240,8 @@ fn write_pictures<BK: burn::tensor::backend::Backend>(
         let tgt = &host.frames[host.target_slot()];
         let input = Picture::from_planar(h, w, tgt);
         let gt = host.gt_depth.clone().unwrap_or_else(|| vec![0.0; h * w]);
-        // Median-scale the prediction for the error map, as the metrics do.
-        let (mut g, mut p): (Vec<f64>, Vec<f64>) = gt
-            .iter()
-            .zip(&pred)
-            .filter(|(g, _)| **g > 0.0)
-            .map(|(g, p)| (*g as f64, *p as f64))
-            .unzip();
-        let ratio = if g.is_empty() {
-            1.0
-        } else {
-            (median(&mut g) / median(&mut p).max(1e-6)) as f32
-        };
-        let err: Vec<f32> = gt
-            .iter()
-            .zip(&pred)
-            .map(|(g, p)| {
-                if *g > 0.0 {
-                    (g - p * ratio).abs() / g
-                } else {
-                    0.0
-                }
-            })
-            .collect();
+        // Median-scaled, as the metrics are.
+        let err = crate::viz::abs_rel_error_map(&gt, &pred).unwrap_or_else(|| vec![0.0; h * w]);
         let row = Picture::hstack(&[
             input.clone(),
             Picture::from_depth(h, w, &pred),

@@ -13,7 +13,6 @@ use crate::{
     config::Config,
     data::{batch::SnippetDataset, sequence::Sequence},
     error::{CbwError, Result},
-    eval::depth_metrics::median,
     losses::CbwLoss,
     train::{forward_loss, CbwModel},
     viz::{gray, hot, magma, Picture},
@@ -233,25 +232,7 @@ pub fn explain<B: Backend>(
         Picture::from_scalar(h, w, &pca, 0.0, 1.0, magma),
     ));
     if let Some(gt) = &host.gt_depth {
-        let (mut g, mut p): (Vec<f64>, Vec<f64>) = gt
-            .iter()
-            .zip(&depth)
-            .filter(|(g, _)| **g > 0.0)
-            .map(|(g, p)| (*g as f64, *p as f64))
-            .unzip();
-        if !g.is_empty() {
-            let ratio = (median(&mut g) / median(&mut p).max(1e-9)) as f32;
-            let err: Vec<f32> = gt
-                .iter()
-                .zip(&depth)
-                .map(|(g, p)| {
-                    if *g > 0.0 {
-                        (g - p * ratio).abs() / g
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
+        if let Some(err) = crate::viz::abs_rel_error_map(gt, &depth) {
             panels.push(("ground_truth", Picture::from_depth(h, w, gt)));
             panels.push((
                 "abs_rel_error",

@@ -55,6 +55,15 @@ pub fn trainable_params<B: burn::tensor::backend::AutodiffBackend, M: burn::modu
     c.0
 }
 
+/// Whether a tensor holds a NaN or an infinity (`x - x` is NaN exactly there; one reduction).
+pub fn has_non_finite<B: burn::tensor::backend::Backend, const D: usize>(
+    t: burn::tensor::Tensor<B, D>,
+) -> bool {
+    crate::host_values((t.clone() - t).sum())
+        .map(|v| v.first().is_none_or(|x| !x.is_finite()))
+        .unwrap_or(true)
+}
+
 /// The module path of the first parameter (or BatchNorm statistic) holding a NaN or an
 /// infinity, if any: tells a non-finite loss caused by the weights (a previous update) from one
 /// produced by the forward pass.
@@ -79,13 +88,7 @@ pub fn first_non_finite_param<B: burn::tensor::backend::Backend, M: burn::module
             if self.found.is_some() {
                 return;
             }
-            let t = param.val();
-            // x - x is NaN exactly where x is NaN or infinite.
-            let probe = (t.clone() - t).sum();
-            let bad = crate::host_values(probe)
-                .map(|v| v.first().is_none_or(|x| !x.is_finite()))
-                .unwrap_or(true);
-            if bad {
+            if has_non_finite(param.val()) {
                 self.found = Some(self.path.join("."));
             }
         }
@@ -122,11 +125,7 @@ pub fn non_finite_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::modu
             let Some(g) = self.grads.get::<B::InnerBackend, D>(param.id) else {
                 return;
             };
-            let probe = (g.clone() - g).sum();
-            let bad = crate::host_values(probe)
-                .map(|v| v.first().is_none_or(|x| !x.is_finite()))
-                .unwrap_or(true);
-            if bad {
+            if has_non_finite(g) {
                 self.found.push(self.path.join("."));
             }
         }

@@ -298,3 +298,31 @@ pub fn loss_curve(
     }
     pic
 }
+
+/// The per-pixel AbsRel error `|gt - s·pred| / gt` after per-image median scaling (as the
+/// metrics scale), 0 where there is no ground truth; `None` when no pixel has ground truth.
+pub fn abs_rel_error_map(gt: &[f32], pred: &[f32]) -> Option<Vec<f32>> {
+    let (mut g, mut p): (Vec<f64>, Vec<f64>) = gt
+        .iter()
+        .zip(pred)
+        .filter(|(g, _)| **g > 0.0)
+        .map(|(g, p)| (*g as f64, *p as f64))
+        .unzip();
+    if g.is_empty() {
+        return None;
+    }
+    let median = crate::eval::depth_metrics::median;
+    let ratio = (median(&mut g) / median(&mut p).max(1e-9)) as f32;
+    Some(
+        gt.iter()
+            .zip(pred)
+            .map(|(g, p)| {
+                if *g > 0.0 {
+                    (g - p * ratio).abs() / g
+                } else {
+                    0.0
+                }
+            })
+            .collect(),
+    )
+}
