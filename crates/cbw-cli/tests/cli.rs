@@ -810,6 +810,23 @@ fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
         "{}",
         stderr(&o)
     );
+    // A video needs ffmpeg: without it the message says so; with it, a fake video fails by name.
+    let video = tmp.join("clip.mp4");
+    std::fs::write(&video, b"not a video").unwrap();
+    let o = cbw(&[
+        "infer",
+        "depth",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        video.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("clip.mp4"),
+        "{}",
+        stderr(&o)
+    );
     let broken = inputs.join("broken.png");
     std::fs::write(&broken, b"not a png").unwrap();
     let o = cbw(&[
