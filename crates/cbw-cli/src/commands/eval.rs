@@ -160,6 +160,17 @@ fn metrics_table(rows: &[(&str, DepthMetrics)]) -> String {
     out
 }
 
+/// Borrowed views of `(height, width, values)` ground-truth maps.
+fn as_gt_maps(gts: &[(usize, usize, Vec<f32>)]) -> Vec<GroundTruthMap<'_>> {
+    gts.iter()
+        .map(|(h, w, v)| GroundTruthMap {
+            height: *h,
+            width: *w,
+            values: v,
+        })
+        .collect()
+}
+
 /// Ground-truth maps from a folder of .npy / 16-bit .png files or one N x H x W .npy.
 fn read_ground_truth(path: &Path) -> Result<Vec<(usize, usize, Vec<f32>)>> {
     if path.is_dir() {
@@ -242,14 +253,7 @@ fn depth(a: DepthArgs) -> Result<()> {
                 disparity: a.disparity,
             })
             .collect();
-        let gt_maps: Vec<GroundTruthMap> = gts
-            .iter()
-            .map(|(h, w, v)| GroundTruthMap {
-                height: *h,
-                width: *w,
-                values: v,
-            })
-            .collect();
+        let gt_maps = as_gt_maps(&gts);
         let opts = ProtocolOptions {
             protocol,
             cap,
@@ -432,14 +436,7 @@ fn kitti_checkpoint_depth(
             disparity: false,
         })
         .collect();
-    let gm: Vec<GroundTruthMap> = gt_maps
-        .iter()
-        .map(|(gh, gw, v)| GroundTruthMap {
-            height: *gh,
-            width: *gw,
-            values: v,
-        })
-        .collect();
+    let gm = as_gt_maps(&gt_maps);
     let cap = cap.unwrap_or(protocol.default_cap());
     let opts = ProtocolOptions {
         protocol,

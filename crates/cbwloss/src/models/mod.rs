@@ -102,16 +102,22 @@ pub fn first_non_finite_param<B: burn::tensor::backend::Backend, M: burn::module
 }
 
 /// The module paths of the parameters whose gradient holds a NaN or an infinity.
+///
+/// Runs every step, so it reads one number back from the device when all is well: the sum of
+/// every gradient's sum (non-finite exactly when some element is, barring an overflow past
+/// f32::MAX); only then are the per-parameter sums read to name the culprits.
 pub fn non_finite_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::module::Module<B>>(
     module: &M,
     grads: &burn::optim::GradientsParams,
 ) -> Vec<String> {
-    struct Find<'a> {
+    type Sum<B> =
+        burn::tensor::Tensor<<B as burn::tensor::backend::AutodiffBackend>::InnerBackend, 1>;
+    struct Find<'a, B: burn::tensor::backend::AutodiffBackend> {
         path: Vec<String>,
         grads: &'a burn::optim::GradientsParams,
-        found: Vec<String>,
+        sums: Vec<(String, Sum<B>)>,
     }
-    impl<B: burn::tensor::backend::AutodiffBackend> burn::module::ModuleVisitor<B> for Find<'_> {
+    impl<B: burn::tensor::backend::AutodiffBackend> burn::module::ModuleVisitor<B> for Find<'_, B> {
         fn enter_module(&mut self, name: &str, _container: &str) {
             self.path.push(name.to_string());
         }
@@ -122,21 +128,31 @@ pub fn non_finite_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::modu
             &mut self,
             param: &burn::module::Param<burn::tensor::Tensor<B, D>>,
         ) {
-            let Some(g) = self.grads.get::<B::InnerBackend, D>(param.id) else {
-                return;
-            };
-            if has_non_finite(g) {
-                self.found.push(self.path.join("."));
+            if let Some(g) = self.grads.get::<B::InnerBackend, D>(param.id) {
+                self.sums.push((self.path.join("."), g.sum()));
             }
         }
     }
-    let mut f = Find {
+    let finite = |t: Sum<B>| {
+        crate::host_values(t)
+            .map(|v| v.first().is_some_and(|x| x.is_finite()))
+            .unwrap_or(false)
+    };
+    let mut f = Find::<B> {
         path: Vec::new(),
         grads,
-        found: Vec::new(),
+        sums: Vec::new(),
     };
     module.visit(&mut f);
-    f.found
+    let total = f.sums.iter().map(|(_, s)| s.clone()).reduce(|a, b| a + b);
+    if total.is_none_or(finite) {
+        return Vec::new();
+    }
+    f.sums
+        .into_iter()
+        .filter(|(_, s)| !finite(s.clone()))
+        .map(|(p, _)| p)
+        .collect()
 }
 
 /// ELU (α = 1) with a gradient that stays finite for large inputs: `relu(x) + exp(min(x, 0)) - 1`.

@@ -227,3 +227,16 @@ fn elu_matches_the_definition_and_keeps_gradients_finite_for_large_inputs() {
         );
     }
 }
+
+#[test]
+fn non_finite_gradients_are_found_and_named() {
+    use burn::{nn::LinearConfig, optim::GradientsParams};
+    let lin = LinearConfig::new(3, 2).init::<crate::common::B>(&crate::common::dev());
+    let x = crate::common::tensor(vec![1.0, 2.0, 3.0], [1, 3]);
+    let grads = GradientsParams::from_grads(lin.forward(x).sum().backward(), &lin);
+    assert!(cbwloss::models::non_finite_grads(&lin, &grads).is_empty());
+    let bad = crate::common::tensor(vec![1.0, f32::INFINITY, 3.0], [1, 3]);
+    let grads = GradientsParams::from_grads(lin.forward(bad).sum().backward(), &lin);
+    let names = cbwloss::models::non_finite_grads(&lin, &grads);
+    assert_eq!(names.len(), 1, "{names:?}"); // the weight's gradient holds inf; the bias's is 1
+}
