@@ -30,6 +30,8 @@ enum Command {
     Ablate(commands::ablate::AblateArgs),
     /// Train DepthNet and CameraNet with the CbwLoss on a folder of sequences.
     Train(commands::train::TrainArgs),
+    /// Check a dataset for problems before training on it; time the data loader.
+    Data(commands::data::DataArgs),
     /// Print the paper's ten loss-weight presets (SPEC §6).
     Presets(commands::presets::PresetsArgs),
     /// Generate the built-in synthetic driving world (frames, depth, poses, moving masks).
@@ -61,6 +63,7 @@ fn main() -> ExitCode {
         Command::Ablate(a) => commands::ablate::run(a),
         Command::Train(a) => commands::train::run(a),
         Command::Presets(a) => commands::presets::run(a),
+        Command::Data(a) => commands::data::run(a),
         Command::Synth(a) => commands::synth::run(a),
         Command::Bench(a) => commands::bench::run(a),
         Command::Eval(a) => commands::eval::run(a),

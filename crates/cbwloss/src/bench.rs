@@ -95,6 +95,7 @@ pub fn synthetic_batch(config: &Config, seed: u64) -> HostBatch {
         height: h,
         width: w,
         frames,
+        net_frames: None,
         intrinsics: vec![k; b],
         gt_depth: None,
         gt_moving: None,

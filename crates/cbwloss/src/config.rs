@@ -7,6 +7,10 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::{
+    data::{
+        augment::AugmentConfig,
+        datasets::{DatasetKind, OpenOptions},
+    },
     error::{CbwError, Result},
     losses::{LossWeights, Preset},
     models::{Backbone, PoseNetKind},
@@ -39,23 +43,55 @@ impl std::str::FromStr for InversePose {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DataConfig {
-    /// The dataset root (with `train/` and optional `val/` sequence folders).
+    /// The dataset root (layouts in [`crate::data::datasets`]).
     pub path: PathBuf,
-    /// Input height (a multiple of 32); every frame must have it.
+    /// Which reader: `synthetic` (the sequence layout), `kitti-raw`, `kitti-odom`, `folder`.
+    pub dataset: DatasetKind,
+    /// Input height (a multiple of 32); frames of another size are resized to it.
     pub height: usize,
     /// Input width (a multiple of 32).
     pub width: usize,
     /// Frames per snippet, target in the middle: 3 or 5.
     pub snippet_length: usize,
+    /// KITTI raw: a split file (e.g. the Eigen test list) whose drives are never trained on.
+    pub split_file: Option<PathBuf>,
+    /// Real data: drop frames that differ from the last kept one by at most this mean grey
+    /// difference (0 keeps all).
+    pub static_threshold: f64,
+    /// KITTI raw: every N-th training drive is held out for validation (0: none).
+    pub val_every: usize,
+    /// Folder from a video: decode at this frame rate (unset: every frame).
+    pub fps: Option<f64>,
+    /// Training augmentation (SPEC §7).
+    pub augment: AugmentConfig,
 }
 
 impl Default for DataConfig {
     fn default() -> Self {
+        let open = OpenOptions::default();
         Self {
             path: PathBuf::new(),
+            dataset: DatasetKind::Synthetic,
             height: 128,
             width: 416,
             snippet_length: 3,
+            split_file: None,
+            static_threshold: open.static_threshold,
+            val_every: open.val_every,
+            fps: None,
+            augment: AugmentConfig::default(),
+        }
+    }
+}
+
+impl DataConfig {
+    /// The reader options these settings give.
+    pub fn open_options(&self) -> OpenOptions {
+        OpenOptions {
+            static_threshold: self.static_threshold,
+            split_file: self.split_file.clone(),
+            val_every: self.val_every,
+            fps: self.fps,
         }
     }
 }
@@ -230,6 +266,20 @@ impl Config {
                 "data.snippet_length = {}: must be 3 or 5",
                 d.snippet_length
             )));
+        }
+        d.augment
+            .validate()
+            .map_err(|e| invalid(e.to_string().replace("invalid input: ", "")))?;
+        if !(d.static_threshold >= 0.0 && d.static_threshold < 1.0) {
+            return Err(invalid(format!(
+                "data.static_threshold = {} must be in [0, 1)",
+                d.static_threshold
+            )));
+        }
+        if let Some(f) = d.fps {
+            if !(f > 0.0 && f.is_finite()) {
+                return Err(invalid(format!("data.fps = {f} must be > 0")));
+            }
         }
         let t = &self.train;
         if t.batch_size == 0 {

@@ -70,6 +70,10 @@ pub struct WorldAndBudget {
     /// Clip each parameter's gradient to this L2 norm (0 = no clipping).
     #[arg(long, default_value_t = 0.0)]
     pub grad_clip: f64,
+    /// Train with augmentation (random zoom + crop, flip, colour jitter); off by default in
+    /// the demo's short budget.
+    #[arg(long)]
+    pub augment: bool,
 }
 
 impl WorldAndBudget {
@@ -94,6 +98,7 @@ impl WorldAndBudget {
         config.train.warmup_steps = self.warmup_steps;
         config.train.grad_clip_norm = (self.grad_clip > 0.0).then_some(self.grad_clip);
         config.train.seed = self.seed;
+        config.data.augment.enabled = self.augment;
         config.train.checkpoint_every = 50;
         config.train.val_max_snippets = Some(16);
         DemoOptions {

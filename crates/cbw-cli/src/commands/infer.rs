@@ -7,7 +7,7 @@ use std::{
 
 use anyhow::{bail, Context, Result};
 use cbwloss::{
-    data::{image_io, sequence},
+    data::{image_io, sequence, video},
     eval::{
         pose::chain_steps,
         split::predict_frame_steps,
@@ -125,40 +125,6 @@ pub fn run(args: InferArgs) -> Result<()> {
     }
 }
 
-fn is_video(p: &Path) -> bool {
-    matches!(
-        p.extension()
-            .and_then(|e| e.to_str())
-            .map(|e| e.to_ascii_lowercase())
-            .as_deref(),
-        Some("mp4" | "avi" | "mov" | "mkv" | "webm" | "m4v")
-    )
-}
-
-/// Decodes a video into PNG frames under `dir` with ffmpeg.
-fn decode_video(video: &Path, dir: &Path, fps: Option<f64>) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let mut cmd = std::process::Command::new("ffmpeg");
-    cmd.args(["-loglevel", "error", "-i"]).arg(video);
-    if let Some(f) = fps {
-        cmd.args(["-vf", &format!("fps={f}")]);
-    }
-    cmd.arg(dir.join("%06d.png"));
-    let status = match cmd.status() {
-        Ok(s) => s,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => bail!(
-            "{} is a video: decoding it needs `ffmpeg` on PATH, which was not found. Install it, \
-             or extract frames yourself (ffmpeg -i VIDEO frames/%06d.png) and pass the folder",
-            video.display()
-        ),
-        Err(e) => return Err(e).context("running ffmpeg"),
-    };
-    if !status.success() {
-        bail!("ffmpeg could not decode {} ({status})", video.display());
-    }
-    Ok(sequence::list_images(dir)?)
-}
-
 /// Expands the inputs into image files (folders to their sorted images, videos to frames).
 fn expand_inputs(inputs: &[PathBuf], scratch: &Path, fps: Option<f64>) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
@@ -171,8 +137,12 @@ fn expand_inputs(inputs: &[PathBuf], scratch: &Path, fps: Option<f64>) -> Result
             out.extend(imgs);
         } else if !p.exists() {
             bail!("{}: no such file or folder", p.display());
-        } else if is_video(p) {
-            out.extend(decode_video(p, &scratch.join(format!("video_{i}")), fps)?);
+        } else if video::is_video(p) {
+            out.extend(video::decode_video(
+                p,
+                &scratch.join(format!("video_{i}")),
+                fps,
+            )?);
         } else {
             out.push(p.clone());
         }

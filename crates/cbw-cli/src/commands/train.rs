@@ -7,6 +7,7 @@ use anyhow::{bail, Context, Result};
 use burn::tensor::{backend::AutodiffBackend, Device};
 use cbwloss::{
     config::{Config, InversePose},
+    data::datasets::DatasetKind,
     losses::Preset,
     models::{Backbone, PoseNetKind},
     train::{StepReport, TrainObserver, Trainer, ValidationReport},
@@ -24,9 +25,24 @@ use crate::progress;
 /// checkpoint and exits; `--resume` continues exactly where the run stopped.
 #[derive(clap::Args)]
 pub struct TrainArgs {
-    /// Dataset root: sequence folders under train/ (and optionally val/), as `cbw synth` writes.
+    /// Dataset root (see --dataset for the layouts; `cbw data check` validates one).
     #[arg(long)]
     data: Option<PathBuf>,
+    /// The layout of --data: synthetic (train/ val/ of sequence folders, as `cbw synth`
+    /// writes), kitti-raw (DATE/DATE_drive_NNNN_sync/image_02/data + calib), kitti-odom
+    /// (sequences/NN/image_2 + calib.txt, poses/NN.txt; trains on 00-08), folder (frames or
+    /// sub-folders of frames, or a video, with cam.txt or intrinsics.json).
+    #[arg(long)]
+    dataset: Option<DatasetKind>,
+    /// KITTI raw: a split file (e.g. the Eigen test list); its drives are never trained on.
+    #[arg(long)]
+    split_file: Option<PathBuf>,
+    /// Turn off training augmentation (random zoom + crop, flip, colour jitter).
+    #[arg(long)]
+    no_augment: bool,
+    /// Folder from a video: decode at this many frames per second.
+    #[arg(long)]
+    fps: Option<f64>,
     /// Loss-weight preset (see `cbw presets`); default: full.
     #[arg(long)]
     preset: Option<Preset>,
@@ -54,7 +70,7 @@ pub struct TrainArgs {
     /// Frames per snippet, target in the middle: 3 or 5.
     #[arg(long)]
     snippet_length: Option<usize>,
-    /// Input size HxW (multiples of 32); every frame must have it.
+    /// Input size HxW (multiples of 32); frames of another size are resized to it.
     #[arg(long, value_parser = parse_size)]
     size: Option<(usize, usize)>,
     /// Snippets per batch.
@@ -83,6 +99,10 @@ pub struct TrainArgs {
 impl TrainArgs {
     fn has_overrides(&self) -> bool {
         self.data.is_some()
+            || self.dataset.is_some()
+            || self.split_file.is_some()
+            || self.no_augment
+            || self.fps.is_some()
             || self.preset.is_some()
             || self.config.is_some()
             || self.backbone.is_some()
@@ -107,6 +127,18 @@ impl TrainArgs {
         };
         if let Some(v) = &self.data {
             c.data.path = v.clone();
+        }
+        if let Some(v) = self.dataset {
+            c.data.dataset = v;
+        }
+        if let Some(v) = &self.split_file {
+            c.data.split_file = Some(v.clone());
+        }
+        if self.no_augment {
+            c.data.augment.enabled = false;
+        }
+        if let Some(v) = self.fps {
+            c.data.fps = Some(v);
         }
         if let Some(v) = self.preset {
             c.loss.preset = v;

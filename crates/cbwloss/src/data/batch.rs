@@ -3,7 +3,14 @@
 use burn::tensor::{backend::Backend, Device, Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::{image_io, sequence::Sequence};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::{
+    augment::{AugmentConfig, SnippetAugment},
+    image_io,
+    sequence::Sequence,
+};
 use crate::{
     error::{CbwError, Result},
     geometry::{Intrinsics, Se3},
@@ -49,8 +56,11 @@ pub struct HostBatch {
     pub height: usize,
     /// Image width.
     pub width: usize,
-    /// Per snippet slot (temporal order), `B·3·H·W` planar f32 in [0, 1].
+    /// Per snippet slot (temporal order), `B·3·H·W` planar f32 in [0, 1]: what the losses see.
     pub frames: Vec<Vec<f32>>,
+    /// The colour-jittered copies the networks see instead, when augmentation jittered any
+    /// snippet of the batch (same layout as `frames`).
+    pub net_frames: Option<Vec<Vec<f32>>>,
     /// Intrinsics per snippet.
     pub intrinsics: Vec<Intrinsics>,
     /// Ground-truth depth of the targets, `B·H·W` metres (0 = none), when every snippet has it.
@@ -72,6 +82,18 @@ pub struct DeviceBatch<B: Backend> {
     pub k: Tensor<B, 3>,
     /// Inverse intrinsics, `[B, 3, 3]`.
     pub k_inv: Tensor<B, 3>,
+    /// Colour-jittered network inputs (target, references), when augmentation drew jitter.
+    pub net_input: Option<(Tensor<B, 4>, Vec<Tensor<B, 4>>)>,
+}
+
+impl<B: Backend> DeviceBatch<B> {
+    /// What the networks see: the jittered frames when there are any, else the clean ones.
+    pub fn network_input(&self) -> (&Tensor<B, 4>, &[Tensor<B, 4>]) {
+        match &self.net_input {
+            Some((t, r)) => (t, r),
+            None => (&self.tgt, &self.refs),
+        }
+    }
 }
 
 impl HostBatch {
@@ -85,25 +107,32 @@ impl HostBatch {
         let shape = [self.batch, 3, self.height, self.width];
         let t = |v: &Vec<f32>| Tensor::<B, 4>::from_data(TensorData::new(v.clone(), shape), device);
         let tgt_slot = self.target_slot();
-        let refs = (0..self.frames.len())
-            .filter(|&s| s != tgt_slot)
-            .map(|s| t(&self.frames[s]))
-            .collect();
+        let split = |frames: &Vec<Vec<f32>>| {
+            let refs = (0..frames.len())
+                .filter(|&s| s != tgt_slot)
+                .map(|s| t(&frames[s]))
+                .collect::<Vec<_>>();
+            (t(&frames[tgt_slot]), refs)
+        };
+        let (tgt, refs) = split(&self.frames);
         let (k, k_inv) = Intrinsics::batch_tensors::<B>(&self.intrinsics, device);
         DeviceBatch {
-            tgt: t(&self.frames[tgt_slot]),
+            tgt,
             refs,
             k,
             k_inv,
+            net_input: self.net_frames.as_ref().map(split),
         }
     }
 }
 
 impl SnippetDataset {
-    /// Builds the snippets of `sequences`, checking that every frame is `(height, width)`.
+    /// Builds the snippets of `sequences` for `height x width` training frames. Every frame of
+    /// a sequence must have the sequence's size (`Sequence::size`); frames of another size are
+    /// resized when loaded and their intrinsics scaled with them.
     ///
-    /// Errors: an even or too short snippet length, a frame of another size (naming the file),
-    /// no snippet at all (an empty dataset).
+    /// Errors: an even or too short snippet length, a frame whose size differs from the rest of
+    /// its sequence (naming the file), no snippet at all (an empty dataset).
     pub fn new(
         sequences: Vec<Sequence>,
         snippet_len: usize,
@@ -117,13 +146,12 @@ impl SnippetDataset {
         }
         let sizes: Vec<Result<()>> = sequences
             .par_iter()
-            .flat_map_iter(|s| s.frames.iter())
-            .map(|f| {
+            .flat_map_iter(|s| s.frames.iter().map(move |f| (s.size, f)))
+            .map(|((sh, sw), f)| {
                 let (h, w) = image_io::image_size(f)?;
-                if (h, w) != (height, width) {
+                if (h, w) != (sh, sw) {
                     return Err(CbwError::Dataset(format!(
-                        "{}: image is {h}x{w} but the configuration expects {height}x{width} \
-                         (set data.height / data.width, or resize the frames)",
+                        "{}: image is {h}x{w} but the other frames of its sequence are {sh}x{sw}",
                         f.display()
                     )));
                 }
@@ -172,10 +200,48 @@ impl SnippetDataset {
         self.snippets.is_empty()
     }
 
-    /// Decodes the snippets at `indices` into a batch (images decoded in parallel).
+    /// Decodes the snippets at `indices` into a batch (images decoded in parallel, resized to
+    /// the training size where needed), without augmentation.
     pub fn load(&self, indices: &[usize]) -> Result<HostBatch> {
+        self.load_impl(indices, None)
+    }
+
+    /// Like [`Self::load`], with augmentation: snippet `i` of the batch draws its parameters
+    /// from a generator seeded with `seed` and `i`, so a batch is reproducible (and a resumed
+    /// run sees the same augmentation).
+    pub fn load_augmented(
+        &self,
+        indices: &[usize],
+        augment: &AugmentConfig,
+        seed: u64,
+    ) -> Result<HostBatch> {
+        self.load_impl(indices, Some((augment, seed)))
+    }
+
+    /// The intrinsics of sequence `si` at the training size.
+    pub fn intrinsics_at_training_size(&self, si: usize) -> Intrinsics {
+        let s = &self.sequences[si];
+        s.intrinsics.resized(s.size, (self.height, self.width))
+    }
+
+    fn load_impl(
+        &self,
+        indices: &[usize],
+        augment: Option<(&AugmentConfig, u64)>,
+    ) -> Result<HostBatch> {
         let (h, w, l) = (self.height, self.width, self.snippet_len);
         let snips: Vec<&SnippetRef> = indices.iter().map(|&i| &self.snippets[i]).collect();
+        let augs: Vec<SnippetAugment> = (0..snips.len())
+            .map(|b| match augment {
+                Some((cfg, seed)) => {
+                    let mut rng = ChaCha8Rng::seed_from_u64(
+                        seed ^ (b as u64 + 1).wrapping_mul(0xD6E8_FEB8_6659_FD93),
+                    );
+                    cfg.sample(&mut rng, h, w)
+                }
+                None => SnippetAugment::identity(),
+            })
+            .collect();
         let jobs: Vec<(usize, usize, &std::path::Path)> = snips
             .iter()
             .enumerate()
@@ -187,59 +253,63 @@ impl SnippetDataset {
                     .map(move |(slot, &f)| (b, slot, seq.frames[f].as_path()))
             })
             .collect();
-        let images: Vec<Result<(usize, usize, Vec<f32>)>> = jobs
+        type Decoded = (usize, usize, Vec<f32>, Option<Vec<f32>>);
+        let images: Vec<Result<Decoded>> = jobs
             .par_iter()
             .map(|&(b, slot, path)| {
-                let img = image_io::read_rgb(path)?;
-                if (img.height, img.width) != (h, w) {
-                    return Err(CbwError::Dataset(format!(
-                        "{}: image is {}x{} but the snippet's frames are {h}x{w}",
-                        path.display(),
-                        img.height,
-                        img.width
-                    )));
-                }
-                Ok((b, slot, img.data))
+                let img = image_io::read_rgb_resized(path, h, w)?;
+                let data = augs[b].warp_planar(&img.data, 3, h, w);
+                let jittered = augs[b].jittered(&data, h, w);
+                Ok((b, slot, data, jittered))
             })
             .collect();
         let n = 3 * h * w;
         let mut frames = vec![vec![0.0f32; snips.len() * n]; l];
+        let any_jitter = augs.iter().any(|a| a.jitter.is_some());
+        let mut net_frames = any_jitter.then(|| vec![vec![0.0f32; snips.len() * n]; l]);
         for r in images {
-            let (b, slot, data) = r?;
+            let (b, slot, data, jittered) = r?;
+            if let Some(nf) = net_frames.as_mut() {
+                nf[slot][b * n..(b + 1) * n].copy_from_slice(jittered.as_deref().unwrap_or(&data));
+            }
             frames[slot][b * n..(b + 1) * n].copy_from_slice(&data);
         }
         let intrinsics = snips
             .iter()
-            .map(|s| self.sequences[s.sequence].intrinsics)
+            .zip(&augs)
+            .map(|(s, a)| a.intrinsics(&self.intrinsics_at_training_size(s.sequence), w))
             .collect();
+        // Ground truth only where it is at the training size (the built-in world); it goes
+        // through the same geometric augmentation as the frames.
         let gt_depth = self.gather_targets(
             &snips,
             |seq| seq.depth.as_ref(),
-            |p| {
+            |b, p| {
                 let (dh, dw, d) = image_io::read_depth16(p)?;
                 check_size(p, (dh, dw), (h, w))?;
-                Ok(d)
+                Ok(augs[b].warp_nearest(&d, h, w))
             },
         )?;
         let gt_moving = self.gather_targets(
             &snips,
             |seq| seq.moving.as_ref(),
-            |p| {
+            |b, p| {
                 let (mh, mw, m) = image_io::read_mask(p)?;
                 check_size(p, (mh, mw), (h, w))?;
-                Ok(m)
+                Ok(augs[b].warp_nearest(&m, h, w))
             },
         )?;
         let gt_tgt_to_ref = snips
             .iter()
-            .map(|s| {
+            .zip(&augs)
+            .map(|(s, a)| {
                 let poses = self.sequences[s.sequence].poses.as_ref()?;
                 let tgt = poses[s.target()];
                 Some(
                     s.frames
                         .iter()
                         .filter(|&&f| f != s.target())
-                        .map(|&f| poses[f].inverse().compose(&tgt))
+                        .map(|&f| a.pose(&poses[f].inverse().compose(&tgt)))
                         .collect(),
                 )
             })
@@ -249,6 +319,7 @@ impl SnippetDataset {
             height: h,
             width: w,
             frames,
+            net_frames,
             intrinsics,
             gt_depth,
             gt_moving,
@@ -260,14 +331,24 @@ impl SnippetDataset {
         &self,
         snips: &[&SnippetRef],
         files: impl Fn(&Sequence) -> Option<&Vec<std::path::PathBuf>> + Sync,
-        read: impl Fn(&std::path::Path) -> Result<Vec<T>> + Sync,
+        read: impl Fn(usize, &std::path::Path) -> Result<Vec<T>> + Sync,
     ) -> Result<Option<Vec<T>>> {
         let paths: Option<Vec<&std::path::PathBuf>> = snips
             .iter()
-            .map(|s| files(&self.sequences[s.sequence]).map(|f| &f[s.target()]))
+            .map(|s| {
+                let seq = &self.sequences[s.sequence];
+                if seq.size != (self.height, self.width) {
+                    return None;
+                }
+                files(seq).map(|f| &f[s.target()])
+            })
             .collect();
         let Some(paths) = paths else { return Ok(None) };
-        let parts: Vec<Result<Vec<T>>> = paths.par_iter().map(|p| read(p)).collect();
+        let parts: Vec<Result<Vec<T>>> = paths
+            .par_iter()
+            .enumerate()
+            .map(|(b, p)| read(b, p))
+            .collect();
         let mut out = Vec::new();
         for p in parts {
             out.extend(p?);

@@ -11,18 +11,25 @@
 
 use std::{collections::HashMap, path::Path};
 
-use crate::error::{CbwError, Result};
+use crate::{
+    error::{CbwError, Result},
+    geometry::Intrinsics,
+};
 
-/// The numeric entries of a KITTI calibration file.
+/// The numeric entries of a KITTI calibration file, with the line each came from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CalibFile {
-    entries: HashMap<String, Vec<f64>>,
+    entries: HashMap<String, (usize, Vec<f64>)>,
     path: std::path::PathBuf,
 }
 
+/// Calibration keys whose values are not numbers and are skipped (`calib_time: 09-Jan-2012 13:57:47`).
+const NON_NUMERIC_KEYS: [&str; 1] = ["calib_time"];
+
 impl CalibFile {
-    /// Reads `key: v1 v2 ...` lines. Lines with non-numeric values (`calib_time`) are skipped;
-    /// a line without a `:` is an error naming the file and line.
+    /// Reads `key: v1 v2 ...` lines (KITTI raw `calib_*.txt` and odometry `calib.txt`). The
+    /// `calib_time` line is skipped; a line without a `:` or with a value that is not a finite
+    /// number is an error naming the file and line.
     pub fn read(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| CbwError::io(path, e))?;
         let mut entries = HashMap::new();
@@ -30,18 +37,31 @@ impl CalibFile {
             if line.trim().is_empty() {
                 continue;
             }
-            let Some((key, values)) = line.split_once(':') else {
-                return Err(CbwError::Parse {
-                    path: path.to_path_buf(),
-                    line: i + 1,
-                    message: format!("expected `key: numbers`, found `{}`", line.trim()),
-                });
+            let err = |message: String| CbwError::Parse {
+                path: path.to_path_buf(),
+                line: i + 1,
+                message,
             };
-            let nums: std::result::Result<Vec<f64>, _> =
-                values.split_whitespace().map(str::parse::<f64>).collect();
-            if let Ok(nums) = nums {
-                entries.insert(key.trim().to_string(), nums);
+            let Some((key, values)) = line.split_once(':') else {
+                return Err(err(format!(
+                    "expected `key: numbers`, found `{}`",
+                    line.trim()
+                )));
+            };
+            let key = key.trim();
+            if NON_NUMERIC_KEYS.contains(&key) {
+                continue;
             }
+            let nums = values
+                .split_whitespace()
+                .map(|tok| {
+                    tok.parse::<f64>()
+                        .ok()
+                        .filter(|v| v.is_finite())
+                        .ok_or_else(|| err(format!("`{key}`: `{tok}` is not a finite number")))
+                })
+                .collect::<Result<Vec<f64>>>()?;
+            entries.insert(key.to_string(), (i + 1, nums));
         }
         Ok(Self {
             entries,
@@ -49,9 +69,9 @@ impl CalibFile {
         })
     }
 
-    /// The values of `key`, which must have exactly `n` numbers.
+    /// The values of `key`, which must have exactly `n` numbers (errors name the file and line).
     pub fn get(&self, key: &str, n: usize) -> Result<&[f64]> {
-        let v = self.entries.get(key).ok_or_else(|| CbwError::Parse {
+        let (line, v) = self.entries.get(key).ok_or_else(|| CbwError::Parse {
             path: self.path.clone(),
             line: 0,
             message: format!("no `{key}` entry"),
@@ -59,11 +79,26 @@ impl CalibFile {
         if v.len() != n {
             return Err(CbwError::Parse {
                 path: self.path.clone(),
-                line: 0,
+                line: *line,
                 message: format!("`{key}` has {} numbers, expected {n}", v.len()),
             });
         }
         Ok(v)
+    }
+
+    /// The pinhole intrinsics of a 3x4 projection matrix entry (`P_rect_02`, `P2`).
+    pub fn projection_intrinsics(&self, key: &str) -> Result<Intrinsics> {
+        let p = self.get(key, 12)?;
+        let (fx, fy) = (p[0], p[5]);
+        if !(fx > 0.0 && fy > 0.0) {
+            let line = self.entries.get(key).map(|e| e.0).unwrap_or(0);
+            return Err(CbwError::Parse {
+                path: self.path.clone(),
+                line,
+                message: format!("`{key}`: focal lengths {fx}, {fy} are not positive"),
+            });
+        }
+        Ok(Intrinsics::new(fx, fy, p[2], p[6]))
     }
 }
 

@@ -12,12 +12,16 @@
 //!     moving/000000.png ...   optional: 8-bit mask, 255 where an object moves independently
 //! ```
 
+pub mod augment;
 pub mod batch;
+pub mod check;
+pub mod datasets;
 pub mod image_io;
 pub mod kitti;
 pub mod sequence;
 pub mod synthetic;
 pub mod synthetic_dataset;
+pub mod video;
 
 pub use batch::{HostBatch, SnippetDataset, SnippetRef};
 pub use sequence::Sequence;

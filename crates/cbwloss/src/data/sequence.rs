@@ -17,6 +17,8 @@ pub struct Sequence {
     pub frames: Vec<PathBuf>,
     /// Intrinsics at the images' native size.
     pub intrinsics: Intrinsics,
+    /// The images' native size `(h, w)` (every frame has it; the intrinsics refer to it).
+    pub size: (usize, usize),
     /// Camera-to-world poses, one per frame, when `poses.txt` exists.
     pub poses: Option<Vec<Se3>>,
     /// Ground-truth depth PNGs, one per frame, when `depth/` exists.
@@ -113,21 +115,8 @@ pub fn parse_numbers(path: &Path, line_no: usize, line: &str) -> Result<Vec<f64>
 
 /// Reads a KITTI odometry pose file: one row-major 3x4 `[R | t]` (12 numbers) per line.
 pub fn read_kitti_poses(path: &Path) -> Result<Vec<Se3>> {
-    let text = std::fs::read_to_string(path).map_err(|e| CbwError::io(path, e))?;
-    let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let nums = parse_numbers(path, i + 1, line)?;
-        let arr: [f64; 12] = nums.as_slice().try_into().map_err(|_| CbwError::Parse {
-            path: path.to_path_buf(),
-            line: i + 1,
-            message: format!("expected 12 numbers (a 3x4 pose), found {}", nums.len()),
-        })?;
-        out.push(Se3::from_row_major_3x4(&arr));
-    }
-    Ok(out)
+    use crate::eval::trajectory::{Trajectory, TrajectoryFormat};
+    Ok(Trajectory::read(path, Some(TrajectoryFormat::Kitti))?.poses)
 }
 
 /// Writes a KITTI odometry pose file.
@@ -161,6 +150,7 @@ impl Sequence {
             )));
         }
         let intrinsics = read_cam_txt(&dir.join("cam.txt"))?;
+        let size = super::image_io::image_size(&frames[0])?;
         let poses_path = dir.join("poses.txt");
         let poses = if poses_path.exists() {
             let p = read_kitti_poses(&poses_path)?;
@@ -201,8 +191,45 @@ impl Sequence {
             moving: per_frame("moving")?,
             frames,
             intrinsics,
+            size,
             poses,
         })
+    }
+
+    /// A sequence of frames without ground truth; `size` is read from the first frame.
+    ///
+    /// Errors: no frames, an unreadable first frame.
+    pub fn from_frames(dir: &Path, frames: Vec<PathBuf>, intrinsics: Intrinsics) -> Result<Self> {
+        let first = frames
+            .first()
+            .ok_or_else(|| CbwError::Dataset(format!("{}: no frames", dir.display())))?;
+        let size = super::image_io::image_size(first)?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            frames,
+            intrinsics,
+            size,
+            poses: None,
+            depth: None,
+            moving: None,
+        })
+    }
+
+    /// The sequence restricted to the frames at `keep` (in order), ground truth included.
+    pub fn select(&self, keep: &[usize]) -> Self {
+        let pick = |v: &Vec<PathBuf>| keep.iter().map(|&i| v[i].clone()).collect::<Vec<_>>();
+        Self {
+            dir: self.dir.clone(),
+            frames: pick(&self.frames),
+            intrinsics: self.intrinsics,
+            size: self.size,
+            poses: self
+                .poses
+                .as_ref()
+                .map(|p| keep.iter().map(|&i| p[i]).collect()),
+            depth: self.depth.as_ref().map(pick),
+            moving: self.moving.as_ref().map(pick),
+        }
     }
 
     /// The sequence folders of a split folder, sorted by name.

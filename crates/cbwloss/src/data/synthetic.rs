@@ -15,6 +15,9 @@ use crate::geometry::{Intrinsics, Se3};
 /// Anti-aliasing: rays per pixel along each axis (a box filter over the pixel's footprint).
 pub const SUPERSAMPLING: usize = 3;
 
+/// Share of the sequences with a vehicle ahead at the camera's own velocity.
+pub const LEAD_VEHICLE_SHARE: f64 = 0.5;
+
 /// Height of the camera above the road, metres (KITTI's is 1.65 m).
 pub const CAMERA_HEIGHT: f64 = 1.65;
 /// KITTI's normalised focal lengths (fx / W, fy / H), as monodepth2 uses them.
@@ -237,7 +240,7 @@ impl Scene {
         let ahead = rng.gen_range(9.0..16.0);
         let mut lead = vehicle(&mut rng, lane_x, ahead, false, [0.0; 3]);
         lead.follows_camera = true;
-        if rng.gen_bool(0.5) {
+        if rng.gen_bool(LEAD_VEHICLE_SHARE) {
             boxes.push(lead);
         }
         // Oncoming traffic in the other lane.
@@ -454,12 +457,22 @@ fn road(x: f64, z: f64, seed: u32) -> [f64; 3] {
         let g = 0.55 + 0.05 * tile + 0.12 * fbm(x, z, 0.25, seed ^ 7);
         return [g, g * 0.98, g * 0.95];
     }
-    // Fine grain plus metre-scale patches and stains: the patches stay visible at demo sizes,
-    // where the road is strongly foreshortened.
-    let g = 0.17
-        + 0.10 * fbm(x, z, 0.3, seed)
-        + 0.14 * noise(x, z, 1.7, seed ^ 0x2c1b)
-        + 0.08 * noise(x, z, 4.3, seed ^ 0x91e7);
+    // Asphalt: sharp-edged patches at three scales (0.45, 1.3 and 3.7 m cells, each a random
+    // grey) over a fine grain. Smooth noise alone gave the photometric loss almost no gradient
+    // on the road at demo sizes; sharp edges are visible at every distance somewhere in the
+    // image, and they anti-alias through the supersampling.
+    let cell = |size: f64, salt: u32| {
+        hash(
+            (x / size).floor() as i64,
+            (z / size).floor() as i64,
+            seed ^ salt,
+        )
+    };
+    let g = 0.12
+        + 0.16 * cell(0.45, 0x11d3)
+        + 0.12 * cell(1.3, 0x2c1b)
+        + 0.08 * cell(3.7, 0x91e7)
+        + 0.05 * fbm(x, z, 0.3, seed);
     let centre_dash = ax < 0.08 && z.rem_euclid(6.0) < 3.0;
     let edge = (ax - 3.6).abs() < 0.08;
     if centre_dash || edge {

@@ -113,8 +113,8 @@ impl SynthConfig {
 
 /// Version of the renderer: a world cached by an older renderer (same settings) is regenerated.
 /// 2: coarser road texture (visible at demo sizes); the camera-following lead vehicle in about
-/// half of the sequences instead of all.
-pub const WORLD_VERSION: u32 = 2;
+/// half of the sequences instead of all. 3: sharp-edged asphalt patches at three scales.
+pub const WORLD_VERSION: u32 = 3;
 
 /// Reads the manifest of a generated world, if `dir` holds one.
 pub fn read_manifest(dir: &Path) -> Result<Option<SynthManifest>> {

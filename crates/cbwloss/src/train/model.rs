@@ -138,12 +138,14 @@ pub fn forward_loss<B: Backend>(
     let [b, _, h, w] = batch.tgt.dims();
     let n = batch.refs.len();
     let with_refs = loss.weights.needs_reference_depth();
+    // The networks see the (possibly colour-jittered) input; the losses the clean frames.
+    let (net_tgt, net_refs) = batch.network_input();
     let input = if with_refs {
-        let mut all = vec![batch.tgt.clone()];
-        all.extend(batch.refs.iter().cloned());
+        let mut all = vec![net_tgt.clone()];
+        all.extend(net_refs.iter().cloned());
         Tensor::cat(all, 0)
     } else {
-        batch.tgt.clone()
+        net_tgt.clone()
     };
     let out = model.depth.forward(input);
     let depths = out.depths_at(h, w); // S × [(1+N)·B, 1, H, W]
@@ -159,7 +161,7 @@ pub fn forward_loss<B: Backend>(
     } else {
         (Vec::new(), Vec::new())
     };
-    let poses = predict_poses(&model.camera, &batch.tgt, &batch.refs, inverse);
+    let poses = predict_poses(&model.camera, net_tgt, net_refs, inverse);
     let finest = tgt_depth[0].clone();
     let inputs = LossInputs {
         tgt_image: batch.tgt.clone(),

@@ -24,7 +24,7 @@ use super::{
 };
 use crate::{
     config::{Config, RESOLVED_CONFIG_FILE},
-    data::{sequence::Sequence, HostBatch, SnippetDataset},
+    data::{datasets, HostBatch, SnippetDataset},
     error::{CbwError, Result},
     eval::{DepthEvalOptions, DepthMetrics, DepthMetricsAccumulator},
     losses::{cbw::LossValues, CbwLoss},
@@ -129,42 +129,24 @@ fn optimizer<B: AutodiffBackend>(config: &Config) -> Optim<B> {
         .init()
 }
 
-/// Opens the `train` (required) and `val` (optional) splits of a dataset root.
+/// Opens the `train` (required) and `val` (optional) splits of the configured dataset
+/// (`data.dataset` picks the reader, [`crate::data::datasets`]).
 pub fn open_splits(config: &Config) -> Result<(SnippetDataset, Option<SnippetDataset>)> {
-    let root = &config.data.path;
-    if !root.is_dir() {
+    let d = &config.data;
+    let splits = datasets::open(d.dataset, &d.path, &d.open_options())?;
+    if splits.train.is_empty() {
         return Err(CbwError::Dataset(format!(
-            "{}: no such dataset folder",
-            root.display()
+            "{}: no training sequence found for the `{}` layout",
+            d.path.display(),
+            d.dataset
         )));
     }
-    let (h, w, l) = (
-        config.data.height,
-        config.data.width,
-        config.data.snippet_length,
-    );
-    let train_dir = root.join("train");
-    let train_seqs = if train_dir.is_dir() {
-        Sequence::open_split(&train_dir)?
-    } else {
-        // A bare folder of sequences, or a single sequence.
-        if root.join("image").is_dir() {
-            vec![Sequence::open(root)?]
-        } else {
-            Sequence::open_split(root)?
-        }
-    };
-    let train = SnippetDataset::new(train_seqs, l, h, w)?;
-    let val_dir = root.join("val");
-    let val = if val_dir.is_dir() {
-        Some(SnippetDataset::new(
-            Sequence::open_split(&val_dir)?,
-            l,
-            h,
-            w,
-        )?)
-    } else {
+    let (h, w, l) = (d.height, d.width, d.snippet_length);
+    let train = SnippetDataset::new(splits.train, l, h, w)?;
+    let val = if splits.val.is_empty() {
         None
+    } else {
+        Some(SnippetDataset::new(splits.val, l, h, w)?)
     };
     Ok((train, val))
 }
@@ -293,8 +275,16 @@ impl<B: AutodiffBackend> Trainer<B> {
             scope.spawn(move || {
                 let (mut epoch, mut bi) = (start.epoch, start.batch_in_epoch);
                 let mut order = this.epoch_order(epoch);
-                for _ in start.step..total {
-                    let batch = this.train.load(&this.batch_indices(&order, bi));
+                let augment = &this.config.data.augment;
+                for step in start.step..total {
+                    let indices = this.batch_indices(&order, bi);
+                    let batch = if augment.enabled {
+                        let seed = this.config.train.seed
+                            ^ (step as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F);
+                        this.train.load_augmented(&indices, augment, seed)
+                    } else {
+                        this.train.load(&indices)
+                    };
                     if tx.send(batch).is_err() {
                         return;
                     }

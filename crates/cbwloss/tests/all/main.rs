@@ -8,6 +8,7 @@ mod backend_patch;
 mod common;
 mod config;
 mod data;
+mod datasets;
 mod eval;
 mod geometry;
 mod losses;

@@ -1,0 +1,469 @@
+//! `cbw data check`: validates a dataset up front and reports every problem it finds (file and
+//! line where there is one), instead of stopping at the first: missing frames (gaps in the
+//! numbering), unreadable images, malformed calibration, frames whose size differs from their
+//! sequence's (or from the calibration's), pose files that do not match the frames, and split
+//! entries whose snippet would cross a drive boundary.
+
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::{
+    datasets::{
+        folder_intrinsics, kitti_odom_intrinsics, kitti_raw_camera, kitti_raw_dates,
+        kitti_raw_drive_name, kitti_raw_drives, sub_dirs, DatasetKind, KITTI_ODOM_TEST,
+        KITTI_ODOM_TRAIN,
+    },
+    image_io,
+    kitti::{read_split, read_velodyne, CalibFile},
+    sequence::{list_images, read_kitti_poses, Sequence},
+};
+use crate::error::CbwError;
+
+/// What `check` is asked to look at.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckOptions {
+    /// Frames per snippet (for the split-file boundary check).
+    pub snippet_length: usize,
+    /// KITTI raw: a split file to check against the drives.
+    pub split_file: Option<PathBuf>,
+    /// Decode every image fully (slower; otherwise only the headers are read).
+    pub decode: bool,
+}
+
+impl Default for CheckOptions {
+    fn default() -> Self {
+        Self {
+            snippet_length: 3,
+            split_file: None,
+            decode: true,
+        }
+    }
+}
+
+/// One problem found.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Problem {
+    /// The file or folder at fault.
+    pub path: PathBuf,
+    /// 1-based line, when the problem is on one.
+    pub line: Option<usize>,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl std::fmt::Display for Problem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.line {
+            Some(l) => write!(f, "{}:{l}: {}", self.path.display(), self.message),
+            None => write!(f, "{}: {}", self.path.display(), self.message),
+        }
+    }
+}
+
+impl Problem {
+    fn new(path: &Path, message: impl Into<String>) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            line: None,
+            message: message.into(),
+        }
+    }
+
+    /// A problem from a library error, keeping its file and line.
+    pub fn from_error(fallback: &Path, e: &CbwError) -> Self {
+        match e {
+            CbwError::Parse {
+                path,
+                line,
+                message,
+            } => Self {
+                path: path.clone(),
+                line: (*line > 0).then_some(*line),
+                message: message.clone(),
+            },
+            CbwError::Image { path, message } => {
+                Self::new(path, format!("cannot read image: {message}"))
+            }
+            CbwError::Io { path, source } => Self::new(path, source.to_string()),
+            other => Self::new(fallback, other.to_string()),
+        }
+    }
+}
+
+/// The result of a check.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct CheckReport {
+    /// Every problem, in the order found.
+    pub problems: Vec<Problem>,
+    /// Sequences (drives) looked at.
+    pub sequences: usize,
+    /// Frames looked at.
+    pub frames: usize,
+    /// Snippets the readable frames give.
+    pub snippets: usize,
+}
+
+impl CheckReport {
+    /// True when nothing is wrong.
+    pub fn is_ok(&self) -> bool {
+        self.problems.is_empty()
+    }
+
+    fn push_err(&mut self, fallback: &Path, e: &CbwError) {
+        self.problems.push(Problem::from_error(fallback, e));
+    }
+}
+
+/// The frame index of a file name like `0000000042.png` or `000042.png`.
+fn frame_number(p: &Path) -> Option<u64> {
+    p.file_stem()?.to_str()?.parse().ok()
+}
+
+/// Checks one folder of frames: numbering gaps, readable images, one size (`expected` if
+/// given). Returns the number of frames.
+fn check_frames(
+    dir: &Path,
+    expected: Option<(usize, usize)>,
+    snippet_length: usize,
+    decode: bool,
+    report: &mut CheckReport,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Vec<PathBuf> {
+    let frames = match list_images(dir) {
+        Ok(f) => f,
+        Err(e) => {
+            report.push_err(dir, &e);
+            return Vec::new();
+        }
+    };
+    if frames.is_empty() {
+        report.problems.push(Problem::new(dir, "no frames"));
+        return frames;
+    }
+    let numbers: Vec<Option<u64>> = frames.iter().map(|f| frame_number(f)).collect();
+    if numbers.iter().all(Option::is_some) {
+        let nums: Vec<u64> = numbers.iter().flatten().copied().collect();
+        let width = frames[0].file_stem().map(|s| s.len()).unwrap_or(6);
+        let ext = frames[0]
+            .extension()
+            .map(|e| e.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "png".into());
+        for pair in nums.windows(2) {
+            for missing in pair[0] + 1..pair[1] {
+                report.problems.push(Problem::new(
+                    &dir.join(format!("{missing:0width$}.{ext}")),
+                    format!(
+                        "missing frame (between {:0width$} and {:0width$})",
+                        pair[0], pair[1]
+                    ),
+                ));
+            }
+        }
+    }
+    let results: Vec<Result<(usize, usize), CbwError>> = frames
+        .par_iter()
+        .map(|f| {
+            let r = if decode {
+                image_io::read_rgb(f).map(|i| (i.height, i.width))
+            } else {
+                image_io::image_size(f)
+            };
+            progress(1);
+            r
+        })
+        .collect();
+    let mut size = expected;
+    for (f, r) in frames.iter().zip(results) {
+        match r {
+            Ok(s) => match size {
+                None => size = Some(s),
+                Some(want) if want != s => report.problems.push(Problem::new(
+                    f,
+                    format!(
+                        "image is {}x{}, expected {}x{} ({})",
+                        s.0,
+                        s.1,
+                        want.0,
+                        want.1,
+                        if expected.is_some() {
+                            "the calibration's size"
+                        } else {
+                            "the first frame's size"
+                        }
+                    ),
+                )),
+                _ => {}
+            },
+            Err(e) => report.push_err(f, &e),
+        }
+    }
+    report.sequences += 1;
+    report.frames += frames.len();
+    report.snippets += frames.len().saturating_sub(snippet_length - 1);
+    frames
+}
+
+/// Total number of image files `check` will read (for a progress bar).
+pub fn count_frames(kind: DatasetKind, root: &Path) -> usize {
+    let count = |d: &Path| list_images(d).map(|v| v.len()).unwrap_or(0);
+    match kind {
+        DatasetKind::KittiRaw => kitti_raw_dates(root)
+            .unwrap_or_default()
+            .iter()
+            .flat_map(|d| kitti_raw_drives(d).unwrap_or_default())
+            .map(|d| count(&d.join("image_02").join("data")))
+            .sum(),
+        DatasetKind::KittiOdom => sub_dirs(&root.join("sequences"))
+            .unwrap_or_default()
+            .iter()
+            .map(|d| count(&d.join("image_2")))
+            .sum(),
+        DatasetKind::Folder => {
+            let here = count(root);
+            if here > 0 {
+                here
+            } else {
+                sub_dirs(root)
+                    .unwrap_or_default()
+                    .iter()
+                    .map(|d| count(d))
+                    .sum()
+            }
+        }
+        DatasetKind::Synthetic => ["train", "val", "test"]
+            .iter()
+            .flat_map(|s| sub_dirs(&root.join(s)).unwrap_or_default())
+            .map(|d| count(&d.join("image")))
+            .sum(),
+    }
+}
+
+/// Checks a dataset and lists every problem. `progress(n)` is called as frames are read.
+pub fn check(
+    kind: DatasetKind,
+    root: &Path,
+    opts: &CheckOptions,
+    progress: &(dyn Fn(usize) + Sync),
+) -> CheckReport {
+    let mut report = CheckReport::default();
+    if !root.exists() {
+        report
+            .problems
+            .push(Problem::new(root, "no such dataset folder"));
+        return report;
+    }
+    let l = opts.snippet_length.max(1);
+    match kind {
+        DatasetKind::KittiRaw => check_kitti_raw(root, opts, &mut report, progress),
+        DatasetKind::KittiOdom => {
+            let seq_root = root.join("sequences");
+            let dirs = match sub_dirs(&seq_root) {
+                Ok(d) => d,
+                Err(e) => {
+                    report.push_err(&seq_root, &e);
+                    return report;
+                }
+            };
+            for d in dirs {
+                let name = d
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                if let Err(e) = kitti_odom_intrinsics(&d) {
+                    report.push_err(&d.join("calib.txt"), &e);
+                }
+                let images = d.join("image_2");
+                if !images.is_dir() {
+                    report.problems.push(Problem::new(&d, "no image_2 folder"));
+                    continue;
+                }
+                let frames = check_frames(&images, None, l, opts.decode, &mut report, progress);
+                let poses = root.join("poses").join(format!("{name}.txt"));
+                if poses.exists() {
+                    match read_kitti_poses(&poses) {
+                        Ok(p) if p.len() != frames.len() => report.problems.push(Problem::new(
+                            &poses,
+                            format!("{} poses for {} frames", p.len(), frames.len()),
+                        )),
+                        Ok(_) => {}
+                        Err(e) => report.push_err(&poses, &e),
+                    }
+                } else if KITTI_ODOM_TRAIN.contains(&name.as_str())
+                    || KITTI_ODOM_TEST.contains(&name.as_str())
+                {
+                    tracing::info!("{}: no ground-truth poses", poses.display());
+                }
+            }
+        }
+        DatasetKind::Folder => {
+            let here = list_images(root).unwrap_or_default();
+            let dirs = if here.is_empty() {
+                sub_dirs(root).unwrap_or_default()
+            } else {
+                vec![root.to_path_buf()]
+            };
+            for d in dirs {
+                let frames = check_frames(&d, None, l, opts.decode, &mut report, progress);
+                if let Some(f) = frames.first() {
+                    if let Ok(size) = image_io::image_size(f) {
+                        if let Err(e) = folder_intrinsics(&[d.as_path(), root], size) {
+                            report.push_err(&d, &e);
+                        }
+                    }
+                }
+            }
+            if report.sequences == 0 && report.problems.is_empty() {
+                report.problems.push(Problem::new(
+                    root,
+                    "no frames in the folder or its sub-folders",
+                ));
+            }
+        }
+        DatasetKind::Synthetic => {
+            for split in ["train", "val", "test"] {
+                let d = root.join(split);
+                if !d.is_dir() {
+                    if split == "train" {
+                        report.problems.push(Problem::new(&d, "no train/ folder"));
+                    }
+                    continue;
+                }
+                for s in sub_dirs(&d).unwrap_or_default() {
+                    let frames = check_frames(
+                        &s.join("image"),
+                        None,
+                        l,
+                        opts.decode,
+                        &mut report,
+                        progress,
+                    );
+                    if frames.is_empty() {
+                        continue;
+                    }
+                    if let Err(e) = Sequence::open(&s) {
+                        report.push_err(&s, &e);
+                    }
+                }
+            }
+        }
+    }
+    report
+}
+
+fn check_kitti_raw(
+    root: &Path,
+    opts: &CheckOptions,
+    report: &mut CheckReport,
+    progress: &(dyn Fn(usize) + Sync),
+) {
+    let dates = match kitti_raw_dates(root) {
+        Ok(d) => d,
+        Err(e) => {
+            report.push_err(root, &e);
+            return;
+        }
+    };
+    let l = opts.snippet_length.max(1);
+    // Drive name -> frame count, for the split check.
+    let mut drives_seen: Vec<(String, Vec<PathBuf>)> = Vec::new();
+    for date in dates {
+        let camera = match kitti_raw_camera(&date) {
+            Ok(c) => Some(c),
+            Err(e) => {
+                report.push_err(&date.join("calib_cam_to_cam.txt"), &e);
+                None
+            }
+        };
+        let velo_calib = date.join("calib_velo_to_cam.txt");
+        if velo_calib.exists() {
+            match CalibFile::read(&velo_calib) {
+                Ok(c) => {
+                    for (key, n) in [("R", 9), ("T", 3)] {
+                        if let Err(e) = c.get(key, n) {
+                            report.push_err(&velo_calib, &e);
+                        }
+                    }
+                }
+                Err(e) => report.push_err(&velo_calib, &e),
+            }
+        }
+        for drive in kitti_raw_drives(&date).unwrap_or_default() {
+            let data = drive.join("image_02").join("data");
+            if !data.is_dir() {
+                report
+                    .problems
+                    .push(Problem::new(&drive, "no image_02/data folder"));
+                continue;
+            }
+            let frames = check_frames(&data, camera.map(|c| c.1), l, opts.decode, report, progress);
+            let velo = drive.join("velodyne_points").join("data");
+            if velo.is_dir() {
+                if let Ok(rd) = std::fs::read_dir(&velo) {
+                    let mut scans: Vec<PathBuf> = rd
+                        .filter_map(|e| e.ok().map(|e| e.path()))
+                        .filter(|p| p.extension().is_some_and(|e| e == "bin"))
+                        .collect();
+                    scans.sort();
+                    for s in scans {
+                        if let Err(e) = read_velodyne(&s) {
+                            report.push_err(&s, &e);
+                        }
+                    }
+                }
+            }
+            drives_seen.push((kitti_raw_drive_name(&drive), frames));
+        }
+    }
+    if let Some(split) = &opts.split_file {
+        let entries = match read_split(split) {
+            Ok(e) => e,
+            Err(e) => {
+                report.push_err(split, &e);
+                return;
+            }
+        };
+        let half = l / 2;
+        let text = std::fs::read_to_string(split).unwrap_or_default();
+        let lines: Vec<usize> = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty())
+            .map(|(i, _)| i + 1)
+            .collect();
+        for (entry, line) in entries.iter().zip(lines) {
+            let problem = |message: String| Problem {
+                path: split.clone(),
+                line: Some(line),
+                message,
+            };
+            let Some((_, frames)) = drives_seen.iter().find(|(n, _)| *n == entry.drive) else {
+                report.problems.push(problem(format!(
+                    "drive {} is not in the dataset",
+                    entry.drive
+                )));
+                continue;
+            };
+            let numbers: Vec<u64> = frames.iter().filter_map(|f| frame_number(f)).collect();
+            let f = entry.frame as u64;
+            if !numbers.contains(&f) {
+                report.problems.push(problem(format!(
+                    "frame {} of {} is not in the dataset",
+                    entry.frame, entry.drive
+                )));
+                continue;
+            }
+            let (first, last) = (
+                numbers.iter().min().copied().unwrap_or(0),
+                numbers.iter().max().copied().unwrap_or(0),
+            );
+            if f < first + half as u64 || f + half as u64 > last {
+                report.problems.push(problem(format!(
+                    "the {l}-frame snippet around frame {} crosses the boundary of {} (frames {first}-{last})",
+                    entry.frame, entry.drive
+                )));
+            }
+        }
+    }
+}
