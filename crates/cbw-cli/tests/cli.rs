@@ -214,12 +214,14 @@ fn bad_inputs_fail_clearly_before_anything_is_written() {
     let missing: PathBuf = tmp.path().join("no-such-data");
     expect_failure_naming(&train(&missing, &run, &[]), "no-such-data", &run);
 
-    // Frames of a size other than the configuration's.
-    expect_failure_naming(
-        &train_sized(&world, &run, "64x192", &[]),
-        "000000.png",
-        &run,
-    );
+    // A frame whose size differs from the rest of its sequence (frames of another size than
+    // the configuration's are resized, so only a mixed sequence is an error).
+    let odd = world.join("val/seq_000/image/000001.png");
+    image::RgbImage::from_fn(40, 30, |x, _| image::Rgb([x as u8, 0, 0]))
+        .save(&odd)
+        .expect("png");
+    expect_failure_naming(&train(&world, &run, &[]), "000001.png", &run);
+    std::fs::copy(world.join("val/seq_000/image/000000.png"), &odd).expect("restore");
 
     // An unknown key in the config file names the key.
     let cfg = tmp.path().join("bad.toml");
@@ -843,4 +845,100 @@ fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
         "{}",
         stderr(&o)
     );
+}
+
+#[test]
+fn data_check_lists_every_problem_with_its_file_and_fails() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    synth(&world, "5");
+    let clean = cbw(&[
+        "data",
+        "check",
+        "--data",
+        world.to_str().unwrap(),
+        "--dataset",
+        "synthetic",
+    ]);
+    assert!(clean.status.success(), "{}", stderr(&clean));
+    let text = String::from_utf8_lossy(&clean.stdout);
+    assert!(
+        text.contains("no problems") && text.contains("3 sequences"),
+        "{text}"
+    );
+
+    // Problems in three sequences at once: a corrupt frame, a missing frame, a malformed
+    // cam.txt line.
+    let seq = world.join("train/seq_000");
+    std::fs::write(seq.join("image/000001.png"), b"not a png").expect("corrupt");
+    std::fs::remove_file(world.join("val/seq_000/image/000002.png")).expect("rm");
+    std::fs::write(
+        world.join("test/seq_000/cam.txt"),
+        "100 0 50\n0 100 x\n0 0 1\n",
+    )
+    .expect("cam");
+    let out = cbw(&[
+        "data",
+        "check",
+        "--data",
+        world.to_str().unwrap(),
+        "--dataset",
+        "synthetic",
+    ]);
+    assert!(!out.status.success(), "problems give a non-zero exit");
+    let text = String::from_utf8_lossy(&out.stdout);
+    for needle in [
+        "train/seq_000/image/000001.png: cannot read image",
+        "val/seq_000/image/000002.png: missing frame",
+        "test/seq_000/cam.txt:2:",
+        // The missing frame also leaves the pose file one line too long.
+        "val/seq_000/poses.txt: 5 poses for 4 frames",
+        "4 problems",
+    ] {
+        assert!(text.contains(needle), "`{needle}` in:\n{text}");
+    }
+    // An unknown layout is refused by clap with the choices.
+    let bad = cbw(&["data", "check", "--data", ".", "--dataset", "kitti"]);
+    assert!(!bad.status.success());
+    assert!(stderr(&bad).contains("kitti-raw"), "{}", stderr(&bad));
+}
+
+#[test]
+fn train_reads_a_folder_of_frames_with_normalised_intrinsics() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    synth(&world, "5");
+    // A user's clip: bare frames (of another size than the training size) + intrinsics.json.
+    let clip = tmp.path().join("clip");
+    std::fs::create_dir_all(&clip).expect("mkdir");
+    for i in 0..5 {
+        let f = format!("{i:06}.png");
+        let img = image::open(world.join("train/seq_000/image").join(&f)).expect("frame");
+        img.resize_exact(150, 70, image::imageops::FilterType::Triangle)
+            .save(clip.join(&f))
+            .expect("save");
+    }
+    std::fs::write(
+        clip.join("intrinsics.json"),
+        r#"{"K": [[0.58, 0, 0.5, 0], [0, 1.92, 0.5, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}"#,
+    )
+    .expect("json");
+    let run = tmp.path().join("run");
+    let out = train(
+        &clip,
+        &run,
+        &[
+            "--dataset",
+            "folder",
+            "--max-steps",
+            "1",
+            "--preset",
+            "baseline",
+        ],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let cfg = std::fs::read_to_string(run.join("config.toml")).expect("config");
+    assert!(cfg.contains("dataset = \"folder\""), "{cfg}");
+    let log = std::fs::read_to_string(run.join("metrics.jsonl")).expect("log");
+    assert!(log.contains("\"data_ms\""), "{log}");
 }

@@ -57,15 +57,14 @@ pub struct WorldAndBudget {
     /// DepthNet encoder.
     #[arg(long, default_value = "resnet18")]
     pub backbone: Backbone,
-    /// AdamW learning rate (above the paper's 1e-4: the demo trains for minutes, not days;
-    /// 5e-4 diverged to NaN after ~120 steps in one trial).
-    #[arg(long, default_value_t = 2e-4)]
+    /// AdamW learning rate (above the paper's 1e-4: the demo trains for minutes, not days).
+    #[arg(long, default_value_t = 5e-4)]
     pub lr: f64,
     /// Snippets per batch.
     #[arg(long, default_value_t = 2)]
     pub batch_size: usize,
     /// Linear learning-rate warm-up over the first N steps.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 20)]
     pub warmup_steps: usize,
     /// Clip each parameter's gradient to this L2 norm (0 = no clipping).
     #[arg(long, default_value_t = 0.0)]

@@ -281,6 +281,13 @@ fn train_on<B: AutodiffBackend>(
             run_dir.display()
         );
     }
+    let n = summary.losses.len().max(1) as f64;
+    tracing::info!(
+        "per step: {:.0} ms compute, {:.1} ms waiting for data ({:.1} % of the step time)",
+        summary.compute_ms / n,
+        summary.data_wait_ms / n,
+        100.0 * summary.data_wait_share()
+    );
     if let Some(dir) = summary.checkpoint {
         tracing::info!("checkpoint: {}", dir.display());
     }

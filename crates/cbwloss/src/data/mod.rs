@@ -1,5 +1,8 @@
 //! Data: images on disk, sequences of frames with intrinsics (and, where known, ground-truth
 //! depth, poses and moving-object masks), snippets and batches, and the built-in synthetic world.
+//! [`datasets`] reads KITTI raw, KITTI odometry and folders or videos of your own frames into
+//! the same [`Sequence`]s; [`augment`] is the training augmentation; [`check`] validates a
+//! dataset and lists every problem.
 //!
 //! # The sequence-folder layout (written by `cbw synth`, read by `cbw train`)
 //! ```text

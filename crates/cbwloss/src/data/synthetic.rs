@@ -249,10 +249,15 @@ impl Scene {
             let v = rng.gen_range(0.5..1.2);
             boxes.push(vehicle(&mut rng, -lane_x, z, false, [0.0, 0.0, -v]));
         }
-        // A crossing vehicle.
-        let zc = rng.gen_range(15.0..(pos[2] * 0.5 + 20.0));
-        let vx = rng.gen_range(0.3..0.7) * mean_speed * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
-        let x_start = -vx * rng.gen_range(5.0..25.0);
+        // A crossing vehicle: its centre passes the camera's lane at frame `fc`, far enough
+        // ahead that it has left the lane (4.5 m sideways) before the camera arrives, so the
+        // two never meet (a vehicle driving through the camera filled whole frames with a
+        // wall at 1 m).
+        let fc = rng.gen_range(0..p.frames.max(1));
+        let ratio = rng.gen_range(0.3..0.7);
+        let vx = ratio * mean_speed * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+        let zc = poses[fc].t[2] + 4.5 / ratio * (1.0 + speed_amp) + rng.gen_range(3.0..10.0);
+        let x_start = poses[fc].t[0] - vx * fc as f64;
         boxes.push(vehicle(&mut rng, x_start, zc, true, [vx, 0.0, 0.0]));
         // Parked (static) vehicles at the kerb.
         for _ in 0..3 {

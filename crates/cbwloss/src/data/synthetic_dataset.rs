@@ -113,7 +113,8 @@ impl SynthConfig {
 
 /// Version of the renderer: a world cached by an older renderer (same settings) is regenerated.
 /// 2: coarser road texture (visible at demo sizes); the camera-following lead vehicle in about
-/// half of the sequences instead of all. 3: sharp-edged asphalt patches at three scales.
+/// half of the sequences instead of all. 3: sharp-edged asphalt patches at three scales; the
+/// crossing vehicle never meets the camera.
 pub const WORLD_VERSION: u32 = 3;
 
 /// Reads the manifest of a generated world, if `dir` holds one.

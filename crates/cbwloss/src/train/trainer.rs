@@ -92,6 +92,22 @@ pub struct TrainSummary {
     pub checkpoint: Option<PathBuf>,
     /// Validation results of this invocation.
     pub validation: Vec<ValidationReport>,
+    /// Milliseconds the steps of this invocation waited for their batch, in total.
+    pub data_wait_ms: f64,
+    /// Milliseconds of forward + backward + optimiser of this invocation, in total.
+    pub compute_ms: f64,
+}
+
+impl TrainSummary {
+    /// The share of the step time (wait + compute) spent waiting for data, in [0, 1].
+    pub fn data_wait_share(&self) -> f64 {
+        let total = self.data_wait_ms + self.compute_ms;
+        if total > 0.0 {
+            self.data_wait_ms / total
+        } else {
+            0.0
+        }
+    }
 }
 
 type Optim<B> = OptimizerAdaptor<AdamW, CbwModel<B>, B>;
@@ -264,6 +280,8 @@ impl<B: AutodiffBackend> Trainer<B> {
             losses: Vec::new(),
             checkpoint: None,
             validation: Vec::new(),
+            data_wait_ms: 0.0,
+            compute_ms: 0.0,
         };
         if self.state.step >= total {
             return Ok(summary);
@@ -404,6 +422,8 @@ impl<B: AutodiffBackend> Trainer<B> {
                 step_ms,
             })?;
             summary.losses.push(values.total);
+            summary.data_wait_ms += data_ms;
+            summary.compute_ms += step_ms;
             observer.on_step(&StepReport {
                 step: state.step,
                 total_steps: total,

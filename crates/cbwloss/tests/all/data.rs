@@ -62,10 +62,23 @@ fn oracle_warp_reproduces_the_target_on_static_pixels() {
     let (mut occ_moving, mut n_moving, mut occ_static, mut n_static) =
         (0.0f64, 0.0f64, 0.0f64, 0.0f64);
     for seed in [11u64, 12, 13] {
-        let scene = Scene::generate(SceneParams { frames: 3, seed });
-        let (tgt, refr) = (scene.render(1, &k, h, w), scene.render(2, &k, h, w));
-        let t_w_tgt = scene.camera_to_world[1];
-        let t_w_ref = scene.camera_to_world[2];
+        // The frame at which the crossing vehicle passes the camera's lane (in view ahead).
+        let scene = Scene::generate(SceneParams { frames: 40, seed });
+        let crossing = scene
+            .boxes
+            .iter()
+            .find(|b| b.velocity[0].abs() > 1e-9)
+            .expect("every scene has a crossing vehicle");
+        let x0 = 0.5 * (crossing.min[0] + crossing.max[0]);
+        let f = (0..39)
+            .min_by_key(|&f| {
+                let x = x0 + crossing.velocity[0] * f as f64;
+                ((x - scene.camera_to_world[f].t[0]).abs() * 1e3) as i64
+            })
+            .unwrap_or(0);
+        let (tgt, refr) = (scene.render(f, &k, h, w), scene.render(f + 1, &k, h, w));
+        let t_w_tgt = scene.camera_to_world[f];
+        let t_w_ref = scene.camera_to_world[f + 1];
         let tgt_to_ref = t_w_ref.inverse().compose(&t_w_tgt);
         let ref_to_tgt = tgt_to_ref.inverse();
         // Sky has no depth: put it far away (it only rotates) and leave it out of the error.
@@ -160,4 +173,28 @@ fn oracle_warp_reproduces_the_target_on_static_pixels() {
         rate_moving > 5.0 * rate_static,
         "occlusion flags moving pixels {rate_moving} vs static {rate_static}"
     );
+}
+
+/// No vehicle drives into the camera: over many sequences, nothing is ever nearer than 1 m
+/// (parked and oncoming vehicles pass at 2 m or more; a crossing vehicle that met the camera
+/// used to fill whole frames with a wall at 1 m).
+#[test]
+fn nothing_ever_drives_into_the_camera() {
+    let (h, w) = (32, 96);
+    let k = kitti_like_intrinsics(h, w);
+    for seed in 0..30u64 {
+        let scene = Scene::generate(SceneParams { frames: 40, seed });
+        for f in 0..40 {
+            let frame = scene.render(f, &k, h, w);
+            let nearest = frame
+                .depth
+                .iter()
+                .filter(|d| **d > 0.0)
+                .fold(f32::INFINITY, |a, b| a.min(*b));
+            assert!(
+                nearest > 1.0,
+                "seed {seed} frame {f}: something at {nearest} m"
+            );
+        }
+    }
 }
