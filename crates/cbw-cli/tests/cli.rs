@@ -852,14 +852,17 @@ fn data_check_lists_every_problem_with_its_file_and_fails() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = tmp.path().join("world");
     synth(&world, "5");
-    let clean = cbw(&[
-        "data",
-        "check",
-        "--data",
-        world.to_str().unwrap(),
-        "--dataset",
-        "synthetic",
-    ]);
+    let check = || {
+        cbw(&[
+            "data",
+            "check",
+            "--data",
+            world.to_str().unwrap(),
+            "--dataset",
+            "synthetic",
+        ])
+    };
+    let clean = check();
     assert!(clean.status.success(), "{}", stderr(&clean));
     let text = String::from_utf8_lossy(&clean.stdout);
     assert!(
@@ -877,14 +880,7 @@ fn data_check_lists_every_problem_with_its_file_and_fails() {
         "100 0 50\n0 100 x\n0 0 1\n",
     )
     .expect("cam");
-    let out = cbw(&[
-        "data",
-        "check",
-        "--data",
-        world.to_str().unwrap(),
-        "--dataset",
-        "synthetic",
-    ]);
+    let out = check();
     assert!(!out.status.success(), "problems give a non-zero exit");
     let text = String::from_utf8_lossy(&out.stdout);
     for needle in [

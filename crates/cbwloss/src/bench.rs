@@ -1,11 +1,15 @@
-//! Benchmarks of the training step (forward, backward, optimiser) on frames rendered from the
-//! built-in world, so no dataset is needed. Timings are medians over repeated runs after warm-up.
+//! Benchmarks of the training step (forward, backward, optimiser) and of DepthNet inference on
+//! frames rendered from the built-in world, so no dataset is needed. Timings are medians over repeated runs after warm-up.
 
 use std::time::Instant;
 
 use burn::{
+    module::AutodiffModule,
     optim::{AdamWConfig, GradientsParams, Optimizer},
-    tensor::{backend::AutodiffBackend, Device},
+    tensor::{
+        backend::{AutodiffBackend, Backend},
+        Device,
+    },
 };
 use serde::{Deserialize, Serialize};
 
@@ -65,6 +69,8 @@ pub struct StepBench {
     pub optimizer: Timing,
     /// The whole step.
     pub total: Timing,
+    /// DepthNet inference on one frame (no autodiff, batch-norm in inference mode).
+    pub depth_inference: Timing,
     /// Warm-up steps run first (not timed).
     pub warmup: usize,
     /// Timed steps.
@@ -170,13 +176,40 @@ impl<B: AutodiffBackend> Bencher<B> {
         Ok(())
     }
 
-    fn report(&self, warmup: usize, iterations: usize) -> StepBench {
+    /// Times DepthNet inference on one frame (`[1, 3, H, W]`), `warmup` untimed runs first.
+    fn depth_inference(
+        &self,
+        warmup: usize,
+        iterations: usize,
+        device: &Device<B>,
+    ) -> Result<Vec<f64>> {
+        let model = self
+            .model
+            .as_ref()
+            .ok_or_else(|| crate::error::CbwError::Invalid("bench lost its model".into()))?
+            .valid();
+        let frame = self.batch.tgt.clone().inner().narrow(0, 0, 1);
+        let mut out = Vec::with_capacity(iterations);
+        for i in 0..warmup + iterations {
+            let t0 = Instant::now();
+            let depth = model.depth.forward(frame.clone()).depth();
+            let _ = depth.into_data();
+            B::InnerBackend::sync(&device.clone()).ok();
+            if i >= warmup {
+                out.push(t0.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        Ok(out)
+    }
+
+    fn report(&self, warmup: usize, iterations: usize, inference: &[f64]) -> StepBench {
         StepBench {
             config: self.config.clone(),
             forward: Timing::from_samples(&self.samples[0]),
             backward: Timing::from_samples(&self.samples[1]),
             optimizer: Timing::from_samples(&self.samples[2]),
             total: Timing::from_samples(&self.samples[3]),
+            depth_inference: Timing::from_samples(inference),
             warmup,
             iterations,
         }
@@ -201,8 +234,11 @@ pub fn bench_train_steps<B: AutodiffBackend>(
             b.step(i >= warmup, device)?;
         }
     }
-    Ok(benchers
+    benchers
         .iter()
-        .map(|b| b.report(warmup, iterations))
-        .collect())
+        .map(|b| {
+            let inference = b.depth_inference(warmup, iterations, device)?;
+            Ok(b.report(warmup, iterations, &inference))
+        })
+        .collect()
 }

@@ -85,7 +85,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for r in &results {
         let c = &r.config;
         println!(
-            "{} + {}, {}x{}, batch {}, {}-frame, preset {}, inverse pose {:?}: step {:.1} ms (forward {:.1}, backward {:.1}, optimizer {:.1}; min {:.1}, max {:.1}; {} runs after {} warm-up)",
+            "{} + {}, {}x{}, batch {}, {}-frame, preset {}, inverse pose {:?}: step {:.1} ms (forward {:.1}, backward {:.1}, optimizer {:.1}; min {:.1}, max {:.1}; {} runs after {} warm-up); DepthNet inference {:.1} ms per frame",
             c.model.backbone.name(),
             c.model.pose_net.name(),
             c.data.height,
@@ -101,7 +101,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
             r.total.min_ms,
             r.total.max_ms,
             r.iterations,
-            r.warmup
+            r.warmup,
+            r.depth_inference.median_ms
         );
     }
     if results.len() == 2 {

@@ -110,8 +110,12 @@ fn run_check(a: CheckArgs) -> Result<()> {
         for p in &report.problems {
             println!("{p}");
         }
+        let count = |n: usize, what: &str| match n {
+            1 => format!("1 {what}"),
+            n => format!("{n} {what}s"),
+        };
         println!(
-            "{}: {} ({}), {} sequences, {} frames, {} snippets of {}; {}",
+            "{}: {} ({}), {}, {}, {} of {} frames; {}",
             a.data.display(),
             a.dataset,
             if a.headers_only {
@@ -119,14 +123,13 @@ fn run_check(a: CheckArgs) -> Result<()> {
             } else {
                 "every image decoded"
             },
-            report.sequences,
-            report.frames,
-            report.snippets,
+            count(report.sequences, "sequence"),
+            count(report.frames, "frame"),
+            count(report.snippets, "snippet"),
             a.snippet_length,
             match report.problems.len() {
                 0 => "no problems".to_string(),
-                1 => "1 problem".to_string(),
-                n => format!("{n} problems"),
+                n => count(n, "problem"),
             }
         );
     }

@@ -17,7 +17,7 @@ use crate::progress;
 /// The main job on a fresh machine: generate the built-in synthetic driving world (cached),
 /// train DepthNet + CameraNet with the full CbwLoss, score them on held-out test sequences
 /// against non-learned baselines, and write report.md, report.json and pictures/ into the run
-/// directory. The defaults finish in about 11 minutes on 2 CPU cores.
+/// directory. The defaults finish in 12-14 minutes on 2 CPU cores.
 #[derive(clap::Args)]
 pub struct DemoArgs {
     /// The run directory (report, pictures, checkpoints, metrics log).

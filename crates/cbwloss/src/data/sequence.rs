@@ -240,12 +240,9 @@ impl Sequence {
                 split_dir.display()
             )));
         }
-        let mut dirs: Vec<PathBuf> = std::fs::read_dir(split_dir)
-            .map_err(|e| CbwError::io(split_dir, e))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.is_dir())
-            .collect();
-        dirs.sort();
-        dirs.iter().map(|d| Sequence::open(d)).collect()
+        super::datasets::sub_dirs(split_dir)?
+            .iter()
+            .map(|d| Sequence::open(d))
+            .collect()
     }
 }
