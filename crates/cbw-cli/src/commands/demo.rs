@@ -17,7 +17,7 @@ use crate::progress;
 /// The main job on a fresh machine: generate the built-in synthetic driving world (cached),
 /// train DepthNet + CameraNet with the full CbwLoss, score them on held-out test sequences
 /// against non-learned baselines, and write report.md, report.json and pictures/ into the run
-/// directory. The defaults finish in 12-14 minutes on 2 CPU cores.
+/// directory. The defaults finish in 11-14 minutes on 2 CPU cores.
 #[derive(clap::Args)]
 pub struct DemoArgs {
     /// The run directory (report, pictures, checkpoints, metrics log).
@@ -69,10 +69,10 @@ pub struct WorldAndBudget {
     /// Clip each parameter's gradient to this L2 norm (0 = no clipping).
     #[arg(long, default_value_t = 0.0)]
     pub grad_clip: f64,
-    /// Train with augmentation (random zoom + crop, flip, colour jitter); off by default in
-    /// the demo's short budget.
+    /// Train without augmentation (by default the demo, like `cbw train`, uses SPEC §7's
+    /// random zoom + crop, flip and colour jitter).
     #[arg(long)]
-    pub augment: bool,
+    pub no_augment: bool,
 }
 
 impl WorldAndBudget {
@@ -97,7 +97,7 @@ impl WorldAndBudget {
         config.train.warmup_steps = self.warmup_steps;
         config.train.grad_clip_norm = (self.grad_clip > 0.0).then_some(self.grad_clip);
         config.train.seed = self.seed;
-        config.data.augment.enabled = self.augment;
+        config.data.augment.enabled = !self.no_augment;
         config.train.checkpoint_every = 50;
         config.train.val_max_snippets = Some(16);
         DemoOptions {
