@@ -1,5 +1,6 @@
 //! Benchmarks of the training step (forward, backward, optimiser) and of DepthNet inference on
-//! frames rendered from the built-in world, so no dataset is needed. Timings are medians over repeated runs after warm-up.
+//! frames rendered from the built-in world, so no dataset is needed. Timings are medians over
+//! repeated runs after warm-up.
 
 use std::time::Instant;
 
@@ -194,7 +195,7 @@ impl<B: AutodiffBackend> Bencher<B> {
             let t0 = Instant::now();
             let depth = model.depth.forward(frame.clone()).depth();
             let _ = depth.into_data();
-            B::InnerBackend::sync(&device.clone()).ok();
+            B::InnerBackend::sync(device).ok();
             if i >= warmup {
                 out.push(t0.elapsed().as_secs_f64() * 1e3);
             }

@@ -164,11 +164,7 @@ fn run_bench(a: BenchArgs) -> Result<()> {
     for i in 0..a.batches {
         let idx: Vec<usize> = (0..bs).map(|b| (i * bs + b) % train.len()).collect();
         let t = Instant::now();
-        let batch = if config.data.augment.enabled {
-            train.load_augmented(&idx, &config.data.augment, i as u64)?
-        } else {
-            train.load(&idx)?
-        };
+        let batch = train.load_augmented(&idx, &config.data.augment, i as u64)?;
         times.push(t.elapsed().as_secs_f64());
         std::hint::black_box(&batch);
         bar.inc(1);

@@ -227,10 +227,11 @@ impl SnippetAugment {
         )
     }
 
-    /// Applies the geometry to a planar `[c, h, w]` image (bilinear, edges clamped).
-    pub fn warp_planar(&self, src: &[f32], channels: usize, h: usize, w: usize) -> Vec<f32> {
+    /// Applies the geometry to a planar `[c, h, w]` image (bilinear, edges clamped); the
+    /// identity hands the image back without copying.
+    pub fn warp_planar(&self, src: Vec<f32>, channels: usize, h: usize, w: usize) -> Vec<f32> {
         if self.is_geometric_identity() {
-            return src.to_vec();
+            return src;
         }
         let mut out = vec![0.0f32; channels * h * w];
         let n = h * w;

@@ -258,7 +258,7 @@ impl SnippetDataset {
             .par_iter()
             .map(|&(b, slot, path)| {
                 let img = image_io::read_rgb_resized(path, h, w)?;
-                let data = augs[b].warp_planar(&img.data, 3, h, w);
+                let data = augs[b].warp_planar(img.data, 3, h, w);
                 let jittered = augs[b].jittered(&data, h, w);
                 Ok((b, slot, data, jittered))
             })

@@ -425,17 +425,10 @@ fn check_kitti_raw(
             }
         };
         let half = l / 2;
-        let text = std::fs::read_to_string(split).unwrap_or_default();
-        let lines: Vec<usize> = text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty())
-            .map(|(i, _)| i + 1)
-            .collect();
-        for (entry, line) in entries.iter().zip(lines) {
+        for entry in &entries {
             let problem = |message: String| Problem {
                 path: split.clone(),
-                line: Some(line),
+                line: Some(entry.line),
                 message,
             };
             let Some((_, frames)) = drives_seen.iter().find(|(n, _)| *n == entry.drive) else {

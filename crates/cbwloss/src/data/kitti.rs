@@ -219,6 +219,8 @@ pub struct SplitEntry {
     pub frame: usize,
     /// The camera side (`l` = image_02, `r` = image_03).
     pub side: char,
+    /// 1-based line of the split file it came from.
+    pub line: usize,
 }
 
 impl SplitEntry {
@@ -260,6 +262,7 @@ pub fn read_split(path: &Path) -> Result<Vec<SplitEntry>> {
             drive: parts[0].to_string(),
             frame,
             side,
+            line: i + 1,
         });
     }
     Ok(out)

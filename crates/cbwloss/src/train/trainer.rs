@@ -296,13 +296,10 @@ impl<B: AutodiffBackend> Trainer<B> {
                 let augment = &this.config.data.augment;
                 for step in start.step..total {
                     let indices = this.batch_indices(&order, bi);
-                    let batch = if augment.enabled {
-                        let seed = this.config.train.seed
-                            ^ (step as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F);
-                        this.train.load_augmented(&indices, augment, seed)
-                    } else {
-                        this.train.load(&indices)
-                    };
+                    // A disabled config draws the identity, so one call serves both.
+                    let seed = this.config.train.seed
+                        ^ (step as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F);
+                    let batch = this.train.load_augmented(&indices, augment, seed);
                     if tx.send(batch).is_err() {
                         return;
                     }

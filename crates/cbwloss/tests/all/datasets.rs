@@ -384,8 +384,8 @@ fn augmented_snippets_still_warp_onto_their_target_with_the_updated_intrinsics()
         jitter: None,
     });
     for a in augs {
-        let t = a.warp_planar(&tgt.planar_rgb(), 3, h, w);
-        let r = a.warp_planar(&refr.planar_rgb(), 3, h, w);
+        let t = a.warp_planar(tgt.planar_rgb(), 3, h, w);
+        let r = a.warp_planar(refr.planar_rgb(), 3, h, w);
         let d = a.warp_nearest(&tgt.depth, h, w);
         let m = a.warp_nearest(&tgt.moving, h, w);
         let errs = static_warp_errors(
