@@ -19,6 +19,7 @@ pub mod explain;
 pub mod geometry;
 pub mod infer;
 pub mod io;
+pub mod kernels;
 pub mod losses;
 pub mod models;
 pub mod train;

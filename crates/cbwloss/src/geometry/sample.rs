@@ -25,7 +25,18 @@ pub fn pixels_to_grid<B: Backend>(pix: Tensor<B, 4>, h: usize, w: usize) -> Tens
 ///
 /// `img`: `[B, C, Hs, Ws]`; `pix`: `[B, Ho, Wo, 2]` (x, y) in pixels of `img`;
 /// returns `[B, C, Ho, Wo]`. Differentiable w.r.t. both the image and the coordinates.
+///
+/// On the CPU backends this is one fused op ([`crate::kernels::sample`]);
+/// [`bilinear_sample_reference`] is the composed path every other backend takes.
 pub fn bilinear_sample<B: Backend>(img: Tensor<B, 4>, pix: Tensor<B, 4>) -> Tensor<B, 4> {
+    match crate::kernels::sample::try_bilinear_sample(img, pix) {
+        Ok(out) => out,
+        Err((img, pix)) => bilinear_sample_reference(img, pix),
+    }
+}
+
+/// [`bilinear_sample`] composed from burn's `grid_sample_2d` (any backend).
+pub fn bilinear_sample_reference<B: Backend>(img: Tensor<B, 4>, pix: Tensor<B, 4>) -> Tensor<B, 4> {
     let [_, _, h, w] = img.dims();
     let grid = pixels_to_grid(pix, h, w);
     img.grid_sample_2d(

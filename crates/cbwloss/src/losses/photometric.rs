@@ -39,7 +39,18 @@ pub fn dssim<B: Backend>(a: Tensor<B, 4>, b: Tensor<B, 4>) -> Tensor<B, 4> {
 /// The per-pixel photometric error `L_photo(a, b)`, averaged over colour channels.
 ///
 /// `a`, `b`: `[B, 3, H, W]`; returns `[B, 1, H, W]`. Identical images give `(1 - α)·ε`.
+///
+/// On the CPU backends this is one fused op ([`crate::kernels::photometric`]);
+/// [`photometric_error_reference`] is the composed path every other backend takes.
 pub fn photometric_error<B: Backend>(a: Tensor<B, 4>, b: Tensor<B, 4>) -> Tensor<B, 4> {
+    match crate::kernels::photometric::try_photometric_error(a, b) {
+        Ok(out) => out,
+        Err((a, b)) => photometric_error_reference(a, b),
+    }
+}
+
+/// [`photometric_error`] composed from burn's tensor ops (any backend).
+pub fn photometric_error_reference<B: Backend>(a: Tensor<B, 4>, b: Tensor<B, 4>) -> Tensor<B, 4> {
     let structural = dssim(a.clone(), b.clone());
     let robust = erf(a, b);
     (structural * SSIM_WEIGHT + robust * (1.0 - SSIM_WEIGHT)).mean_dim(1)

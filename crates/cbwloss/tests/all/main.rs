@@ -11,6 +11,7 @@ mod data;
 mod datasets;
 mod eval;
 mod geometry;
+mod kernels;
 mod losses;
 mod models;
 mod presets;

@@ -1,0 +1,115 @@
+//! Fused CPU kernels with hand-written backward passes for the loss's hot paths.
+//!
+//! The CbwLoss evaluates, per training step, 16 warp directions (4 scales x 2 references x 2
+//! directions at batch 2, 3-frame snippets), each with a bilinear sampling of the image, the
+//! depth and the flow, and a photometric error (SSIM + Charbonnier). Composed from burn's tensor
+//! ops, each of those is dozens of autodiff nodes (grid_sample alone becomes gathers, a
+//! scatter-add and its zero buffers in the backward), and on the CPU their bookkeeping costs more
+//! than their arithmetic. Here each is one node whose forward and backward are direct loops over
+//! the f32 buffers, parallel over the batch (rayon).
+//!
+//! **Dispatch.** The callers stay generic over `B: Backend`
+//! ([`crate::geometry::bilinear_sample`], [`crate::losses::photometric::photometric_error`]).
+//! They hand their tensors here first; when `B` is the CPU training backend `Autodiff<Flex>`
+//! ([`crate::CpuTrainBackend`]) or plain `Flex` ([`crate::CpuBackend`], validation and inference)
+//! and the tensors hold f32, the fused kernel runs; for any other backend (CUDA) or dtype the
+//! caller's composed reference runs. The backend test is a `TypeId` comparison through
+//! [`std::any::Any`], so no extra trait bound spreads through the code.
+//!
+//! **Reference paths.** [`set_enabled`]`(false)` (or `CBW_FUSED=0` in the environment) makes
+//! every call take the composed path; `cbw bench --no-fused` uses it to measure what the kernels
+//! buy, and `tests/all/kernels.rs` compares values and gradients of both paths.
+
+pub mod photometric;
+pub mod sample;
+
+use std::any::Any;
+use std::sync::atomic::{AtomicU64, AtomicU8, Ordering};
+
+use burn::tensor::{Tensor, TensorPrimitive};
+use burn_flex::FlexTensor;
+
+/// 0 = not read yet, 1 = on, 2 = off.
+static STATE: AtomicU8 = AtomicU8::new(0);
+
+/// Turns the fused kernels on or off for the whole process (on by default; `CBW_FUSED=0` in the
+/// environment starts with them off).
+pub fn set_enabled(on: bool) {
+    STATE.store(if on { 1 } else { 2 }, Ordering::Relaxed);
+}
+
+/// Whether the fused kernels are used (see [`set_enabled`]).
+pub fn enabled() -> bool {
+    match STATE.load(Ordering::Relaxed) {
+        1 => true,
+        2 => false,
+        _ => {
+            let on = std::env::var("CBW_FUSED").map_or(true, |v| v.trim() != "0");
+            set_enabled(on);
+            on
+        }
+    }
+}
+
+static CALLS: AtomicU64 = AtomicU64::new(0);
+
+/// How many fused forward passes ran in this process (tests use it to prove the fused path
+/// was taken).
+pub fn fused_calls() -> u64 {
+    CALLS.load(Ordering::Relaxed)
+}
+
+pub(crate) fn count_call() {
+    CALLS.fetch_add(1, Ordering::Relaxed);
+}
+
+/// Whether the backend types `B` and `T` are the same type.
+pub(crate) fn same<B: 'static, T: 'static>() -> bool {
+    std::any::TypeId::of::<B>() == std::any::TypeId::of::<T>()
+}
+
+/// Moves `v` into type `T`; only called after [`same`] said that `S` is `T`.
+pub(crate) fn conv<S: 'static, T: 'static>(v: S) -> T {
+    let mut slot = Some(v);
+    (&mut slot as &mut dyn Any)
+        .downcast_mut::<Option<T>>()
+        .and_then(Option::take)
+        .unwrap_or_else(|| unreachable!("conv is only called on identical types"))
+}
+
+/// The f32 values of a Flex tensor in row-major order (a copy only when it is strided).
+pub(crate) fn values(t: &FlexTensor) -> Option<std::borrow::Cow<'_, [f32]>> {
+    if let Some(s) = t.as_slice::<f32>() {
+        if s.len() == t.layout().num_elements() {
+            return Some(std::borrow::Cow::Borrowed(s));
+        }
+    }
+    let c = t.to_contiguous();
+    c.as_slice::<f32>()
+        .map(|s| std::borrow::Cow::Owned(s.to_vec()))
+}
+
+/// A contiguous f32 Flex tensor of `shape` holding `data`.
+pub(crate) fn flex_tensor(data: Vec<f32>, shape: [usize; 4]) -> FlexTensor {
+    FlexTensor::from_data(burn::tensor::TensorData::new(data, shape))
+}
+
+/// The shape of a rank-4 Flex tensor.
+pub(crate) fn dims4(t: &FlexTensor) -> Option<[usize; 4]> {
+    let s = t.layout().shape();
+    (s.num_dims() == 4).then(|| [s[0], s[1], s[2], s[3]])
+}
+
+/// The float primitive of a tensor (quantized tensors are not used by this crate).
+pub(crate) fn primitive<B: burn::tensor::backend::Backend, const D: usize>(
+    t: Tensor<B, D>,
+) -> B::FloatTensorPrimitive {
+    t.into_primitive().tensor()
+}
+
+/// A tensor from its float primitive.
+pub(crate) fn from_primitive<B: burn::tensor::backend::Backend, const D: usize>(
+    p: B::FloatTensorPrimitive,
+) -> Tensor<B, D> {
+    Tensor::from_primitive(TensorPrimitive::Float(p))
+}

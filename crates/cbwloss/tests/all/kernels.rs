@@ -1,0 +1,163 @@
+//! The fused CPU kernels (`cbwloss::kernels`) against the composed reference paths: values and
+//! gradients w.r.t. every input, on the training backend and on plain Flex. The references are
+//! themselves checked against f64 finite differences in `geometry.rs` and `losses.rs` (f64
+//! tensors always take the reference path).
+
+use burn::tensor::Tensor;
+use cbwloss::{
+    geometry::{bilinear_sample, bilinear_sample_reference},
+    losses::photometric::{photometric_error, photometric_error_reference},
+};
+
+use crate::common::{pseudo_random, tensor, to_vec, tol, Inner, B};
+
+/// max |a - b| / max(1, max |b|).
+fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len(), "length mismatch");
+    let scale = b.iter().fold(1e-12f64, |m, v| m.max(v.abs()));
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+        / scale
+}
+
+fn random(shape: [usize; 4], seed: u64, lo: f64, hi: f64) -> Tensor<B, 4> {
+    let n = shape.iter().product();
+    let v = pseudo_random(n, seed)
+        .into_iter()
+        .map(|x| (lo + (hi - lo) * x) as f32)
+        .collect();
+    tensor(v, shape)
+}
+
+/// Value and gradients of `Σ weights · f(x, y)` for a two-input op.
+fn value_and_grads(
+    f: impl Fn(Tensor<B, 4>, Tensor<B, 4>) -> Tensor<B, 4>,
+    x: &Tensor<B, 4>,
+    y: &Tensor<B, 4>,
+    weight_seed: u64,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let (x, y) = (x.clone().require_grad(), y.clone().require_grad());
+    let out = f(x.clone(), y.clone());
+    let weights = random(out.dims(), weight_seed, -1.0, 1.0);
+    let grads = (out.clone() * weights).sum().backward();
+    let gx = x.grad(&grads).expect("gradient of the first input");
+    let gy = y.grad(&grads).expect("gradient of the second input");
+    (to_vec(out), to_vec(gx), to_vec(gy))
+}
+
+#[test]
+fn fused_photometric_error_matches_the_composed_reference_in_value_and_gradients() {
+    // Odd sizes, H = 2 (the smallest the reflection allows), 1 and 3 channels, similar and
+    // dissimilar images (the clamp of the DSSIM is active on some pixels of the latter).
+    let calls = cbwloss::kernels::fused_calls();
+    for (shape, seed) in [
+        ([2, 3, 5, 7], 1u64),
+        ([1, 3, 2, 4], 2),
+        ([2, 1, 6, 3], 3),
+        ([2, 3, 16, 40], 4),
+    ] {
+        let a = random(shape, seed, 0.0, 1.0);
+        let noise = random(shape, seed + 100, -0.1, 0.1);
+        for b in [a.clone() + noise, random(shape, seed + 200, 0.0, 1.0)] {
+            let fused = value_and_grads(photometric_error, &a, &b, seed + 300);
+            let reference = value_and_grads(photometric_error_reference, &a, &b, seed + 300);
+            for (what, f, r) in [
+                ("value", &fused.0, &reference.0),
+                ("d/da", &fused.1, &reference.1),
+                ("d/db", &fused.2, &reference.2),
+            ] {
+                let d = rel_diff(f, r);
+                assert!(
+                    d < tol::FUSED_F32_REL,
+                    "{shape:?} {what}: fused vs reference differ by {d:e} (relative)"
+                );
+            }
+        }
+    }
+    assert!(
+        cbwloss::kernels::fused_calls() >= calls + 8,
+        "the fused path was not taken"
+    );
+}
+
+#[test]
+fn fused_bilinear_sampling_matches_the_composed_reference_in_value_and_gradients() {
+    // Coordinates spread past every border (zero padding), 1 / 3 / 8 channels, output grids
+    // smaller and larger than the image.
+    for (img_shape, out_hw, seed) in [
+        ([2, 3, 6, 9], [5, 7], 11u64),
+        ([1, 1, 4, 4], [6, 6], 12),
+        ([2, 8, 10, 12], [10, 12], 13),
+    ] {
+        let [n, _, h, w] = img_shape;
+        let img = random(img_shape, seed, -1.0, 1.0);
+        let count = n * out_hw[0] * out_hw[1];
+        let r = pseudo_random(2 * count, seed + 1);
+        let pix: Vec<f32> = r
+            .chunks(2)
+            .flat_map(|p| {
+                [
+                    (-1.5 + p[0] * (w as f64 + 2.0)) as f32,
+                    (-1.5 + p[1] * (h as f64 + 2.0)) as f32,
+                ]
+            })
+            .collect();
+        let pix = tensor(pix, [n, out_hw[0], out_hw[1], 2]);
+        let calls = cbwloss::kernels::fused_calls();
+        let fused = value_and_grads(bilinear_sample, &img, &pix, seed + 2);
+        assert!(
+            cbwloss::kernels::fused_calls() > calls,
+            "the fused path was not taken"
+        );
+        let reference = value_and_grads(bilinear_sample_reference, &img, &pix, seed + 2);
+        for (what, f, r) in [
+            ("value", &fused.0, &reference.0),
+            ("d/dimg", &fused.1, &reference.1),
+            ("d/dpix", &fused.2, &reference.2),
+        ] {
+            let d = rel_diff(f, r);
+            assert!(
+                d < tol::FUSED_F32_REL,
+                "{img_shape:?} {what}: fused vs reference differ by {d:e} (relative)"
+            );
+        }
+        assert!(
+            fused.0.contains(&0.0),
+            "some samples fall outside the image and must be zero"
+        );
+    }
+}
+
+#[test]
+fn fused_kernels_on_plain_flex_match_the_reference() {
+    let dev = Default::default();
+    let to_inner = |t: Tensor<B, 4>| Tensor::<Inner, 4>::from_data(t.into_data(), &dev);
+    let a = random([2, 3, 8, 10], 21, 0.0, 1.0);
+    let b = random([2, 3, 8, 10], 22, 0.0, 1.0);
+    let d = rel_diff(
+        &to_vec(photometric_error(to_inner(a.clone()), to_inner(b.clone()))),
+        &to_vec(photometric_error_reference(
+            to_inner(a.clone()),
+            to_inner(b),
+        )),
+    );
+    assert!(d < tol::FUSED_F32_REL, "photometric on Flex: {d:e}");
+    let pix = random([2, 8, 10, 2], 23, -1.0, 10.0);
+    let d = rel_diff(
+        &to_vec(bilinear_sample(to_inner(a.clone()), to_inner(pix.clone()))),
+        &to_vec(bilinear_sample_reference(to_inner(a), to_inner(pix))),
+    );
+    assert!(d < tol::FUSED_F32_REL, "sampling on Flex: {d:e}");
+}
+
+#[test]
+fn fused_sampling_of_a_detached_image_still_gives_the_coordinate_gradient() {
+    // The warp's usual case: the image needs no gradient, the coordinates do.
+    let img = random([1, 3, 5, 6], 31, 0.0, 1.0);
+    let pix = random([1, 4, 4, 2], 32, 0.2, 3.8).require_grad();
+    let grads = bilinear_sample(img, pix.clone()).sum().backward();
+    let g = to_vec(pix.grad(&grads).expect("coordinate gradient"));
+    assert!(g.iter().any(|v| v.abs() > 1e-3), "gradient {g:?}");
+}
