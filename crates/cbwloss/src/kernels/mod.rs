@@ -38,8 +38,26 @@ pub fn set_enabled(on: bool) {
     STATE.store(if on { 1 } else { 2 }, Ordering::Relaxed);
 }
 
-/// Whether the fused kernels are used (see [`set_enabled`]).
+thread_local! {
+    /// A per-thread override of the process-wide switch (see [`with_fused`]).
+    static OVERRIDE: std::cell::Cell<Option<bool>> = const { std::cell::Cell::new(None) };
+}
+
+/// Runs `f` with the fused kernels on or off for the calling thread only (the op dispatch
+/// happens on the thread that builds the graph), whatever the process-wide switch says; tests
+/// use it to compare both paths while other tests run.
+pub fn with_fused<R>(on: bool, f: impl FnOnce() -> R) -> R {
+    let previous = OVERRIDE.with(|o| o.replace(Some(on)));
+    let result = f();
+    OVERRIDE.with(|o| o.set(previous));
+    result
+}
+
+/// Whether the fused kernels are used (see [`set_enabled`], [`with_fused`]).
 pub fn enabled() -> bool {
+    if let Some(on) = OVERRIDE.with(|o| o.get()) {
+        return on;
+    }
     match STATE.load(Ordering::Relaxed) {
         1 => true,
         2 => false,

@@ -39,6 +39,9 @@ pub mod tol {
     /// Fused CPU kernels vs their composed reference, both f32 (relative to the largest value):
     /// the sums run in a different order.
     pub const FUSED_F32_REL: f64 = 2e-5;
+    /// A whole training step's parameter gradients with the fused kernels vs without (f32
+    /// rounding differences grow through the networks' backward).
+    pub const FUSED_MODEL_REL: f64 = 1e-3;
 }
 
 pub fn tensor<const D: usize>(data: Vec<f32>, shape: [usize; D]) -> Tensor<B, D> {

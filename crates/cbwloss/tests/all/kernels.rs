@@ -161,3 +161,77 @@ fn fused_sampling_of_a_detached_image_still_gives_the_coordinate_gradient() {
     let g = to_vec(pix.grad(&grads).expect("coordinate gradient"));
     assert!(g.iter().any(|v| v.abs() > 1e-3), "gradient {g:?}");
 }
+
+#[test]
+fn a_training_step_has_the_same_loss_and_gradients_with_and_without_the_fused_kernels() {
+    use burn::module::{Module, ModuleVisitor, Param};
+    use burn::optim::GradientsParams;
+    use cbwloss::{
+        bench::synthetic_batch,
+        config::Config,
+        kernels::with_fused,
+        losses::CbwLoss,
+        train::{forward_loss, CbwModel},
+    };
+
+    struct Collect<'a> {
+        grads: &'a GradientsParams,
+        path: Vec<String>,
+        out: Vec<(String, Vec<f64>)>,
+    }
+    impl ModuleVisitor<B> for Collect<'_> {
+        fn enter_module(&mut self, name: &str, _container: &str) {
+            self.path.push(name.to_string());
+        }
+        fn exit_module(&mut self, _name: &str, _container: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<B, D>>) {
+            if let Some(g) = self.grads.get::<Inner, D>(param.id) {
+                self.out.push((self.path.join("."), to_vec(g)));
+            }
+        }
+    }
+
+    let mut config = Config::default();
+    config.data.height = 64;
+    config.data.width = 128;
+    config.train.batch_size = 2;
+    let config = config.resolve().expect("valid config");
+    let model = CbwModel::<B>::init_seeded(&config, &Default::default(), 7);
+    let batch = synthetic_batch(&config, 3).to_device::<B>(&Default::default());
+    let loss = CbwLoss::new(config.loss.resolved_weights());
+    let run = |on: bool| {
+        with_fused(on, || {
+            let calls = cbwloss::kernels::fused_calls();
+            let pass = forward_loss(&model, &batch, &loss, config.model.inverse_pose);
+            assert_eq!(cbwloss::kernels::fused_calls() > calls, on, "dispatch");
+            let total = to_vec(pass.loss.breakdown.total.clone())[0];
+            let grads = GradientsParams::from_grads(pass.loss.breakdown.total.backward(), &model);
+            let mut c = Collect {
+                grads: &grads,
+                path: Vec::new(),
+                out: Vec::new(),
+            };
+            model.visit(&mut c);
+            (total, c.out)
+        })
+    };
+    let (fused_total, fused_grads) = run(true);
+    let (ref_total, ref_grads) = run(false);
+    let d = (fused_total - ref_total).abs() / ref_total.abs();
+    assert!(d < tol::FUSED_F32_REL, "loss {fused_total} vs {ref_total}");
+    assert_eq!(fused_grads.len(), ref_grads.len());
+    assert!(fused_grads.len() > 50, "every parameter has a gradient");
+    let worst = fused_grads
+        .iter()
+        .zip(&ref_grads)
+        .map(|((p, f), (_, r))| (rel_diff(f, r), p.clone()))
+        .fold((0.0, String::new()), |a, b| if b.0 > a.0 { b } else { a });
+    assert!(
+        worst.0 < tol::FUSED_MODEL_REL,
+        "gradient of {} differs by {:e} (relative to its largest element)",
+        worst.1,
+        worst.0
+    );
+}
