@@ -3,6 +3,8 @@
 # machine, in one run: ResNet-18 U-Net + PN7, full CbwLoss, 3-frame snippets, batch 2, Cinv,
 # the same number of threads, at 128x416 and 256x832. Prints a table with the ratios
 # (cbw / PyTorch; below 1 means cbw is faster) and writes it to $OUT (default bench/out/).
+# cbw runs twice per size: with its fused CPU kernels (the default; with the Cinv/Pinv ratio)
+# and with `--no-fused` (burn's composed ops), so the table shows what the kernels buy.
 #
 #   bash bench/side_by_side.sh                # sizes 128x416 256x832, all cores
 #   SIZES=128x416 ITER=5 bash bench/side_by_side.sh
@@ -25,8 +27,11 @@ fi
 cargo build --release -p cbw-cli
 for size in $SIZES; do
   echo "== $size: cbw" >&2
-  RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --inverse-pose computed \
+  RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --inverse-pose both \
     --warmup "$WARMUP" --iterations "$ITER" --json "$OUT/cbw-$size.json" >&2
+  echo "== $size: cbw --no-fused" >&2
+  RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --inverse-pose computed \
+    --no-fused --warmup "$WARMUP" --iterations "$ITER" --json "$OUT/cbw-composed-$size.json" >&2
   echo "== $size: PyTorch" >&2
   "$VENV/bin/python" bench/reference/cbw_reference.py --size "$size" --threads "$THREADS" \
     --warmup "$WARMUP" --iterations "$ITER" > "$OUT/torch-$size.json"
@@ -34,17 +39,22 @@ done
 python3 - "$OUT" $SIZES <<'PY' | tee "$OUT/side_by_side.md"
 import json, sys
 out, sizes = sys.argv[1], sys.argv[2:]
-print("| size | what | PyTorch ms | cbw ms | cbw / PyTorch |")
-print("|---|---|---|---|---|")
+print("| size | what | PyTorch ms | cbw ms | cbw / PyTorch | cbw --no-fused ms | ratio |")
+print("|---|---|---|---|---|---|---|")
+ratios = []
 for s in sizes:
-    c = json.load(open(f"{out}/cbw-{s}.json"))[0]
+    both = json.load(open(f"{out}/cbw-{s}.json"))
+    c, p = both[0], both[1]
+    u = json.load(open(f"{out}/cbw-composed-{s}.json"))[0]
+    ratios.append((s, c["total"]["median_ms"] / p["total"]["median_ms"]))
     t = json.load(open(f"{out}/torch-{s}.json"))
-    rows = [("training step", t["total"], c["total"]["median_ms"]),
-            ("  forward", t["forward"], c["forward"]["median_ms"]),
-            ("  backward", t["backward"], c["backward"]["median_ms"]),
-            ("  optimizer", t["optimizer"], c["optimizer"]["median_ms"]),
-            ("DepthNet inference (1 frame)", t["depth_inference_ms"], c["depth_inference"]["median_ms"])]
-    for name, tm, cm in rows:
-        print(f"| {s} | {name} | {tm:.1f} | {cm:.1f} | {cm / tm:.2f} |")
+    keys = [("training step", "total", "total"), ("  forward", "forward", "forward"),
+            ("  backward", "backward", "backward"), ("  optimizer", "optimizer", "optimizer"),
+            ("DepthNet inference (1 frame)", "depth_inference_ms", "depth_inference")]
+    for name, tk, ck in keys:
+        tm, cm, um = t[tk], c[ck]["median_ms"], u[ck]["median_ms"]
+        print(f"| {s} | {name} | {tm:.1f} | {cm:.1f} | {cm / tm:.2f} | {um:.1f} | {um / tm:.2f} |")
 print(f"\nPyTorch {t['torch']}, {t['threads']} threads, batch {t['batch']}, {t['snippet']}-frame snippets.")
+print("cbw Cinv / Pinv training-step time (paper: Cinv saves the second CameraNet pass): "
+      + ", ".join(f"{s} {r:.3f}" for s, r in ratios))
 PY

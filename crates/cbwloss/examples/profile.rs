@@ -61,6 +61,42 @@ fn main() {
     });
     let depth =
         (Tensor::<B, 4>::random([2, 1, h, w], Distribution::Uniform(1.0, 10.0), &d)).require_grad();
+    t("edge-aware smoothness (depth) fwd+bwd", || {
+        let (v, _) = cbwloss::losses::smoothness::edge_aware_smoothness(
+            cbwloss::losses::smoothness::mean_normalised(depth.clone()),
+            img.clone(),
+        );
+        let _ = v.backward();
+    });
+    let feats = Tensor::<B, 4>::random([2, 64, h / 2, w / 2], Distribution::Uniform(0.0, 1.0), &d)
+        .require_grad();
+    let img_half =
+        Tensor::<B, 4>::random([2, 3, h / 2, w / 2], Distribution::Uniform(0.0, 1.0), &d);
+    t("edge-aware smoothness (features) fwd+bwd", || {
+        let (v, _) =
+            cbwloss::losses::smoothness::edge_aware_smoothness(feats.clone(), img_half.clone());
+        let _ = v.backward();
+    });
+    let pix_half =
+        (Tensor::<B, 4>::random([2, h / 2, w / 2, 2], Distribution::Uniform(0.0, 1.0), &d) * 60.0)
+            .require_grad();
+    t("feature warp + error fwd+bwd", || {
+        let warped = bilinear_sample(feats.clone(), pix_half.clone());
+        let e = cbwloss::losses::feature_perception::feature_error(feats.clone(), warped);
+        let _ = e.mean().backward();
+    });
+    let low = Tensor::<B, 4>::random([2, 1, h / 4, w / 4], Distribution::Uniform(0.0, 1.0), &d)
+        .require_grad();
+    t("bilinear upsample x4 fwd+bwd", || {
+        let up = burn::tensor::module::interpolate(
+            low.clone(),
+            [h, w],
+            burn::tensor::ops::InterpolateOptions::new(
+                burn::tensor::ops::InterpolateMode::Bilinear,
+            ),
+        );
+        let _ = up.mean().backward();
+    });
     let k = Intrinsics::new(240.0, 240.0, 208.0, 64.0);
     let (kt, ki) = Intrinsics::batch_tensors::<B>(&[k, k], &d);
     let pose = pose_vec_to_mat(Tensor::<B, 2>::random(

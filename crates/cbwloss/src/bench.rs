@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use burn::{
     module::AutodiffModule,
-    optim::{AdamWConfig, GradientsParams, Optimizer},
+    optim::{GradientsParams, Optimizer},
     tensor::{
         backend::{AutodiffBackend, Backend},
         Device,
@@ -113,7 +113,7 @@ pub fn synthetic_batch(config: &Config, seed: u64) -> HostBatch {
 struct Bencher<B: AutodiffBackend> {
     config: Config,
     model: Option<CbwModel<B>>,
-    optim: burn::optim::adaptor::OptimizerAdaptor<burn::optim::AdamW, CbwModel<B>, B>,
+    optim: crate::train::trainer::Optim<B>,
     loss: CbwLoss,
     batch: crate::data::batch::DeviceBatch<B>,
     samples: [Vec<f64>; 4],
@@ -123,11 +123,7 @@ impl<B: AutodiffBackend> Bencher<B> {
     fn new(config: &Config, device: &Device<B>) -> Result<Self> {
         let config = config.clone().resolve()?;
         let model = CbwModel::<B>::init_seeded(&config, device, config.train.seed);
-        let t = &config.train;
-        let optim = AdamWConfig::new()
-            .with_epsilon(t.adam_epsilon as f32)
-            .with_weight_decay(t.weight_decay as f32)
-            .init::<B, CbwModel<B>>();
+        let optim = crate::train::trainer::optimizer::<B>(&config);
         let loss = CbwLoss::new(config.loss.resolved_weights());
         let batch = synthetic_batch(&config, 1).to_device::<B>(device);
         Ok(Self {

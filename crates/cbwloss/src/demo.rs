@@ -79,6 +79,10 @@ pub struct DemoReport {
     pub ate_mean_odometry: AteScores,
     /// Pictures written, relative to the run directory.
     pub pictures: Vec<String>,
+    /// The step at which DepthNet's output saturated to one depth everywhere, if it did (see
+    /// [`crate::train::TrainSummary::depth_saturated_at`]).
+    #[serde(default)]
+    pub depth_saturated_at: Option<usize>,
 }
 
 /// Wall-clock time per stage.
@@ -204,6 +208,7 @@ pub fn run_demo<B: AutodiffBackend>(
         ate,
         ate_mean_odometry,
         pictures,
+        depth_saturated_at: summary.depth_saturated_at,
     };
     let json =
         serde_json::to_string_pretty(&report).map_err(|e| CbwError::Invalid(e.to_string()))?;
@@ -335,6 +340,13 @@ impl DemoReport {
             "Time: world {:.0} s, training {:.0} s, evaluation {:.0} s.\n\n",
             self.seconds.world, self.seconds.training, self.seconds.evaluation
         ));
+        if let Some(step) = self.depth_saturated_at {
+            md.push_str(&format!(
+                "**Warning:** at step {step} DepthNet's output saturated (one depth for every \
+                 pixel; no gradient passes a saturated sigmoid), so this run stopped learning \
+                 depth there. Run the demo again with a lower `--lr` or with `--grad-clip`.\n\n"
+            ));
+        }
         md.push_str("## Depth on the held-out test sequences (median scaling, cap 80 m)\n\n");
         let header = "| method | AbsRel | SqRel | RMSE | RMSElog | δ<1.25 | δ<1.25² | δ<1.25³ |\n|---|---|---|---|---|---|---|---|\n";
         md.push_str("All pixels with ground truth:\n\n");

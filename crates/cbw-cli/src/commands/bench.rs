@@ -48,9 +48,16 @@ pub struct BenchArgs {
     /// Also write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Time burn's composed ops instead of the fused CPU kernels (photometric error, bilinear
+    /// sampling, AdamW; see `cbwloss::kernels`), to measure what the kernels buy.
+    #[arg(long)]
+    no_fused: bool,
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
+    if args.no_fused {
+        cbwloss::kernels::set_enabled(false);
+    }
     let modes: Vec<InversePose> = match args.inverse_pose.as_str() {
         "both" => vec![InversePose::Computed, InversePose::Predicted],
         s => vec![s.parse().map_err(anyhow::Error::msg)?],

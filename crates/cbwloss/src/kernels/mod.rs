@@ -1,4 +1,4 @@
-//! Fused CPU kernels with hand-written backward passes for the loss's hot paths.
+//! Fused CPU kernels: the loss's hot paths with hand-written backward passes, and AdamW.
 //!
 //! The CbwLoss evaluates, per training step, 16 warp directions (4 scales x 2 references x 2
 //! directions at batch 2, 3-frame snippets), each with a bilinear sampling of the image, the
@@ -6,7 +6,8 @@
 //! ops, each of those is dozens of autodiff nodes (grid_sample alone becomes gathers, a
 //! scatter-add and its zero buffers in the backward), and on the CPU their bookkeeping costs more
 //! than their arithmetic. Here each is one node whose forward and backward are direct loops over
-//! the f32 buffers, parallel over the batch (rayon).
+//! the f32 buffers, parallel over the batch (rayon). [`adamw::FusedAdamW`] does the same for the
+//! optimiser step (one pass per parameter, in place).
 //!
 //! **Dispatch.** The callers stay generic over `B: Backend`
 //! ([`crate::geometry::bilinear_sample`], [`crate::losses::photometric::photometric_error`]).
@@ -20,6 +21,7 @@
 //! every call take the composed path; `cbw bench --no-fused` uses it to measure what the kernels
 //! buy, and `tests/all/kernels.rs` compares values and gradients of both paths.
 
+pub mod adamw;
 pub mod photometric;
 pub mod sample;
 

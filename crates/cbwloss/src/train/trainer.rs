@@ -9,12 +9,16 @@ use std::{
 
 use burn::{
     module::AutodiffModule,
-    optim::{adaptor::OptimizerAdaptor, AdamW, AdamWConfig, GradientsParams, Optimizer},
-    tensor::{backend::AutodiffBackend, Device},
+    optim::{adaptor::OptimizerAdaptor, GradientsParams, Optimizer},
+    tensor::{
+        backend::{AutodiffBackend, Backend},
+        Device, Tensor,
+    },
 };
 use rand::{seq::SliceRandom, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::kernels::adamw::FusedAdamW;
 use crate::viz::Picture;
 
 use super::{
@@ -96,6 +100,10 @@ pub struct TrainSummary {
     pub data_wait_ms: f64,
     /// Milliseconds of forward + backward + optimiser of this invocation, in total.
     pub compute_ms: f64,
+    /// The first step of this invocation at which DepthNet predicted one depth for every pixel
+    /// of the batch (its sigmoid saturated: the gradient through it is zero, so such a run
+    /// does not recover), if it happened.
+    pub depth_saturated_at: Option<usize>,
 }
 
 impl TrainSummary {
@@ -110,7 +118,18 @@ impl TrainSummary {
     }
 }
 
-type Optim<B> = OptimizerAdaptor<AdamW, CbwModel<B>, B>;
+/// Whether a depth batch `[B, 1, H, W]` holds one value only (relative spread below 1e-6).
+fn depth_is_constant<B: Backend>(depth: &Tensor<B, 4>) -> bool {
+    let d = depth.clone().detach();
+    let both = Tensor::cat(vec![d.clone().max(), d.min()], 0);
+    match crate::host_values(both) {
+        Ok(v) if v.len() == 2 => v[0] - v[1] <= 1e-6 * v[0].abs(),
+        _ => false,
+    }
+}
+
+/// The optimiser of a training run.
+pub type Optim<B> = OptimizerAdaptor<FusedAdamW, CbwModel<B>, B>;
 
 /// A training run bound to its run directory.
 pub struct Trainer<B: AutodiffBackend> {
@@ -131,18 +150,21 @@ const VAL_PANEL_ROWS: usize = 4;
 /// Consecutive updates with a non-finite gradient after which training stops with an error.
 pub const MAX_SKIPPED_IN_A_ROW: usize = 5;
 
-fn optimizer<B: AutodiffBackend>(config: &Config) -> Optim<B> {
+/// AdamW with the run's hyper-parameters ([`FusedAdamW`]: burn's formula and state, one pass
+/// per parameter on the CPU) and the configured gradient clipping.
+pub fn optimizer<B: AutodiffBackend>(config: &Config) -> Optim<B> {
     let t = &config.train;
-    AdamWConfig::new()
-        .with_beta_1(t.beta1 as f32)
-        .with_beta_2(t.beta2 as f32)
-        .with_epsilon(t.adam_epsilon as f32)
-        .with_weight_decay(t.weight_decay as f32)
-        .with_grad_clipping(
-            t.grad_clip_norm
-                .map(|n| burn::grad_clipping::GradientClippingConfig::Norm(n as f32)),
-        )
-        .init()
+    let optim = OptimizerAdaptor::from(FusedAdamW::new(
+        t.beta1 as f32,
+        t.beta2 as f32,
+        t.adam_epsilon as f32,
+        t.weight_decay as f32,
+    ));
+    match t.grad_clip_norm {
+        Some(n) => optim
+            .with_grad_clipping(burn::grad_clipping::GradientClippingConfig::Norm(n as f32).init()),
+        None => optim,
+    }
 }
 
 /// Opens the `train` (required) and `val` (optional) splits of the configured dataset
@@ -282,6 +304,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             validation: Vec::new(),
             data_wait_ms: 0.0,
             compute_ms: 0.0,
+            depth_saturated_at: None,
         };
         if self.state.step >= total {
             return Ok(summary);
@@ -368,6 +391,15 @@ impl<B: AutodiffBackend> Trainer<B> {
                     value,
                     weights: crate::models::first_non_finite_param(&model),
                 });
+            }
+            if summary.depth_saturated_at.is_none() && depth_is_constant(&pass.tgt_depth) {
+                summary.depth_saturated_at = Some(state.step);
+                tracing::error!(
+                    "step {}: DepthNet predicts the same depth for every pixel (its sigmoid \
+                     output saturated, so no gradient reaches it); this run will not recover. \
+                     Restart it with a lower learning rate (--lr) or gradient clipping",
+                    state.step
+                );
             }
             let grads = pass.loss.breakdown.total.backward();
             let grads = GradientsParams::from_grads(grads, &model);

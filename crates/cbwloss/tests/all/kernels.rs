@@ -163,7 +163,7 @@ fn fused_sampling_of_a_detached_image_still_gives_the_coordinate_gradient() {
 }
 
 #[test]
-fn a_training_step_has_the_same_loss_and_gradients_with_and_without_the_fused_kernels() {
+fn a_training_step_is_deterministic_and_the_same_with_and_without_the_fused_kernels() {
     use burn::module::{Module, ModuleVisitor, Param};
     use burn::optim::GradientsParams;
     use cbwloss::{
@@ -219,6 +219,21 @@ fn a_training_step_has_the_same_loss_and_gradients_with_and_without_the_fused_ke
     };
     let (fused_total, fused_grads) = run(true);
     let (ref_total, ref_grads) = run(false);
+    // Deterministic: the same step again gives bit-identical gradients (the resume test and
+    // reproducible runs rely on it; the convolution weight gradient's parallel sum used to
+    // change its order from run to run).
+    let (again_total, again_grads) = run(true);
+    assert_eq!(again_total, fused_total);
+    let differ: Vec<&str> = fused_grads
+        .iter()
+        .zip(&again_grads)
+        .filter(|(a, b)| a.1 != b.1)
+        .map(|(a, _)| a.0.as_str())
+        .collect();
+    assert!(
+        differ.is_empty(),
+        "run twice, the gradients of {differ:?} differ"
+    );
     let d = (fused_total - ref_total).abs() / ref_total.abs();
     assert!(d < tol::FUSED_F32_REL, "loss {fused_total} vs {ref_total}");
     assert_eq!(fused_grads.len(), ref_grads.len());
@@ -233,5 +248,51 @@ fn a_training_step_has_the_same_loss_and_gradients_with_and_without_the_fused_ke
         "gradient of {} differs by {:e} (relative to its largest element)",
         worst.1,
         worst.0
+    );
+}
+
+#[test]
+fn fused_adamw_matches_burns_adamw_over_several_steps() {
+    use burn::optim::{AdamWState, SimpleOptimizer};
+    use cbwloss::kernels::adamw::FusedAdamW;
+
+    let fused = FusedAdamW::new(0.9, 0.999, 1e-7, 0.01);
+    let reference = fused.reference();
+    let dev = Default::default();
+    let inner = |t: Tensor<B, 4>| Tensor::<Inner, 4>::from_data(t.into_data(), &dev);
+    let shape = [3, 4, 5, 70_000 / 60]; // more than one parallel chunk
+    let mut p_f = inner(random(shape, 41, -1.0, 1.0));
+    let mut p_r = p_f.clone();
+    let (mut s_f, mut s_r): (Option<AdamWState<Inner, 4>>, Option<AdamWState<Inner, 4>>) =
+        (None, None);
+    let calls = cbwloss::kernels::fused_calls();
+    for step in 0..4u64 {
+        let g = inner(random(shape, 50 + step, -0.5, 0.5));
+        let lr = 1e-3 * (step + 1) as f64;
+        let (p, s) = fused.step(lr, p_f, g.clone(), s_f);
+        (p_f, s_f) = (p, s);
+        let (p, s) = reference.step(lr, p_r, g, s_r);
+        (p_r, s_r) = (p, s);
+        let d = rel_diff(&to_vec(p_f.clone()), &to_vec(p_r.clone()));
+        assert!(
+            d < tol::FUSED_F32_REL,
+            "step {step}: parameters differ by {d:e}"
+        );
+        let (mf, mr) = (s_f.as_ref().expect("state"), s_r.as_ref().expect("state"));
+        assert_eq!(mf.momentum.time, mr.momentum.time);
+        for (what, a, b) in [
+            ("m", &mf.momentum.moment_1, &mr.momentum.moment_1),
+            ("v", &mf.momentum.moment_2, &mr.momentum.moment_2),
+        ] {
+            let d = rel_diff(&to_vec(a.clone()), &to_vec(b.clone()));
+            assert!(
+                d < tol::FUSED_F32_REL,
+                "step {step}: {what} differs by {d:e}"
+            );
+        }
+    }
+    assert!(
+        cbwloss::kernels::fused_calls() >= calls + 4,
+        "the fused path was not taken"
     );
 }
