@@ -17,7 +17,7 @@ use crate::progress;
 /// The main job on a fresh machine: generate the built-in synthetic driving world (cached),
 /// train DepthNet + CameraNet with the full CbwLoss, score them on held-out test sequences
 /// against non-learned baselines, and write report.md, report.json and pictures/ into the run
-/// directory. The defaults finish in 11-14 minutes on 2 CPU cores.
+/// directory. The defaults finish in about 8 minutes on 2 CPU cores.
 #[derive(clap::Args)]
 pub struct DemoArgs {
     /// The run directory (report, pictures, checkpoints, metrics log).
@@ -39,7 +39,7 @@ pub struct WorldAndBudget {
     /// Where the world is generated (reused when it holds the same world).
     #[arg(long, default_value = "data/demo-world")]
     pub world: PathBuf,
-    /// Training steps (about 1.5 s each at the default size on 2 cores).
+    /// Training steps (about 1.2 s each at the default size on 2 cores).
     #[arg(long, default_value_t = 400)]
     pub steps: usize,
     /// Image size HxW of the world and the networks.

@@ -28,8 +28,15 @@ pub mod sample;
 use std::any::Any;
 use std::sync::atomic::{AtomicU64, AtomicU8, Ordering};
 
-use burn::tensor::{Tensor, TensorPrimitive};
-use burn_flex::FlexTensor;
+use burn::tensor::{backend::Backend, Tensor, TensorPrimitive};
+use burn_autodiff::{
+    checkpoint::{base::Checkpointer, strategy::NoCheckpointing},
+    grads::Gradients,
+    ops::{Backward, Ops, OpsKind},
+};
+use burn_flex::{Flex, FlexTensor};
+
+use crate::{CpuBackend, CpuTrainBackend};
 
 /// 0 = not read yet, 1 = on, 2 = off.
 static STATE: AtomicU8 = AtomicU8::new(0);
@@ -132,4 +139,77 @@ pub(crate) fn from_primitive<B: burn::tensor::backend::Backend, const D: usize>(
     p: B::FloatTensorPrimitive,
 ) -> Tensor<B, D> {
     Tensor::from_primitive(TensorPrimitive::Float(p))
+}
+
+/// A fused op of two rank-4 inputs on Flex f32 tensors: its forward and its backward.
+pub(crate) trait BinaryKernel: std::fmt::Debug + Send + 'static {
+    /// The output of `(x, y)`.
+    fn forward(x: &FlexTensor, y: &FlexTensor) -> FlexTensor;
+    /// The gradients `(dx, dy)` from the output's gradient.
+    fn backward(x: &FlexTensor, y: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor);
+}
+
+/// The autodiff node of a [`BinaryKernel`]: keeps both inputs for the backward.
+#[derive(Debug)]
+struct KernelBackward<K>(std::marker::PhantomData<K>);
+
+impl<K: BinaryKernel> Backward<Flex, 2> for KernelBackward<K> {
+    type State = (FlexTensor, FlexTensor);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_y] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let (x, y) = ops.state;
+        let (gx, gy) = K::backward(&x, &y, &grad);
+        if let Some(node) = node_x {
+            grads.register::<Flex>(node.id, gx);
+        }
+        if let Some(node) = node_y {
+            grads.register::<Flex>(node.id, gy);
+        }
+    }
+}
+
+/// Runs kernel `K` when `usable` (the caller's shape and dtype checks) and `B` is the CPU
+/// training backend (as one autodiff node) or plain Flex; otherwise hands the inputs back.
+#[allow(clippy::type_complexity)]
+pub(crate) fn run_binary<B: Backend, K: BinaryKernel>(
+    usable: bool,
+    x: Tensor<B, 4>,
+    y: Tensor<B, 4>,
+) -> Result<Tensor<B, 4>, (Tensor<B, 4>, Tensor<B, 4>)> {
+    let usable = usable && enabled();
+    if usable && same::<B, CpuTrainBackend>() {
+        count_call();
+        let (x, y) = (
+            primitive(conv::<_, Tensor<CpuTrainBackend, 4>>(x)),
+            primitive(conv::<_, Tensor<CpuTrainBackend, 4>>(y)),
+        );
+        let out = match KernelBackward::<K>(std::marker::PhantomData)
+            .prepare::<NoCheckpointing>([x.node.clone(), y.node.clone()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let out = K::forward(&x.primitive, &y.primitive);
+                prep.finish((x.primitive, y.primitive), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(K::forward(&x.primitive, &y.primitive)),
+        };
+        return Ok(conv(from_primitive::<CpuTrainBackend, 4>(out)));
+    }
+    if usable && same::<B, CpuBackend>() {
+        count_call();
+        let (x, y) = (
+            primitive(conv::<_, Tensor<CpuBackend, 4>>(x)),
+            primitive(conv::<_, Tensor<CpuBackend, 4>>(y)),
+        );
+        return Ok(conv(from_primitive::<CpuBackend, 4>(K::forward(&x, &y))));
+    }
+    Err((x, y))
 }

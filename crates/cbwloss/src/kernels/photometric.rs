@@ -8,18 +8,12 @@
 //! plane, then the reflected border folded back) carries them to the pixels.
 
 use burn::tensor::{backend::Backend, DType, Tensor};
-use burn_autodiff::{
-    checkpoint::{base::Checkpointer, strategy::NoCheckpointing},
-    grads::Gradients,
-    ops::{Backward, Ops, OpsKind},
-};
-use burn_flex::{Flex, FlexTensor};
+use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
-use super::{conv, dims4, flex_tensor, from_primitive, primitive, same, values};
+use super::{dims4, flex_tensor, values};
 use crate::losses::photometric::{SSIM_C1, SSIM_C2, SSIM_WEIGHT};
 use crate::losses::ERF_EPSILON;
-use crate::{CpuBackend, CpuTrainBackend};
 
 /// The fused photometric error when `B` is a CPU backend this module serves and the inputs are
 /// f32 `[B, C, H, W]` with `H, W >= 2`; otherwise the inputs come back for the composed path.
@@ -31,68 +25,26 @@ pub fn try_photometric_error<B: Backend>(
     b: Tensor<B, 4>,
 ) -> Result<Tensor<B, 4>, (Tensor<B, 4>, Tensor<B, 4>)> {
     let [_, _, h, w] = a.dims();
-    let usable = super::enabled()
-        && h >= 2
+    let usable = h >= 2
         && w >= 2
         && a.dims() == b.dims()
         && a.dtype() == DType::F32
         && b.dtype() == DType::F32;
-    if usable && (same::<B, CpuTrainBackend>() || same::<B, CpuBackend>()) {
-        super::count_call();
-    }
-    if usable && same::<B, CpuTrainBackend>() {
-        return Ok(conv(autodiff(conv(a), conv(b))));
-    }
-    if usable && same::<B, CpuBackend>() {
-        let (a, b): (Tensor<CpuBackend, 4>, Tensor<CpuBackend, 4>) = (conv(a), conv(b));
-        let out = forward_flex(&primitive(a), &primitive(b));
-        return Ok(conv(from_primitive::<CpuBackend, 4>(out)));
-    }
-    Err((a, b))
+    super::run_binary::<B, Photometric>(usable, a, b)
 }
 
+/// The fused op for [`super::run_binary`].
 #[derive(Debug)]
-struct PhotometricBackward;
+struct Photometric;
 
-impl Backward<Flex, 2> for PhotometricBackward {
-    type State = (FlexTensor, FlexTensor);
-
-    fn backward(
-        self,
-        ops: Ops<Self::State, 2>,
-        grads: &mut Gradients,
-        _checkpointer: &mut Checkpointer,
-    ) {
-        let [node_a, node_b] = ops.parents;
-        let grad = grads.consume::<Flex>(&ops.node);
-        let (a, b) = ops.state;
-        let (ga, gb) = backward_flex(&a, &b, &grad);
-        if let Some(node) = node_a {
-            grads.register::<Flex>(node.id, ga);
-        }
-        if let Some(node) = node_b {
-            grads.register::<Flex>(node.id, gb);
-        }
+impl super::BinaryKernel for Photometric {
+    fn forward(x: &FlexTensor, y: &FlexTensor) -> FlexTensor {
+        forward_flex(x, y)
     }
-}
 
-fn autodiff(
-    a: Tensor<CpuTrainBackend, 4>,
-    b: Tensor<CpuTrainBackend, 4>,
-) -> Tensor<CpuTrainBackend, 4> {
-    let (a, b) = (primitive(a), primitive(b));
-    let out = match PhotometricBackward
-        .prepare::<NoCheckpointing>([a.node.clone(), b.node.clone()])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => {
-            let out = forward_flex(&a.primitive, &b.primitive);
-            prep.finish((a.primitive, b.primitive), out)
-        }
-        OpsKind::UnTracked(prep) => prep.finish(forward_flex(&a.primitive, &b.primitive)),
-    };
-    from_primitive(out)
+    fn backward(x: &FlexTensor, y: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor) {
+        backward_flex(x, y, grad)
+    }
 }
 
 fn forward_flex(a: &FlexTensor, b: &FlexTensor) -> FlexTensor {

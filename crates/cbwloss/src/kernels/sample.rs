@@ -10,16 +10,10 @@
 //! derivative of the composed reference; `floor` has none). Non-finite coordinates sample 0.
 
 use burn::tensor::{backend::Backend, DType, Tensor};
-use burn_autodiff::{
-    checkpoint::{base::Checkpointer, strategy::NoCheckpointing},
-    grads::Gradients,
-    ops::{Backward, Ops, OpsKind},
-};
-use burn_flex::{Flex, FlexTensor};
+use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
-use super::{conv, dims4, flex_tensor, from_primitive, primitive, same, values};
-use crate::{CpuBackend, CpuTrainBackend};
+use super::{dims4, flex_tensor, values};
 
 /// The fused bilinear sampling when `B` is a CPU backend this module serves and both tensors
 /// hold f32; otherwise the inputs come back for the composed path.
@@ -32,74 +26,38 @@ pub fn try_bilinear_sample<B: Backend>(
     pix: Tensor<B, 4>,
 ) -> Result<Tensor<B, 4>, (Tensor<B, 4>, Tensor<B, 4>)> {
     let ([n, ..], [np, _, _, two]) = (img.dims(), pix.dims());
-    let usable = super::enabled()
-        && n == np
-        && two == 2
-        && img.dtype() == DType::F32
-        && pix.dtype() == DType::F32;
-    if usable && (same::<B, CpuTrainBackend>() || same::<B, CpuBackend>()) {
-        super::count_call();
-    }
-    if usable && same::<B, CpuTrainBackend>() {
-        return Ok(conv(autodiff(conv(img), conv(pix))));
-    }
-    if usable && same::<B, CpuBackend>() {
-        let (img, pix): (Tensor<CpuBackend, 4>, Tensor<CpuBackend, 4>) = (conv(img), conv(pix));
-        let out = forward_flex(&primitive(img), &primitive(pix));
-        return Ok(conv(from_primitive::<CpuBackend, 4>(out)));
-    }
-    Err((img, pix))
+    let usable = n == np && two == 2 && img.dtype() == DType::F32 && pix.dtype() == DType::F32;
+    super::run_binary::<B, Sample>(usable, img, pix)
 }
 
+/// The fused op for [`super::run_binary`].
 #[derive(Debug)]
-struct SampleBackward;
+struct Sample;
 
-impl Backward<Flex, 2> for SampleBackward {
-    type State = (FlexTensor, FlexTensor);
+impl super::BinaryKernel for Sample {
+    fn forward(x: &FlexTensor, y: &FlexTensor) -> FlexTensor {
+        forward_flex(x, y)
+    }
 
-    fn backward(
-        self,
-        ops: Ops<Self::State, 2>,
-        grads: &mut Gradients,
-        _checkpointer: &mut Checkpointer,
-    ) {
-        let [node_img, node_pix] = ops.parents;
-        let grad = grads.consume::<Flex>(&ops.node);
-        let (img, pix) = ops.state;
-        let di = dims4(&img).expect("rank 4");
-        let dp = dims4(&pix).expect("rank 4");
-        let (vi, vp, vg) = (
-            values(&img).expect("f32"),
-            values(&pix).expect("f32"),
-            values(&grad).expect("f32"),
-        );
-        let (gi, gp) = backward(&vi, &vp, &vg, di, [dp[1], dp[2]]);
-        if let Some(node) = node_img {
-            grads.register::<Flex>(node.id, flex_tensor(gi, di));
-        }
-        if let Some(node) = node_pix {
-            grads.register::<Flex>(node.id, flex_tensor(gp, dp));
-        }
+    fn backward(x: &FlexTensor, y: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor) {
+        backward_flex(x, y, grad)
     }
 }
 
-fn autodiff(
-    img: Tensor<CpuTrainBackend, 4>,
-    pix: Tensor<CpuTrainBackend, 4>,
-) -> Tensor<CpuTrainBackend, 4> {
-    let (img, pix) = (primitive(img), primitive(pix));
-    let out = match SampleBackward
-        .prepare::<NoCheckpointing>([img.node.clone(), pix.node.clone()])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => {
-            let out = forward_flex(&img.primitive, &pix.primitive);
-            prep.finish((img.primitive, pix.primitive), out)
-        }
-        OpsKind::UnTracked(prep) => prep.finish(forward_flex(&img.primitive, &pix.primitive)),
-    };
-    from_primitive(out)
+fn backward_flex(
+    img: &FlexTensor,
+    pix: &FlexTensor,
+    grad: &FlexTensor,
+) -> (FlexTensor, FlexTensor) {
+    let di = dims4(img).expect("rank 4");
+    let dp = dims4(pix).expect("rank 4");
+    let (vi, vp, vg) = (
+        values(img).expect("f32"),
+        values(pix).expect("f32"),
+        values(grad).expect("f32"),
+    );
+    let (gi, gp) = backward(&vi, &vp, &vg, di, [dp[1], dp[2]]);
+    (flex_tensor(gi, di), flex_tensor(gp, dp))
 }
 
 fn forward_flex(img: &FlexTensor, pix: &FlexTensor) -> FlexTensor {

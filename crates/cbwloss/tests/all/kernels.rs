@@ -37,7 +37,7 @@ fn value_and_grads(
     x: &Tensor<B, 4>,
     y: &Tensor<B, 4>,
     weight_seed: u64,
-) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+) -> ValueAndGrads {
     let (x, y) = (x.clone().require_grad(), y.clone().require_grad());
     let out = f(x.clone(), y.clone());
     let weights = random(out.dims(), weight_seed, -1.0, 1.0);
@@ -45,6 +45,23 @@ fn value_and_grads(
     let gx = x.grad(&grads).expect("gradient of the first input");
     let gy = y.grad(&grads).expect("gradient of the second input");
     (to_vec(out), to_vec(gx), to_vec(gy))
+}
+
+type ValueAndGrads = (Vec<f64>, Vec<f64>, Vec<f64>);
+
+/// Asserts that the fused and reference value and gradients agree within the fused tolerance.
+fn assert_same(case: &str, fused: &ValueAndGrads, reference: &ValueAndGrads, grads: [&str; 2]) {
+    for (what, f, r) in [
+        ("value", &fused.0, &reference.0),
+        (grads[0], &fused.1, &reference.1),
+        (grads[1], &fused.2, &reference.2),
+    ] {
+        let d = rel_diff(f, r);
+        assert!(
+            d < tol::FUSED_F32_REL,
+            "{case} {what}: fused vs reference differ by {d:e} (relative)"
+        );
+    }
 }
 
 #[test]
@@ -63,17 +80,7 @@ fn fused_photometric_error_matches_the_composed_reference_in_value_and_gradients
         for b in [a.clone() + noise, random(shape, seed + 200, 0.0, 1.0)] {
             let fused = value_and_grads(photometric_error, &a, &b, seed + 300);
             let reference = value_and_grads(photometric_error_reference, &a, &b, seed + 300);
-            for (what, f, r) in [
-                ("value", &fused.0, &reference.0),
-                ("d/da", &fused.1, &reference.1),
-                ("d/db", &fused.2, &reference.2),
-            ] {
-                let d = rel_diff(f, r);
-                assert!(
-                    d < tol::FUSED_F32_REL,
-                    "{shape:?} {what}: fused vs reference differ by {d:e} (relative)"
-                );
-            }
+            assert_same(&format!("{shape:?}"), &fused, &reference, ["d/da", "d/db"]);
         }
     }
     assert!(
@@ -112,17 +119,8 @@ fn fused_bilinear_sampling_matches_the_composed_reference_in_value_and_gradients
             "the fused path was not taken"
         );
         let reference = value_and_grads(bilinear_sample_reference, &img, &pix, seed + 2);
-        for (what, f, r) in [
-            ("value", &fused.0, &reference.0),
-            ("d/dimg", &fused.1, &reference.1),
-            ("d/dpix", &fused.2, &reference.2),
-        ] {
-            let d = rel_diff(f, r);
-            assert!(
-                d < tol::FUSED_F32_REL,
-                "{img_shape:?} {what}: fused vs reference differ by {d:e} (relative)"
-            );
-        }
+        let case = format!("{img_shape:?}");
+        assert_same(&case, &fused, &reference, ["d/dimg", "d/dpix"]);
         assert!(
             fused.0.contains(&0.0),
             "some samples fall outside the image and must be zero"
