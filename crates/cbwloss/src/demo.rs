@@ -356,12 +356,26 @@ impl DemoReport {
             "per-pixel mean of training depths",
             self.depth_prior.all,
         ));
-        md.push_str("\nMoving-object pixels only:\n\n");
+        md.push_str("\nMoving-object pixels only, median-scaled on those pixels alone:\n\n");
         md.push_str(header);
         md.push_str(&metric_row("CbwLoss (this run)", self.depth.moving));
         md.push_str(&metric_row(
             "per-pixel mean of training depths",
             self.depth_prior.moving,
+        ));
+        md.push_str(
+            "\nMoving-object pixels only, at each image's whole-image median scaling (shows \
+             moving objects placed at the wrong distance relative to their scene, which the \
+             table above scales away):\n\n",
+        );
+        md.push_str(header);
+        md.push_str(&metric_row(
+            "CbwLoss (this run)",
+            self.depth.moving_image_scaled,
+        ));
+        md.push_str(&metric_row(
+            "per-pixel mean of training depths",
+            self.depth_prior.moving_image_scaled,
         ));
         if let Some((med, std)) = self.depth.scale_ratio {
             md.push_str(&format!(

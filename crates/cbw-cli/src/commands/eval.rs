@@ -220,7 +220,11 @@ struct DepthReport {
     cap: f64,
     median_scaling: bool,
     scores: ProtocolScores,
+    /// Moving-object pixels, median-scaled on their own.
     moving_objects: Option<DepthMetrics>,
+    /// Moving-object pixels at each image's whole-image scale.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    moving_objects_image_scaled: Option<DepthMetrics>,
 }
 
 fn depth(a: DepthArgs) -> Result<()> {
@@ -272,6 +276,7 @@ fn depth(a: DepthArgs) -> Result<()> {
             median_scaling,
             scores,
             moving_objects: None,
+            moving_objects_image_scaled: None,
         }
     } else {
         let (Some(run), Some(data)) = (&a.checkpoint, &a.data) else {
@@ -329,6 +334,7 @@ fn depth(a: DepthArgs) -> Result<()> {
                 ratio_std: scores.scale_ratio.map(|r| r.1),
             },
             moving_objects: scores.moving,
+            moving_objects_image_scaled: scores.moving_image_scaled,
         }
     };
     print_depth_report(&report, a.json.as_deref())
@@ -337,7 +343,10 @@ fn depth(a: DepthArgs) -> Result<()> {
 fn print_depth_report(report: &DepthReport, json: Option<&Path>) -> Result<()> {
     let mut rows = vec![("all pixels", report.scores.metrics)];
     if let Some(m) = report.moving_objects {
-        rows.push(("moving objects", m));
+        rows.push(("moving objects (own scale)", m));
+    }
+    if let Some(m) = report.moving_objects_image_scaled {
+        rows.push(("moving objects (image scale)", m));
     }
     println!(
         "Protocol `{}`, cap {} m, {} images, median scaling {}\n",
@@ -449,6 +458,7 @@ fn kitti_checkpoint_depth(
         median_scaling,
         scores: score_predictions(&pm, &gm, &opts)?,
         moving_objects: None,
+        moving_objects_image_scaled: None,
     })
 }
 

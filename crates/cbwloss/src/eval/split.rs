@@ -7,7 +7,7 @@ use burn::tensor::{backend::Backend, Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use super::{
-    depth_metrics::{DepthEvalOptions, DepthMetrics, DepthMetricsAccumulator},
+    depth_metrics::{median, DepthEvalOptions, DepthMetrics, DepthMetricsAccumulator},
     pose::{chain_steps, mean_std, positions_relative_to_first, snippet_ate},
 };
 use crate::{
@@ -25,21 +25,47 @@ pub const ATE_SNIPPET: usize = 5;
 pub struct DepthScores {
     /// All valid pixels.
     pub all: Option<DepthMetrics>,
-    /// Moving-object pixels only.
+    /// Moving-object pixels only, median-scaled on those pixels alone (the subset's own scale).
     pub moving: Option<DepthMetrics>,
+    /// Moving-object pixels only, with each image's whole-image median scaling: shows a scale
+    /// error of the moving objects relative to their scene (e.g. a vehicle that moves with the
+    /// camera predicted far away), which the subset's own scaling hides.
+    #[serde(default)]
+    pub moving_image_scaled: Option<DepthMetrics>,
     /// Median and std of the per-image median-scaling ratios.
     pub scale_ratio: Option<(f64, f64)>,
     /// Images scored.
     pub images: usize,
 }
 
-fn scores(all: &DepthMetricsAccumulator, moving: &DepthMetricsAccumulator) -> DepthScores {
+fn scores(
+    all: &DepthMetricsAccumulator,
+    moving: &DepthMetricsAccumulator,
+    moving_image_scaled: &DepthMetricsAccumulator,
+) -> DepthScores {
     DepthScores {
         all: all.mean(),
         moving: moving.mean(),
+        moving_image_scaled: moving_image_scaled.mean(),
         scale_ratio: all.scale_ratio_stats(),
         images: all.images(),
     }
+}
+
+/// `pred` multiplied by its image's median-scaling ratio over all valid pixels (unchanged when
+/// `opts` does not median-scale or no pixel is valid).
+pub fn image_scaled(gt: &[f32], pred: &[f32], opts: &DepthEvalOptions) -> Vec<f32> {
+    let (mut g, mut p): (Vec<f64>, Vec<f64>) = gt
+        .iter()
+        .zip(pred)
+        .filter(|(&g, _)| (g as f64) > opts.min_depth && (g as f64) < opts.max_depth)
+        .map(|(&g, &p)| (g as f64, p as f64))
+        .unzip();
+    if !opts.median_scaling || g.is_empty() {
+        return pred.to_vec();
+    }
+    let ratio = median(&mut g) / median(&mut p);
+    pred.iter().map(|&v| (v as f64 * ratio) as f32).collect()
 }
 
 /// The per-pixel mean of the ground-truth depths of `sequences` (valid pixels only; pixels
@@ -108,6 +134,12 @@ pub fn evaluate_depth<B: Backend>(
     }
     let mut all = DepthMetricsAccumulator::default();
     let (mut mov, mut p_all, mut p_mov) = (all.clone(), all.clone(), all.clone());
+    let (mut mov_img, mut p_mov_img) = (all.clone(), all.clone());
+    // The subset scored at the whole image's scale: scaled here, not again in `add`.
+    let unscaled = DepthEvalOptions {
+        median_scaling: false,
+        ..*opts
+    };
     let mut done = 0;
     for chunk in frames.chunks(4) {
         let mut imgs = Vec::new();
@@ -145,18 +177,24 @@ pub fn evaluate_depth<B: Backend>(
             all.add(&gt, p, None, opts, id)?;
             if let Some(m) = &moving {
                 mov.add(&gt, p, Some(m), opts, id)?;
+                mov_img.add(&gt, &image_scaled(&gt, p, opts), Some(m), &unscaled, id)?;
             }
             if let Some(prior) = prior {
                 p_all.add(&gt, prior, None, opts, id)?;
                 if let Some(m) = &moving {
                     p_mov.add(&gt, prior, Some(m), opts, id)?;
+                    let scaled = image_scaled(&gt, prior, opts);
+                    p_mov_img.add(&gt, &scaled, Some(m), &unscaled, id)?;
                 }
             }
         }
         done += chunk.len();
         progress(done, frames.len());
     }
-    Ok((scores(&all, &mov), prior.map(|_| scores(&p_all, &p_mov))))
+    Ok((
+        scores(&all, &mov, &mov_img),
+        prior.map(|_| scores(&p_all, &p_mov, &p_mov_img)),
+    ))
 }
 
 /// Snippet ATE results.

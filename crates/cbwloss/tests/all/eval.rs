@@ -9,12 +9,13 @@ use std::path::Path;
 use cbwloss::{
     data::kitti::{read_split, read_velodyne, VeloProjection},
     eval::{
+        depth_metrics::{DepthEvalOptions, DepthMetricsAccumulator},
         pose::steps_of,
         protocol::{
             garg_crop, resize_bilinear_half_pixel, score_predictions, GroundTruthMap,
             PredictionMap, Protocol, ProtocolOptions,
         },
-        split::{ate_scores, window_ates},
+        split::{ate_scores, image_scaled, window_ates},
         trajectory::{
             quaternion_to_rotation, rotation_to_quaternion, score_trajectory, umeyama_sim3,
             Trajectory, TrajectoryFormat,
@@ -567,4 +568,36 @@ fn synthesized_backward_flow_samples_the_backward_flow_at_the_forward_target() {
             assert_eq!(s[n + y * w + x], 0.0);
         }
     }
+}
+
+#[test]
+fn a_moving_object_at_twice_its_distance_is_hidden_by_subset_scaling_but_not_by_image_scaling() {
+    // 100 pixels at 10 m; the 10 "moving" ones predicted twice as far (relative) as the rest.
+    let gt = vec![10.0f32; 100];
+    let moving: Vec<bool> = (0..100).map(|i| i < 10).collect();
+    let pred: Vec<f32> = (0..100).map(|i| if i < 10 { 2.0 } else { 1.0 }).collect();
+    let opts = DepthEvalOptions {
+        max_depth: 80.0,
+        min_depth: 1e-3,
+        median_scaling: true,
+    };
+    let mut own = DepthMetricsAccumulator::default();
+    own.add(&gt, &pred, Some(&moving), &opts, 0)
+        .expect("scores");
+    let unscaled = DepthEvalOptions {
+        median_scaling: false,
+        ..opts
+    };
+    let mut whole = DepthMetricsAccumulator::default();
+    let scaled = image_scaled(&gt, &pred, &opts);
+    whole
+        .add(&gt, &scaled, Some(&moving), &unscaled, 0)
+        .expect("scores");
+    let own = own.mean().expect("one image").abs_rel;
+    let whole = whole.mean().expect("one image").abs_rel;
+    assert!(own.abs() < 1e-9, "the subset's own scale hides it: {own}");
+    assert!(
+        (whole - 1.0).abs() < 1e-6,
+        "at the image's scale it is 100 % off: {whole}"
+    );
 }
