@@ -80,6 +80,14 @@ pub struct DepthEvalOptions {
     pub median_scaling: bool,
 }
 
+impl DepthEvalOptions {
+    /// Whether a ground-truth depth is scored (strictly between `min_depth` and `max_depth`).
+    pub fn scores(&self, gt: f32) -> bool {
+        let g = gt as f64;
+        g > self.min_depth && g < self.max_depth
+    }
+}
+
 impl Default for DepthEvalOptions {
     fn default() -> Self {
         Self {
@@ -125,10 +133,7 @@ impl DepthMetricsAccumulator {
         let valid: Vec<bool> = gt
             .iter()
             .enumerate()
-            .map(|(i, &g)| {
-                let g = g as f64;
-                g > opts.min_depth && g < opts.max_depth && mask.is_none_or(|m| m[i])
-            })
+            .map(|(i, &g)| opts.scores(g) && mask.is_none_or(|m| m[i]))
             .collect();
         self.add_masked(
             gt,

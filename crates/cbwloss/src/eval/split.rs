@@ -58,7 +58,7 @@ pub fn image_scaled(gt: &[f32], pred: &[f32], opts: &DepthEvalOptions) -> Vec<f3
     let (mut g, mut p): (Vec<f64>, Vec<f64>) = gt
         .iter()
         .zip(pred)
-        .filter(|(&g, _)| (g as f64) > opts.min_depth && (g as f64) < opts.max_depth)
+        .filter(|(&g, _)| opts.scores(g))
         .map(|(&g, &p)| (g as f64, p as f64))
         .unzip();
     if !opts.median_scaling || g.is_empty() {

@@ -24,7 +24,7 @@ use crate::CpuBackend;
 /// AdamW with burn's semantics and state, fused on the CPU (see the module docs).
 #[derive(Clone, Debug)]
 pub struct FusedAdamW {
-    reference: AdamWHyper,
+    hyper: AdamWHyper,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -39,7 +39,7 @@ impl FusedAdamW {
     /// AdamW with these hyper-parameters (no AMSGrad, no cautious weight decay).
     pub fn new(beta_1: f32, beta_2: f32, epsilon: f32, weight_decay: f32) -> Self {
         Self {
-            reference: AdamWHyper {
+            hyper: AdamWHyper {
                 beta_1,
                 beta_2,
                 epsilon,
@@ -50,7 +50,7 @@ impl FusedAdamW {
 
     /// Burn's `AdamW` with the same hyper-parameters (the reference path).
     pub fn reference(&self) -> AdamW {
-        let h = self.reference;
+        let h = self.hyper;
         AdamWConfig::new()
             .with_beta_1(h.beta_1)
             .with_beta_2(h.beta_2)
@@ -83,13 +83,7 @@ impl<B: Backend> SimpleOptimizer<B> for FusedAdamW {
             return SimpleOptimizer::<B>::step(&self.reference(), lr, tensor, grad, state);
         }
         super::count_call();
-        let (p, s) = step_flex::<D>(
-            self.reference,
-            lr,
-            conv(tensor),
-            conv(grad),
-            state.map(conv),
-        );
+        let (p, s) = step_flex::<D>(self.hyper, lr, conv(tensor), conv(grad), state.map(conv));
         (conv(p), Some(conv(s)))
     }
 
@@ -142,7 +136,6 @@ fn step_flex<const D: usize>(
     let decay = (1.0 - lr * h.weight_decay as f64) as f32;
     let lr = lr as f32;
     let eps = h.epsilon;
-    let first = time == 1;
     const CHUNK: usize = 1 << 14;
     let ps = p.try_storage_mut::<f32>().expect("writable");
     let ms = m.try_storage_mut::<f32>().expect("writable");
@@ -155,11 +148,8 @@ fn step_flex<const D: usize>(
         .for_each(|(((p, m), v), g)| {
             for i in 0..p.len() {
                 let gi = g[i];
-                let (mi, vi) = if first {
-                    (gi * f1, gi * gi * f2)
-                } else {
-                    (m[i] * b1 + gi * f1, v[i] * b2 + gi * gi * f2)
-                };
+                // On the first step the moments are zeros, so this is exactly burn's `g·(1-β)`.
+                let (mi, vi) = (m[i] * b1 + gi * f1, v[i] * b2 + gi * gi * f2);
                 m[i] = mi;
                 v[i] = vi;
                 let delta = (mi / c1) / ((vi / c2).sqrt() + eps);

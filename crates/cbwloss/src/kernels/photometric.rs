@@ -38,33 +38,25 @@ pub fn try_photometric_error<B: Backend>(
 struct Photometric;
 
 impl super::BinaryKernel for Photometric {
-    fn forward(x: &FlexTensor, y: &FlexTensor) -> FlexTensor {
-        forward_flex(x, y)
+    fn forward(a: &FlexTensor, b: &FlexTensor) -> FlexTensor {
+        let d = dims4(a).expect("rank 4 checked by the caller");
+        let (va, vb) = (
+            values(a).expect("f32 checked by the caller"),
+            values(b).expect("f32 checked by the caller"),
+        );
+        flex_tensor(forward(&va, &vb, d), [d[0], 1, d[2], d[3]])
     }
 
-    fn backward(x: &FlexTensor, y: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor) {
-        backward_flex(x, y, grad)
+    fn backward(a: &FlexTensor, b: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor) {
+        let d = dims4(a).expect("rank 4 checked by the forward");
+        let (va, vb, vg) = (
+            values(a).expect("f32"),
+            values(b).expect("f32"),
+            values(grad).expect("f32"),
+        );
+        let (ga, gb) = backward(&va, &vb, &vg, d);
+        (flex_tensor(ga, d), flex_tensor(gb, d))
     }
-}
-
-fn forward_flex(a: &FlexTensor, b: &FlexTensor) -> FlexTensor {
-    let d = dims4(a).expect("rank 4 checked by the caller");
-    let (va, vb) = (
-        values(a).expect("f32 checked by the caller"),
-        values(b).expect("f32 checked by the caller"),
-    );
-    flex_tensor(forward(&va, &vb, d), [d[0], 1, d[2], d[3]])
-}
-
-fn backward_flex(a: &FlexTensor, b: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor) {
-    let d = dims4(a).expect("rank 4 checked by the forward");
-    let (va, vb, vg) = (
-        values(a).expect("f32"),
-        values(b).expect("f32"),
-        values(grad).expect("f32"),
-    );
-    let (ga, gb) = backward(&va, &vb, &vg, d);
-    (flex_tensor(ga, d), flex_tensor(gb, d))
 }
 
 /// Reflection index into `0..n` for `i` in `-1..=n` (`n >= 2`).

@@ -35,39 +35,27 @@ pub fn try_bilinear_sample<B: Backend>(
 struct Sample;
 
 impl super::BinaryKernel for Sample {
-    fn forward(x: &FlexTensor, y: &FlexTensor) -> FlexTensor {
-        forward_flex(x, y)
+    fn forward(img: &FlexTensor, pix: &FlexTensor) -> FlexTensor {
+        let di = dims4(img).expect("rank 4");
+        let dp = dims4(pix).expect("rank 4");
+        let (vi, vp) = (values(img).expect("f32"), values(pix).expect("f32"));
+        flex_tensor(
+            forward(&vi, &vp, di, [dp[1], dp[2]]),
+            [di[0], di[1], dp[1], dp[2]],
+        )
     }
 
-    fn backward(x: &FlexTensor, y: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor) {
-        backward_flex(x, y, grad)
+    fn backward(img: &FlexTensor, pix: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor) {
+        let di = dims4(img).expect("rank 4");
+        let dp = dims4(pix).expect("rank 4");
+        let (vi, vp, vg) = (
+            values(img).expect("f32"),
+            values(pix).expect("f32"),
+            values(grad).expect("f32"),
+        );
+        let (gi, gp) = backward(&vi, &vp, &vg, di, [dp[1], dp[2]]);
+        (flex_tensor(gi, di), flex_tensor(gp, dp))
     }
-}
-
-fn backward_flex(
-    img: &FlexTensor,
-    pix: &FlexTensor,
-    grad: &FlexTensor,
-) -> (FlexTensor, FlexTensor) {
-    let di = dims4(img).expect("rank 4");
-    let dp = dims4(pix).expect("rank 4");
-    let (vi, vp, vg) = (
-        values(img).expect("f32"),
-        values(pix).expect("f32"),
-        values(grad).expect("f32"),
-    );
-    let (gi, gp) = backward(&vi, &vp, &vg, di, [dp[1], dp[2]]);
-    (flex_tensor(gi, di), flex_tensor(gp, dp))
-}
-
-fn forward_flex(img: &FlexTensor, pix: &FlexTensor) -> FlexTensor {
-    let di = dims4(img).expect("rank 4");
-    let dp = dims4(pix).expect("rank 4");
-    let (vi, vp) = (values(img).expect("f32"), values(pix).expect("f32"));
-    flex_tensor(
-        forward(&vi, &vp, di, [dp[1], dp[2]]),
-        [di[0], di[1], dp[1], dp[2]],
-    )
 }
 
 /// The four corners of a sample (order 00, 10, 01, 11 as (x, y)): flat source offsets (`None`
