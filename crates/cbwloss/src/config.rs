@@ -179,6 +179,27 @@ pub struct TrainConfig {
     pub warmup_steps: usize,
     /// Clip each parameter's gradient to this L2 norm (the paper: unset, no clipping).
     pub grad_clip_norm: Option<f64>,
+    /// Step decay: after this fraction of the run's steps (in (0, 1)), the learning rate is
+    /// multiplied by `lr_decay_factor` (monodepth2: 0.75 of the run, ×0.1). Unset: constant
+    /// (the paper).
+    pub lr_decay_at: Option<f64>,
+    /// The factor of the step decay (in (0, 1]).
+    pub lr_decay_factor: f64,
+}
+
+impl TrainConfig {
+    /// The learning rate of step `step` (0-based) of a run of `total` steps: the linear
+    /// warm-up, then the base rate, then the decayed rate.
+    pub fn learning_rate_at(&self, step: usize, total: usize) -> f64 {
+        let base = self.learning_rate;
+        if step < self.warmup_steps {
+            return base * (step + 1) as f64 / self.warmup_steps as f64;
+        }
+        match self.lr_decay_at {
+            Some(at) if step as f64 >= at * total as f64 => base * self.lr_decay_factor,
+            _ => base,
+        }
+    }
 }
 
 impl Default for TrainConfig {
@@ -198,6 +219,8 @@ impl Default for TrainConfig {
             val_max_snippets: None,
             warmup_steps: 0,
             grad_clip_norm: None,
+            lr_decay_at: None,
+            lr_decay_factor: 0.1,
         }
     }
 }
@@ -289,6 +312,19 @@ impl Config {
             return Err(invalid(format!(
                 "train.learning_rate = {} must be > 0",
                 t.learning_rate
+            )));
+        }
+        if let Some(at) = t.lr_decay_at {
+            if !(at > 0.0 && at < 1.0) {
+                return Err(invalid(format!(
+                    "train.lr_decay_at = {at} must be a fraction of the run in (0, 1)"
+                )));
+            }
+        }
+        if !(t.lr_decay_factor > 0.0 && t.lr_decay_factor <= 1.0) {
+            return Err(invalid(format!(
+                "train.lr_decay_factor = {} must be in (0, 1]",
+                t.lr_decay_factor
             )));
         }
         if t.epochs == 0 && t.max_steps.is_none() {

@@ -69,6 +69,10 @@ pub struct WorldAndBudget {
     /// Clip each parameter's gradient to this L2 norm (0 = no clipping).
     #[arg(long, default_value_t = 0.0)]
     pub grad_clip: f64,
+    /// Frames per training snippet (3, or 5 as in the paper's main setting: twice the
+    /// references, about twice the time per step).
+    #[arg(long, default_value_t = 3)]
+    pub snippet_length: usize,
     /// Train without augmentation (by default the demo, like `cbw train`, uses SPEC §7's
     /// random zoom + crop, flip and colour jitter).
     #[arg(long)]
@@ -96,6 +100,7 @@ impl WorldAndBudget {
         config.train.batch_size = self.batch_size;
         config.train.warmup_steps = self.warmup_steps;
         config.train.grad_clip_norm = (self.grad_clip > 0.0).then_some(self.grad_clip);
+        config.data.snippet_length = self.snippet_length;
         config.train.seed = self.seed;
         config.data.augment.enabled = !self.no_augment;
         config.train.checkpoint_every = 50;

@@ -26,7 +26,7 @@ pub mod photometric;
 pub mod sample;
 
 use std::any::Any;
-use std::sync::atomic::{AtomicU64, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU8, Ordering};
 
 use burn::tensor::{backend::Backend, Tensor, TensorPrimitive};
 use burn_autodiff::{
@@ -78,16 +78,19 @@ pub fn enabled() -> bool {
     }
 }
 
-static CALLS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    static CALLS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
 
-/// How many fused forward passes ran in this process (tests use it to prove the fused path
-/// was taken).
+/// How many fused passes (forward ops and optimiser steps) the calling thread dispatched
+/// (tests use it to prove which path was taken; per thread, so tests running in parallel do
+/// not count each other's calls).
 pub fn fused_calls() -> u64 {
-    CALLS.load(Ordering::Relaxed)
+    CALLS.with(|c| c.get())
 }
 
 pub(crate) fn count_call() {
-    CALLS.fetch_add(1, Ordering::Relaxed);
+    CALLS.with(|c| c.set(c.get() + 1));
 }
 
 /// Whether the backend types `B` and `T` are the same type.

@@ -6,7 +6,9 @@ pub mod metrics_log;
 pub mod model;
 pub mod trainer;
 
-pub use model::{forward_loss, predict_poses, CbwModel, ForwardPass, PoseOutput};
+pub use model::{
+    forward_loss, forward_loss_given_poses, predict_poses, CbwModel, ForwardPass, PoseOutput,
+};
 pub use trainer::{
     NoopObserver, StepReport, TrainObserver, TrainSummary, Trainer, ValidationReport,
 };

@@ -362,14 +362,8 @@ impl<B: AutodiffBackend> Trainer<B> {
             .ok_or_else(|| CbwError::Invalid("trainer has no model".into()))?;
         let mut optim = self.optim.clone();
         let mut state = self.state;
-        let base_lr = self.config.train.learning_rate;
-        let warmup = self.config.train.warmup_steps;
         while state.step < total {
-            let lr = if state.step < warmup {
-                base_lr * (state.step + 1) as f64 / warmup as f64
-            } else {
-                base_lr
-            };
+            let lr = self.config.train.learning_rate_at(state.step, total);
             if stop.load(Ordering::SeqCst) {
                 self.checkpoint(&model, &optim, state, observer, summary)?;
                 summary.stopped = true;

@@ -52,3 +52,44 @@ fn bad_values_are_rejected() {
     let e = c.resolve().expect_err("negative weight").to_string();
     assert!(e.contains("p_t"), "{e}");
 }
+
+#[test]
+fn learning_rate_schedule_warms_up_then_decays_once() {
+    let mut c = Config::default();
+    c.train.learning_rate = 1e-3;
+    c.train.warmup_steps = 4;
+    c.train.lr_decay_at = Some(0.75);
+    let t = &c.train;
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-15;
+    assert!(
+        close(t.learning_rate_at(0, 100), 2.5e-4),
+        "warm-up step 1 of 4"
+    );
+    assert!(
+        close(t.learning_rate_at(3, 100), 1e-3),
+        "end of the warm-up"
+    );
+    assert!(close(t.learning_rate_at(74, 100), 1e-3), "before the decay");
+    assert!(
+        close(t.learning_rate_at(75, 100), 1e-4),
+        "decayed by the default 0.1"
+    );
+    assert!(close(t.learning_rate_at(99, 100), 1e-4));
+    // The paper's constant rate when unset.
+    assert!(close(
+        Config::default().train.learning_rate_at(99, 100),
+        1e-4
+    ));
+    for bad in [
+        "lr_decay_at = 1.0",
+        "lr_decay_at = 0.0",
+        "lr_decay_factor = 0.0",
+        "lr_decay_factor = 2.0",
+    ] {
+        let e = Config::from_toml_str(&format!("[train]\n{bad}\n"))
+            .expect("parses")
+            .resolve()
+            .expect_err(bad);
+        assert!(e.to_string().contains("lr_decay"), "{bad}: {e}");
+    }
+}
