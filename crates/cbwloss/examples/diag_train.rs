@@ -1,6 +1,8 @@
 //! Development aid: a bare training loop on a generated world, to separate what limits the
-//! demo's depth. Env: WORLD (dir), STEPS, POSE (`gt` = ground-truth poses, CameraNet unused;
-//! `net` = CameraNet), PRESET, LR, BATCH, SEED. Prints validation-free test scores at the end.
+//! demo's depth. Env: WORLD (dir), STEPS, POSE (`net` = CameraNet, the normal training; `gt` =
+//! ground-truth poses scaled by GT_SCALE, CameraNet unused; `supervised` = DepthNet alone on
+//! the ground-truth depth with a scale-invariant log loss), PRESET, LR, BATCH, SEED. Prints the
+//! test-split scores at the end (no augmentation, no validation).
 use burn::module::AutodiffModule;
 use burn::optim::{GradientsParams, Optimizer};
 use burn::tensor::{backend::Backend, Tensor, TensorData};
@@ -64,7 +66,7 @@ fn main() {
         let idx: Vec<usize> = order.split_off(order.len() - bs);
         let host = ds.load(&idx).unwrap();
         let batch = host.to_device::<B>(&dev);
-        if supervised {
+        let total = if supervised {
             // Scale-invariant log loss against the ground-truth depth (an upper bound on
             // what DepthNet learns in this budget).
             let gt = host.gt_depth.as_ref().expect("ground-truth depth");
@@ -85,28 +87,8 @@ fn main() {
                     None => l,
                 });
             }
-            let total = total.unwrap();
-            recent.push(cbwloss::host_values(total.clone()).unwrap()[0]);
-            let grads = GradientsParams::from_grads(total.backward(), &model);
-            let lr_now = if step < 20 {
-                lr * (step + 1) as f64 / 20.0
-            } else {
-                lr
-            };
-            model = optim.step(lr_now, model, grads);
-            if (step + 1) % 50 == 0 {
-                let m = recent.iter().sum::<f32>() / recent.len() as f32;
-                eprintln!(
-                    "step {} loss {:.4} ({:.0} s)",
-                    step + 1,
-                    m,
-                    t0.elapsed().as_secs_f64()
-                );
-                recent.clear();
-            }
-            continue;
-        }
-        let pass = if gt_pose {
+            total.unwrap()
+        } else if gt_pose {
             let gt = host.gt_tgt_to_ref.as_ref().expect("ground-truth poses");
             let n = gt[0].len();
             let mat = |i: usize, inv: bool| {
@@ -136,10 +118,15 @@ fn main() {
                 ref_to_tgt: (0..n).map(|i| mat(i, true)).collect(),
             };
             forward_loss_given_poses(&model, &batch, &loss, poses)
+                .loss
+                .breakdown
+                .total
         } else {
             forward_loss(&model, &batch, &loss, config.model.inverse_pose)
+                .loss
+                .breakdown
+                .total
         };
-        let total = pass.loss.breakdown.total.clone();
         recent.push(cbwloss::host_values(total.clone()).unwrap()[0]);
         let grads = GradientsParams::from_grads(total.backward(), &model);
         let lr_now = if step < 20 {
