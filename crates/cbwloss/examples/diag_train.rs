@@ -51,6 +51,7 @@ fn main() {
     let mut config = Config::default();
     config.loss.preset = preset;
     config.train.learning_rate = lr;
+    config.train.warmup_steps = 20;
     let loss = CbwLoss::new(config.loss.resolved_weights());
     let mut model = CbwModel::<B>::init_seeded(&config, &dev, seed);
     let mut optim = optimizer::<B>(&config);
@@ -129,12 +130,7 @@ fn main() {
         };
         recent.push(cbwloss::host_values(total.clone()).unwrap()[0]);
         let grads = GradientsParams::from_grads(total.backward(), &model);
-        let lr_now = if step < 20 {
-            lr * (step + 1) as f64 / 20.0
-        } else {
-            lr
-        };
-        model = optim.step(lr_now, model, grads);
+        model = optim.step(config.train.learning_rate_at(step, steps), model, grads);
         if (step + 1) % 50 == 0 {
             let m = recent.iter().sum::<f32>() / recent.len() as f32;
             eprintln!(

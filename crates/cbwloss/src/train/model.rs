@@ -10,7 +10,7 @@ use crate::{
     data::batch::DeviceBatch,
     geometry::{invert_pose, pose_vec_to_mat},
     losses::{CbwLoss, LossInputs, LossOutput},
-    models::{depth_net::DepthOutput, CameraNet, CameraNetConfig, DepthNet, DepthNetConfig},
+    models::{CameraNet, CameraNetConfig, DepthNet, DepthNetConfig},
 };
 
 /// DepthNet and CameraNet, optimised together.
@@ -135,10 +135,9 @@ pub fn forward_loss<B: Backend>(
     loss: &CbwLoss,
     inverse: InversePose,
 ) -> ForwardPass<B> {
-    let out = model.depth.forward(depth_input(batch, loss));
     let (net_tgt, net_refs) = batch.network_input();
     let poses = predict_poses(&model.camera, net_tgt, net_refs, inverse);
-    loss_with_poses(batch, loss, out, poses)
+    forward_loss_given_poses(model, batch, loss, poses)
 }
 
 /// [`forward_loss`] with the poses given (e.g. ground truth, for diagnosing the depth alone):
@@ -149,33 +148,19 @@ pub fn forward_loss_given_poses<B: Backend>(
     loss: &CbwLoss,
     poses: PoseOutput<B>,
 ) -> ForwardPass<B> {
-    let out = model.depth.forward(depth_input(batch, loss));
-    loss_with_poses(batch, loss, out, poses)
-}
-
-/// DepthNet's input: the target, and the references too when an active term needs their depth,
-/// `[(1+N)·B, 3, H, W]`. The networks see the (possibly colour-jittered) input; the losses the
-/// clean frames.
-fn depth_input<B: Backend>(batch: &DeviceBatch<B>, loss: &CbwLoss) -> Tensor<B, 4> {
+    let [b, _, h, w] = batch.tgt.dims();
+    let n = batch.refs.len();
+    let with_refs = loss.weights.needs_reference_depth();
+    // The networks see the (possibly colour-jittered) input; the losses the clean frames.
     let (net_tgt, net_refs) = batch.network_input();
-    if loss.weights.needs_reference_depth() {
+    let input = if with_refs {
         let mut all = vec![net_tgt.clone()];
         all.extend(net_refs.iter().cloned());
         Tensor::cat(all, 0)
     } else {
         net_tgt.clone()
-    }
-}
-
-fn loss_with_poses<B: Backend>(
-    batch: &DeviceBatch<B>,
-    loss: &CbwLoss,
-    out: DepthOutput<B>,
-    poses: PoseOutput<B>,
-) -> ForwardPass<B> {
-    let [b, _, h, w] = batch.tgt.dims();
-    let n = batch.refs.len();
-    let with_refs = loss.weights.needs_reference_depth();
+    };
+    let out = model.depth.forward(input);
     let depths = out.depths_at(h, w); // S × [(1+N)·B, 1, H, W]
     let frame = |t: &Tensor<B, 4>, f: usize| t.clone().narrow(0, f * b, b);
     let tgt_depth: Vec<_> = depths.iter().map(|d| frame(d, 0)).collect();
