@@ -329,6 +329,40 @@ fn demo_writes_a_scored_report_and_pictures() {
 }
 
 #[test]
+fn demo_trains_the_chosen_camera_net() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (out, world) = (tmp.path().join("run"), tmp.path().join("world"));
+    let o = cbw(&[
+        "demo",
+        "--pose-net",
+        "resnet18",
+        "--out",
+        out.to_str().unwrap(),
+        "--world",
+        world.to_str().unwrap(),
+        "--steps",
+        "1",
+        "--size",
+        "64x128",
+        "--sequences",
+        "1",
+        "--frames",
+        "8",
+        "--pictures",
+        "1",
+    ]);
+    assert!(o.status.success(), "demo failed: {}", stderr(&o));
+    let config = std::fs::read_to_string(out.join("config.toml")).expect("config.toml");
+    assert!(config.contains("pose_net = \"resnet18\""), "{config}");
+    let bad = cbw(&["demo", "--pose-net", "pn9"]);
+    assert!(
+        !bad.status.success() && stderr(&bad).contains("pn9"),
+        "{}",
+        stderr(&bad)
+    );
+}
+
+#[test]
 fn ablate_prints_a_side_by_side_table() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (out, world) = (tmp.path().join("abl"), tmp.path().join("world"));

@@ -1,7 +1,10 @@
 //! Development aid: a bare training loop on a generated world, to separate what limits the
 //! demo's depth. Env: WORLD (dir), STEPS, POSE (`net` = CameraNet, the normal training; `gt` =
 //! ground-truth poses scaled by GT_SCALE, CameraNet unused; `supervised` = DepthNet alone on
-//! the ground-truth depth with a scale-invariant log loss), PRESET, LR, BATCH, SEED. Prints the
+//! the ground-truth depth with a scale-invariant log loss; `depth-gt` = CameraNet alone, trained
+//! with the target's photometric term at the ground-truth depth scaled by GT_SCALE, DepthNet
+//! unused), PRESET, POSE_NET, LR, BATCH, SEED, SMOOTH
+//! (overrides both depth-smoothness weights). Prints the
 //! test-split scores at the end (no augmentation, no validation).
 use burn::module::AutodiffModule;
 use burn::optim::{GradientsParams, Optimizer};
@@ -14,8 +17,11 @@ use cbwloss::{
         DepthEvalOptions,
     },
     geometry::{invert_pose, pose_vec_to_mat},
-    losses::{CbwLoss, Preset},
-    train::{forward_loss, forward_loss_given_poses, trainer::optimizer, CbwModel, PoseOutput},
+    losses::{CbwLoss, LossInputs, LossWeights, Preset},
+    train::{
+        forward_loss, forward_loss_given_poses, predict_poses, trainer::optimizer, CbwModel,
+        PoseOutput,
+    },
 };
 use rand::{seq::SliceRandom, SeedableRng};
 use std::{path::PathBuf, time::Instant};
@@ -43,6 +49,9 @@ fn main() {
     let bs: usize = env("BATCH", 2);
     let seed: u64 = env("SEED", 0);
     let gt_scale: f64 = env("GT_SCALE", 0.05);
+    let depth_gt = std::env::var("POSE")
+        .map(|v| v == "depth-gt")
+        .unwrap_or(false);
     let dev = Default::default();
     let train_seqs = Sequence::open_split(&world.join("train")).unwrap();
     let test = Sequence::open_split(&world.join("test")).unwrap();
@@ -50,9 +59,19 @@ fn main() {
     let ds = SnippetDataset::new(train_seqs.clone(), 3, h, w).unwrap();
     let mut config = Config::default();
     config.loss.preset = preset;
+    config.model.pose_net = std::env::var("POSE_NET")
+        .unwrap_or("pn7".into())
+        .parse()
+        .expect("POSE_NET");
     config.train.learning_rate = lr;
     config.train.warmup_steps = 20;
-    let loss = CbwLoss::new(config.loss.resolved_weights());
+    let mut weights = config.loss.resolved_weights();
+    if let Ok(v) = std::env::var("SMOOTH") {
+        let v: f64 = v.parse().expect("SMOOTH");
+        weights.smooth_depth_tgt = v;
+        weights.smooth_depth_ref = v;
+    }
+    let loss = CbwLoss::new(weights);
     let mut model = CbwModel::<B>::init_seeded(&config, &dev, seed);
     let mut optim = optimizer::<B>(&config);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -67,7 +86,34 @@ fn main() {
         let idx: Vec<usize> = order.split_off(order.len() - bs);
         let host = ds.load(&idx).unwrap();
         let batch = host.to_device::<B>(&dev);
-        let total = if supervised {
+        let total = if depth_gt {
+            let gt = host.gt_depth.as_ref().expect("ground-truth depth");
+            let d: Vec<f32> = gt
+                .iter()
+                .map(|v| if *v > 0.0 { *v } else { 1000.0 } * gt_scale as f32)
+                .collect();
+            let d = Tensor::<B, 4>::from_data(TensorData::new(d, [bs, 1, h, w]), &dev);
+            let (net_tgt, net_refs) = batch.network_input();
+            let poses = predict_poses(&model.camera, net_tgt, net_refs, config.model.inverse_pose);
+            let photo_only = CbwLoss::new(LossWeights {
+                photo_tgt: 1.0,
+                smooth_depth_tgt: 0.0,
+                ..Preset::Baseline.weights()
+            });
+            let inputs = LossInputs {
+                tgt_image: batch.tgt.clone(),
+                ref_images: batch.refs.clone(),
+                tgt_depth: vec![d],
+                ref_depth: Vec::new(),
+                tgt_features: Tensor::zeros([bs, 1, 1, 1], &dev),
+                ref_features: Vec::new(),
+                k: batch.k.clone(),
+                k_inv: batch.k_inv.clone(),
+                tgt_to_ref: poses.tgt_to_ref,
+                ref_to_tgt: poses.ref_to_tgt,
+            };
+            photo_only.forward(&inputs).breakdown.total
+        } else if supervised {
             // Scale-invariant log loss against the ground-truth depth (an upper bound on
             // what DepthNet learns in this budget).
             let gt = host.gt_depth.as_ref().expect("ground-truth depth");
@@ -161,7 +207,7 @@ fn main() {
     let ate0 = mean_odometry_ate(&train_seqs, &test).unwrap();
     println!(
         "RESULT pose={} preset={} steps={steps} lr={lr} bs={bs}: AbsRel running {:.4} batch-stats {:.4} prior {:.4} | moving(img) {:.4} | ATE {:.4} (mean odo {:.4}) | {:.0} s",
-        if gt_pose { "gt" } else { "net" },
+        std::env::var("POSE").unwrap_or("net".into()),
         preset,
         a(&s.all),
         a(&sb.all),

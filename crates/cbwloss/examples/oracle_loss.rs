@@ -1,9 +1,13 @@
-//! Development aid: the CbwLoss of training snippets at the ground truth (depth and pose) against
-//! its value at a trained run's prediction. If the ground truth scores worse, the loss prefers a
-//! wrong solution; if better, the optimisation falls short. Args: RUN_DIR WORLD_DIR [SNIPPETS].
+//! Development aid: the CbwLoss of training snippets at a trained run's prediction against its
+//! value at other depths, all but the first with ground-truth poses: the ground-truth depth, the
+//! per-pixel-mean prior and the run's depth (each median-scaled per frame to the ground truth).
+//! If the ground truth scores worse than the prediction, the loss prefers a wrong solution; if
+//! the prior scores better than the run's depth, the optimisation fell short of a solution the
+//! loss would prefer. Args: RUN_DIR WORLD_DIR [SNIPPETS].
 use burn::tensor::{Tensor, TensorData};
 use cbwloss::{
     data::{image_io::read_depth16, sequence::Sequence, SnippetDataset},
+    eval::split::mean_depth_prior,
     geometry::{invert_pose, pose_vec_to_mat},
     losses::{CbwLoss, LossInputs},
     train::forward_loss,
@@ -20,10 +24,11 @@ fn main() {
     let (c, model) = cbwloss::train::checkpoint::load_run::<B>(Path::new(&run), &dev).unwrap();
     let seqs = Sequence::open_split(&Path::new(&world).join("train")).unwrap();
     let (h, w) = seqs[0].size;
+    let prior = mean_depth_prior(&seqs, h, w).unwrap();
     let ds = SnippetDataset::new(seqs, 3, h, w).unwrap();
     let loss = CbwLoss::new(c.loss.resolved_weights());
-    let mut net_sum: BTreeMap<String, f64> = BTreeMap::new();
-    let mut gt_sum: BTreeMap<String, f64> = BTreeMap::new();
+    const COLUMNS: [&str; 4] = ["prediction", "GT", "prior+GTpose", "net+GTpose"];
+    let mut sums: Vec<BTreeMap<String, f64>> = vec![BTreeMap::new(); COLUMNS.len()];
     for k in 0..n {
         let i = k * ds.len() / n;
         let host = ds.load(&[i]).unwrap();
@@ -31,13 +36,32 @@ fn main() {
         let net = forward_loss(&model, &batch, &loss, c.model.inverse_pose);
         let snip = &ds.snippets[i];
         let seq = &ds.sequences[snip.sequence];
+        let gt_depth = |f: usize| read_depth16(&seq.depth.as_ref().unwrap()[f]).unwrap().2;
+        let tensor =
+            |d: Vec<f32>| Tensor::<B, 4>::from_data(TensorData::new(d, [1, 1, h, w]), &dev);
+        let median = |v: &mut Vec<f32>| {
+            v.sort_by(|a, b| a.total_cmp(b));
+            v[v.len() / 2]
+        };
+        // `d` scaled so that its median over the frame's valid ground truth matches it.
+        let scaled_to_gt = |f: usize, d: Vec<f32>| {
+            let g = gt_depth(f);
+            let mut gv: Vec<f32> = g.iter().copied().filter(|v| *v > 0.0).collect();
+            let mut dv: Vec<f32> = d
+                .iter()
+                .zip(&g)
+                .filter(|(_, g)| **g > 0.0)
+                .map(|(d, _)| *d)
+                .collect();
+            let r = median(&mut gv) / median(&mut dv);
+            tensor(d.iter().map(|v| v * r).collect())
+        };
         let depth = |f: usize| {
-            let (_, _, d) = read_depth16(&seq.depth.as_ref().unwrap()[f]).unwrap();
-            let d: Vec<f32> = d
+            let d: Vec<f32> = gt_depth(f)
                 .iter()
                 .map(|v| if *v > 0.0 { *v } else { 1000.0 })
                 .collect();
-            Tensor::<B, 4>::from_data(TensorData::new(d, [1, 1, h, w]), &dev)
+            tensor(d)
         };
         let refs: Vec<usize> = snip
             .frames
@@ -57,34 +81,57 @@ fn main() {
             0,
         ));
         let feat = |f: usize| out.features.clone().narrow(0, f, 1);
-        let inputs = LossInputs {
-            tgt_image: batch.tgt.clone(),
-            ref_images: batch.refs.clone(),
-            tgt_depth: vec![depth(snip.target())],
-            ref_depth: refs.iter().map(|&f| vec![depth(f)]).collect(),
-            tgt_features: feat(0),
-            ref_features: (1..=refs.len()).map(feat).collect(),
-            k: batch.k.clone(),
-            k_inv: batch.k_inv.clone(),
-            tgt_to_ref: (0..refs.len()).map(mat).collect(),
-            ref_to_tgt: (0..refs.len()).map(|i| invert_pose(mat(i))).collect(),
+        let frames: Vec<usize> = std::iter::once(snip.target())
+            .chain(refs.iter().copied())
+            .collect();
+        // The loss with ground-truth poses at the depth `d(slot, frame)` (slot 0 = target).
+        let at = |d: &dyn Fn(usize, usize) -> Tensor<B, 4>| {
+            let inputs = LossInputs {
+                tgt_image: batch.tgt.clone(),
+                ref_images: batch.refs.clone(),
+                tgt_depth: vec![d(0, frames[0])],
+                ref_depth: (1..frames.len()).map(|j| vec![d(j, frames[j])]).collect(),
+                tgt_features: feat(0),
+                ref_features: (1..=refs.len()).map(feat).collect(),
+                k: batch.k.clone(),
+                k_inv: batch.k_inv.clone(),
+                tgt_to_ref: (0..refs.len()).map(mat).collect(),
+                ref_to_tgt: (0..refs.len()).map(|i| invert_pose(mat(i))).collect(),
+            };
+            loss.forward(&inputs).breakdown.values()
         };
-        let g = loss.forward(&inputs).breakdown.values();
-        let v = net.loss.breakdown.values();
-        for (sum, vals) in [(&mut net_sum, &v), (&mut gt_sum, &g)] {
+        let net_depth = out.depth();
+        let values = [
+            net.loss.breakdown.values(),
+            at(&|_, f| depth(f)),
+            at(&|_, f| scaled_to_gt(f, prior.clone())),
+            at(&|j, f| {
+                let d = net_depth
+                    .clone()
+                    .narrow(0, j, 1)
+                    .into_data()
+                    .to_vec::<f32>()
+                    .unwrap();
+                scaled_to_gt(f, d)
+            }),
+        ];
+        for (sum, vals) in sums.iter_mut().zip(&values) {
             *sum.entry("total".into()).or_default() += vals.total as f64;
             for (t, x) in &vals.terms {
                 *sum.entry(t.name().to_string()).or_default() += *x as f64;
             }
         }
     }
-    println!("{:<20} {:>10} {:>10}", "term", "prediction", "ground truth");
-    for (k, v) in &net_sum {
-        println!(
-            "{:<20} {:>10.5} {:>10.5}",
-            k,
-            v / n as f64,
-            gt_sum.get(k).unwrap_or(&f64::NAN) / n as f64
-        );
+    print!("{:<20}", "term");
+    for c in COLUMNS {
+        print!(" {c:>13}");
+    }
+    println!();
+    for k in sums[0].keys() {
+        print!("{k:<20}");
+        for s in &sums {
+            print!(" {:>13.5}", s.get(k).unwrap_or(&f64::NAN) / n as f64);
+        }
+        println!();
     }
 }

@@ -6,7 +6,7 @@ use cbwloss::{
     data::synthetic_dataset::SynthConfig,
     demo::{run_demo, DemoObserver, DemoOptions},
     losses::Preset,
-    models::Backbone,
+    models::{Backbone, PoseNetKind},
     train::{StepReport, TrainObserver, ValidationReport},
 };
 use indicatif::ProgressBar;
@@ -57,6 +57,10 @@ pub struct WorldAndBudget {
     /// DepthNet encoder.
     #[arg(long, default_value = "resnet18")]
     pub backbone: Backbone,
+    /// CameraNet: pn7 (SfMLearner's, the paper's default), resnet18 (the paper's "RN18" pose
+    /// encoder, about 15 % more time per step) or pn7-gn (PN7 with GroupNorm, "PN7*").
+    #[arg(long, default_value = "pn7")]
+    pub pose_net: PoseNetKind,
     /// AdamW learning rate (above the paper's 1e-4: the demo trains for minutes, not days).
     #[arg(long, default_value_t = 5e-4)]
     pub lr: f64,
@@ -94,6 +98,7 @@ impl WorldAndBudget {
         let mut config = Config::default();
         config.loss.preset = preset;
         config.model.backbone = self.backbone;
+        config.model.pose_net = self.pose_net;
         config.train.max_steps = Some(self.steps);
         config.train.epochs = 10_000;
         config.train.learning_rate = self.lr;
