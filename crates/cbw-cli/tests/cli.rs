@@ -280,27 +280,34 @@ fn synth_refuses_to_overwrite_other_data() {
     );
 }
 
+/// The arguments of `cbw demo` / `cbw ablate` (`command`) on the tests' tiny world (one 8-frame
+/// 64x128 training sequence) for `steps` steps, then `extra`.
+fn tiny_world_run(
+    command: &str,
+    out: &Path,
+    world: &Path,
+    steps: usize,
+    extra: &[&str],
+) -> Vec<String> {
+    let mut args: Vec<String> = [command, "--out"].map(String::from).to_vec();
+    args.push(out.display().to_string());
+    args.push("--world".into());
+    args.push(world.display().to_string());
+    args.push("--steps".into());
+    args.push(steps.to_string());
+    for a in ["--size", "64x128", "--sequences", "1", "--frames", "8"] {
+        args.push(a.into());
+    }
+    args.extend(extra.iter().map(|a| a.to_string()));
+    args
+}
+
 #[test]
 fn demo_writes_a_scored_report_and_pictures() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (out, world) = (tmp.path().join("run"), tmp.path().join("world"));
-    let args = [
-        "demo",
-        "--out",
-        out.to_str().unwrap(),
-        "--world",
-        world.to_str().unwrap(),
-        "--steps",
-        "2",
-        "--size",
-        "64x128",
-        "--sequences",
-        "1",
-        "--frames",
-        "8",
-        "--pictures",
-        "2",
-    ];
+    let args = tiny_world_run("demo", &out, &world, 2, &["--pictures", "2"]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let first = cbw(&args);
     assert!(first.status.success(), "demo failed: {}", stderr(&first));
     let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
@@ -332,25 +339,8 @@ fn demo_writes_a_scored_report_and_pictures() {
 fn demo_trains_the_chosen_camera_net() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (out, world) = (tmp.path().join("run"), tmp.path().join("world"));
-    let o = cbw(&[
-        "demo",
-        "--pose-net",
-        "resnet18",
-        "--out",
-        out.to_str().unwrap(),
-        "--world",
-        world.to_str().unwrap(),
-        "--steps",
-        "1",
-        "--size",
-        "64x128",
-        "--sequences",
-        "1",
-        "--frames",
-        "8",
-        "--pictures",
-        "1",
-    ]);
+    let args = tiny_world_run("demo", &out, &world, 1, &["--pose-net", "resnet18"]);
+    let o = cbw(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(o.status.success(), "demo failed: {}", stderr(&o));
     let config = std::fs::read_to_string(out.join("config.toml")).expect("config.toml");
     assert!(config.contains("pose_net = \"resnet18\""), "{config}");
@@ -366,23 +356,8 @@ fn demo_trains_the_chosen_camera_net() {
 fn ablate_prints_a_side_by_side_table() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (out, world) = (tmp.path().join("abl"), tmp.path().join("world"));
-    let o = cbw(&[
-        "ablate",
-        "--presets",
-        "baseline,full",
-        "--out",
-        out.to_str().unwrap(),
-        "--world",
-        world.to_str().unwrap(),
-        "--steps",
-        "1",
-        "--size",
-        "64x128",
-        "--sequences",
-        "1",
-        "--frames",
-        "8",
-    ]);
+    let args = tiny_world_run("ablate", &out, &world, 1, &["--presets", "baseline,full"]);
+    let o = cbw(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(o.status.success(), "ablate failed: {}", stderr(&o));
     let table = String::from_utf8_lossy(&o.stdout);
     assert!(
