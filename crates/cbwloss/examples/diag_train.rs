@@ -3,9 +3,8 @@
 //! ground-truth poses scaled by GT_SCALE, CameraNet unused; `supervised` = DepthNet alone on
 //! the ground-truth depth with a scale-invariant log loss; `depth-gt` = CameraNet alone, trained
 //! with the target's photometric term at the ground-truth depth scaled by GT_SCALE, DepthNet
-//! unused), PRESET, POSE_NET, LR, BATCH, SEED, SMOOTH
-//! (overrides both depth-smoothness weights). Prints the
-//! test-split scores at the end (no augmentation, no validation).
+//! unused), PRESET, POSE_NET, LR, BATCH, SEED, SMOOTH (overrides both depth-smoothness
+//! weights). Prints the test-split scores at the end (no augmentation, no validation).
 use burn::module::AutodiffModule;
 use burn::optim::{GradientsParams, Optimizer};
 use burn::tensor::{backend::Backend, Tensor, TensorData};
@@ -90,7 +89,7 @@ fn main() {
             let gt = host.gt_depth.as_ref().expect("ground-truth depth");
             let d: Vec<f32> = gt
                 .iter()
-                .map(|v| if *v > 0.0 { *v } else { 1000.0 } * gt_scale as f32)
+                .map(|v| (if *v > 0.0 { *v } else { 1000.0 }) * gt_scale as f32)
                 .collect();
             let d = Tensor::<B, 4>::from_data(TensorData::new(d, [bs, 1, h, w]), &dev);
             let (net_tgt, net_refs) = batch.network_input();
