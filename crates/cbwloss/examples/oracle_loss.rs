@@ -3,7 +3,8 @@
 //! per-pixel-mean prior and the run's depth (each median-scaled per frame to the ground truth).
 //! If the ground truth scores worse than the prediction, the loss prefers a wrong solution; if
 //! the prior scores better than the run's depth, the optimisation fell short of a solution the
-//! loss would prefer. Args: RUN_DIR WORLD_DIR [SNIPPETS].
+//! loss would prefer. The ground-truth column puts sky pixels (no depth) at 1000 m; the scaled
+//! columns keep their own depth there. Args: RUN_DIR WORLD_DIR [SNIPPETS].
 use burn::tensor::{Tensor, TensorData};
 use cbwloss::{
     data::{image_io::read_depth16, sequence::Sequence, SnippetDataset},
