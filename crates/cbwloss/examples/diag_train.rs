@@ -36,10 +36,12 @@ fn env<T: std::str::FromStr>(k: &str, d: T) -> T {
 fn main() {
     let world = PathBuf::from(std::env::var("WORLD").expect("WORLD"));
     let steps: usize = env("STEPS", 400);
-    let gt_pose = std::env::var("POSE").map(|v| v == "gt").unwrap_or(false);
-    let supervised = std::env::var("POSE")
-        .map(|v| v == "supervised")
-        .unwrap_or(false);
+    let mode = std::env::var("POSE").unwrap_or("net".into());
+    assert!(
+        ["net", "gt", "supervised", "depth-gt"].contains(&mode.as_str()),
+        "POSE={mode}: expected net, gt, supervised or depth-gt"
+    );
+    let (gt_pose, supervised, depth_gt) = (mode == "gt", mode == "supervised", mode == "depth-gt");
     let preset: Preset = std::env::var("PRESET")
         .unwrap_or("full".into())
         .parse()
@@ -48,9 +50,6 @@ fn main() {
     let bs: usize = env("BATCH", 2);
     let seed: u64 = env("SEED", 0);
     let gt_scale: f64 = env("GT_SCALE", 0.05);
-    let depth_gt = std::env::var("POSE")
-        .map(|v| v == "depth-gt")
-        .unwrap_or(false);
     let dev = Default::default();
     let train_seqs = Sequence::open_split(&world.join("train")).unwrap();
     let test = Sequence::open_split(&world.join("test")).unwrap();
@@ -71,6 +70,12 @@ fn main() {
         weights.smooth_depth_ref = v;
     }
     let loss = CbwLoss::new(weights);
+    // POSE=depth-gt: the target's photometric term alone (only the target depth is known).
+    let photo_only = CbwLoss::new(LossWeights {
+        photo_tgt: 1.0,
+        smooth_depth_tgt: 0.0,
+        ..Preset::Baseline.weights()
+    });
     let mut model = CbwModel::<B>::init_seeded(&config, &dev, seed);
     let mut optim = optimizer::<B>(&config);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -94,11 +99,6 @@ fn main() {
             let d = Tensor::<B, 4>::from_data(TensorData::new(d, [bs, 1, h, w]), &dev);
             let (net_tgt, net_refs) = batch.network_input();
             let poses = predict_poses(&model.camera, net_tgt, net_refs, config.model.inverse_pose);
-            let photo_only = CbwLoss::new(LossWeights {
-                photo_tgt: 1.0,
-                smooth_depth_tgt: 0.0,
-                ..Preset::Baseline.weights()
-            });
             let inputs = LossInputs {
                 tgt_image: batch.tgt.clone(),
                 ref_images: batch.refs.clone(),
@@ -206,7 +206,7 @@ fn main() {
     let ate0 = mean_odometry_ate(&train_seqs, &test).unwrap();
     println!(
         "RESULT pose={} preset={} steps={steps} lr={lr} bs={bs}: AbsRel running {:.4} batch-stats {:.4} prior {:.4} | moving(img) {:.4} | ATE {:.4} (mean odo {:.4}) | {:.0} s",
-        std::env::var("POSE").unwrap_or("net".into()),
+        mode,
         preset,
         a(&s.all),
         a(&sb.all),

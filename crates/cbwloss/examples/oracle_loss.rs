@@ -8,7 +8,7 @@
 use burn::tensor::{Tensor, TensorData};
 use cbwloss::{
     data::{image_io::read_depth16, sequence::Sequence, SnippetDataset},
-    eval::split::mean_depth_prior,
+    eval::{depth_metrics::median, split::mean_depth_prior},
     geometry::{invert_pose, pose_vec_to_mat},
     losses::{CbwLoss, LossInputs},
     train::forward_loss,
@@ -37,39 +37,40 @@ fn main() {
         let net = forward_loss(&model, &batch, &loss, c.model.inverse_pose);
         let snip = &ds.snippets[i];
         let seq = &ds.sequences[snip.sequence];
-        let gt_depth = |f: usize| read_depth16(&seq.depth.as_ref().unwrap()[f]).unwrap().2;
-        let tensor =
-            |d: Vec<f32>| Tensor::<B, 4>::from_data(TensorData::new(d, [1, 1, h, w]), &dev);
-        let median = |v: &mut Vec<f32>| {
-            v.sort_by(|a, b| a.total_cmp(b));
-            v[v.len() / 2]
-        };
-        // `d` scaled so that its median over the frame's valid ground truth matches it.
-        let scaled_to_gt = |f: usize, d: Vec<f32>| {
-            let g = gt_depth(f);
-            let mut gv: Vec<f32> = g.iter().copied().filter(|v| *v > 0.0).collect();
-            let mut dv: Vec<f32> = d
-                .iter()
-                .zip(&g)
-                .filter(|(_, g)| **g > 0.0)
-                .map(|(d, _)| *d)
-                .collect();
-            let r = median(&mut gv) / median(&mut dv);
-            tensor(d.iter().map(|v| v * r).collect())
-        };
-        let depth = |f: usize| {
-            let d: Vec<f32> = gt_depth(f)
-                .iter()
-                .map(|v| if *v > 0.0 { *v } else { 1000.0 })
-                .collect();
-            tensor(d)
-        };
         let refs: Vec<usize> = snip
             .frames
             .iter()
             .copied()
             .filter(|&f| f != snip.target())
             .collect();
+        let frames: Vec<usize> = std::iter::once(snip.target())
+            .chain(refs.iter().copied())
+            .collect();
+        // Ground-truth depth per slot of the snippet (0 = target), read once.
+        let gt_depths: Vec<Vec<f32>> = frames
+            .iter()
+            .map(|&f| read_depth16(&seq.depth.as_ref().unwrap()[f]).unwrap().2)
+            .collect();
+        let tensor =
+            |d: Vec<f32>| Tensor::<B, 4>::from_data(TensorData::new(d, [1, 1, h, w]), &dev);
+        // `d` scaled so that its median over slot `j`'s valid ground truth matches it.
+        let scaled_to_gt = |j: usize, d: Vec<f32>| {
+            let g = &gt_depths[j];
+            let valid = || d.iter().zip(g).filter(|(_, g)| **g > 0.0);
+            let mut gv: Vec<f64> = valid().map(|(_, g)| *g as f64).collect();
+            let mut dv: Vec<f64> = valid().map(|(d, _)| *d as f64).collect();
+            let r = (median(&mut gv) / median(&mut dv)) as f32;
+            tensor(d.iter().map(|v| v * r).collect())
+        };
+        // The ground truth with sky pixels (no depth) at 1000 m.
+        let depth = |j: usize| {
+            tensor(
+                gt_depths[j]
+                    .iter()
+                    .map(|v| if *v > 0.0 { *v } else { 1000.0 })
+                    .collect(),
+            )
+        };
         let gt = &host.gt_tgt_to_ref.as_ref().unwrap()[0];
         let mat = |i: usize| {
             let v: Vec<f32> = gt[i].to_vec().map(|x| x as f32).to_vec();
@@ -82,16 +83,13 @@ fn main() {
             0,
         ));
         let feat = |f: usize| out.features.clone().narrow(0, f, 1);
-        let frames: Vec<usize> = std::iter::once(snip.target())
-            .chain(refs.iter().copied())
-            .collect();
-        // The loss with ground-truth poses at the depth `d(slot, frame)` (slot 0 = target).
-        let at = |d: &dyn Fn(usize, usize) -> Tensor<B, 4>| {
+        // The loss with ground-truth poses at the depth `d(slot)` (slot 0 = target).
+        let at = |d: &dyn Fn(usize) -> Tensor<B, 4>| {
             let inputs = LossInputs {
                 tgt_image: batch.tgt.clone(),
                 ref_images: batch.refs.clone(),
-                tgt_depth: vec![d(0, frames[0])],
-                ref_depth: (1..frames.len()).map(|j| vec![d(j, frames[j])]).collect(),
+                tgt_depth: vec![d(0)],
+                ref_depth: (1..frames.len()).map(|j| vec![d(j)]).collect(),
                 tgt_features: feat(0),
                 ref_features: (1..=refs.len()).map(feat).collect(),
                 k: batch.k.clone(),
@@ -104,16 +102,16 @@ fn main() {
         let net_depth = out.depth();
         let values = [
             net.loss.breakdown.values(),
-            at(&|_, f| depth(f)),
-            at(&|_, f| scaled_to_gt(f, prior.clone())),
-            at(&|j, f| {
+            at(&depth),
+            at(&|j| scaled_to_gt(j, prior.clone())),
+            at(&|j| {
                 let d = net_depth
                     .clone()
                     .narrow(0, j, 1)
                     .into_data()
                     .to_vec::<f32>()
                     .unwrap();
-                scaled_to_gt(f, d)
+                scaled_to_gt(j, d)
             }),
         ];
         for (sum, vals) in sums.iter_mut().zip(&values) {

@@ -58,7 +58,7 @@ pub struct WorldAndBudget {
     #[arg(long, default_value = "resnet18")]
     pub backbone: Backbone,
     /// CameraNet: pn7 (SfMLearner's, the paper's default), resnet18 (the paper's "RN18" pose
-    /// encoder, about 15 % more time per step) or pn7-gn (PN7 with GroupNorm, "PN7*").
+    /// encoder, about 20 % more training time) or pn7-gn (PN7 with GroupNorm, "PN7*").
     #[arg(long, default_value = "pn7")]
     pub pose_net: PoseNetKind,
     /// AdamW learning rate (above the paper's 1e-4: the demo trains for minutes, not days).
