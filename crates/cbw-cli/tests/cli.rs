@@ -306,7 +306,13 @@ fn tiny_world_run(
 fn demo_writes_a_scored_report_and_pictures() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (out, world) = (tmp.path().join("run"), tmp.path().join("world"));
-    let args = tiny_world_run("demo", &out, &world, 2, &["--pictures", "2"]);
+    let args = tiny_world_run(
+        "demo",
+        &out,
+        &world,
+        2,
+        &["--pictures", "2", "--eval-every", "1"],
+    );
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let first = cbw(&args);
     assert!(first.status.success(), "demo failed: {}", stderr(&first));
@@ -327,7 +333,22 @@ fn demo_writes_a_scored_report_and_pictures() {
         .as_f64()
         .is_some_and(|v| v.is_finite() && v > 0.0));
     assert!(json["ate"]["mean"].as_f64().is_some_and(|v| v.is_finite()));
-    for p in ["pictures/depth.png", "pictures/masks.png"] {
+    // The learning curve: a test point after step 1 (the probe) and at the end (step 2), the
+    // last equal to the report's final scores.
+    let curve = json["curve"].as_array().expect("curve");
+    let steps: Vec<u64> = curve.iter().filter_map(|p| p["step"].as_u64()).collect();
+    assert_eq!(steps, [1, 2], "{curve:?}");
+    assert_eq!(curve[1]["test"], json["depth"]["all"]);
+    assert_eq!(curve[1]["ate"], json["ate"]["mean"]);
+    assert!(curve[0]["test"]["abs_rel"]
+        .as_f64()
+        .is_some_and(|v| v > 0.0));
+    assert!(md.contains("## Learning curve"), "{md}");
+    for p in [
+        "pictures/depth.png",
+        "pictures/masks.png",
+        "pictures/learning_curve.png",
+    ] {
         assert!(out.join(p).exists(), "{p}");
     }
     // Running it again reuses the world and the finished run.

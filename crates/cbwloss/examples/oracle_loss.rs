@@ -27,7 +27,7 @@ fn main() {
     let (h, w) = seqs[0].size;
     let prior = mean_depth_prior(&seqs, h, w).unwrap();
     let ds = SnippetDataset::new(seqs, 3, h, w).unwrap();
-    let loss = CbwLoss::new(c.loss.resolved_weights());
+    let loss = c.loss.build();
     const COLUMNS: [&str; 4] = ["prediction", "GT", "prior+GTpose", "net+GTpose"];
     let mut sums: Vec<BTreeMap<String, f64>> = vec![BTreeMap::new(); COLUMNS.len()];
     for k in 0..n {

@@ -15,6 +15,7 @@ fn main() {
         let n = CameraNetConfig {
             kind: k,
             num_refs: 4,
+            init: Default::default(),
         }
         .init::<B>(&d);
         println!(

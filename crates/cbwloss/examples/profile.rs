@@ -111,6 +111,7 @@ fn main() {
     let pn = CameraNetConfig {
         kind: PoseNetKind::Pn7,
         num_refs: 2,
+        init: Default::default(),
     }
     .init::<B>(&d);
     let f = Tensor::<B, 4>::random([2, 9, h, w], Distribution::Uniform(0.0, 1.0), &d);

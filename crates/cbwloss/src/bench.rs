@@ -124,7 +124,7 @@ impl<B: AutodiffBackend> Bencher<B> {
         let config = config.clone().resolve()?;
         let model = CbwModel::<B>::init_seeded(&config, device, config.train.seed);
         let optim = crate::train::trainer::optimizer::<B>(&config);
-        let loss = CbwLoss::new(config.loss.resolved_weights());
+        let loss = config.loss.build();
         let batch = synthetic_batch(&config, 1).to_device::<B>(device);
         Ok(Self {
             config,

@@ -12,8 +12,8 @@ use crate::{
         datasets::{DatasetKind, OpenOptions},
     },
     error::{CbwError, Result},
-    losses::{LossWeights, Preset},
-    models::{Backbone, PoseNetKind},
+    losses::{CbwLoss, LossOptions, LossWeights, Preset, SmoothnessOn},
+    models::{Backbone, PoseInit, PoseNetKind},
 };
 
 /// How `T_ref_to_tgt` is obtained.
@@ -104,6 +104,8 @@ pub struct ModelConfig {
     pub backbone: Backbone,
     /// CameraNet's kind.
     pub pose_net: PoseNetKind,
+    /// PN7's initialisation.
+    pub pose_init: PoseInit,
     /// How the inverse pose is obtained.
     pub inverse_pose: InversePose,
     /// torchvision-named ImageNet weights for DepthNet's encoder (`.safetensors` or `.pth`).
@@ -115,6 +117,7 @@ impl Default for ModelConfig {
         Self {
             backbone: Backbone::Resnet18,
             pose_net: PoseNetKind::Pn7,
+            pose_init: PoseInit::default(),
             inverse_pose: InversePose::Computed,
             encoder_weights: None,
         }
@@ -129,13 +132,26 @@ pub struct LossConfig {
     pub preset: Preset,
     /// Explicit weights (all 14); when absent, the preset's. The resolved config always has them.
     pub weights: Option<LossWeights>,
+    /// Beyond the paper: monodepth2's auto-masking of pixels the unwarped reference explains
+    /// ([`LossOptions::automask`]).
+    pub automask: bool,
+    /// Beyond the paper: monodepth2's per-pixel minimum over the references
+    /// ([`LossOptions::min_reprojection`]).
+    pub min_reprojection: bool,
+    /// What the depth smoothness is computed on: `depth` (the paper) or `disparity`
+    /// (monodepth2).
+    pub smoothness_on: SmoothnessOn,
 }
 
 impl Default for LossConfig {
     fn default() -> Self {
+        let options = LossOptions::default();
         Self {
             preset: Preset::Full,
             weights: None,
+            automask: options.automask,
+            min_reprojection: options.min_reprojection,
+            smoothness_on: options.smoothness_on,
         }
     }
 }
@@ -144,6 +160,20 @@ impl LossConfig {
     /// The weights in force.
     pub fn resolved_weights(&self) -> LossWeights {
         self.weights.unwrap_or_else(|| self.preset.weights())
+    }
+
+    /// The options in force.
+    pub fn options(&self) -> LossOptions {
+        LossOptions {
+            automask: self.automask,
+            min_reprojection: self.min_reprojection,
+            smoothness_on: self.smoothness_on,
+        }
+    }
+
+    /// The loss these settings describe.
+    pub fn build(&self) -> CbwLoss {
+        CbwLoss::with_options(self.resolved_weights(), self.options())
     }
 }
 

@@ -30,8 +30,11 @@ use crate::{
         },
         DepthEvalOptions, DepthMetrics,
     },
-    losses::CbwLoss,
-    train::{forward_loss, TrainObserver, Trainer},
+    train::{
+        forward_loss,
+        metrics_log::{LogRecord, MetricsLog, METRICS_FILE},
+        Probe, TrainObserver, Trainer,
+    },
     viz::{gray, hot, Picture},
 };
 
@@ -48,6 +51,73 @@ pub struct DemoOptions {
     pub config: Config,
     /// Test frames shown in the depth pictures.
     pub pictures: usize,
+    /// Score the model on the test sequences every this many steps during training (the
+    /// learning curve; 0: only at the end).
+    #[serde(default)]
+    pub eval_every: usize,
+}
+
+/// One point of the learning curve: the scores at `step`, on the validation split (at the end
+/// of an epoch) and on the test sequences (every [`DemoOptions::eval_every`] steps and at the
+/// end).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// Steps done.
+    pub step: usize,
+    /// Validation depth (median-scaled), when validated at this step.
+    pub val: Option<DepthMetrics>,
+    /// Test depth on all pixels, when tested at this step.
+    pub test: Option<DepthMetrics>,
+    /// Test depth on moving-object pixels at each image's scale.
+    pub test_moving_image_scaled: Option<DepthMetrics>,
+    /// CameraNet's 5-frame snippet ATE on the test sequences (mean, metres).
+    pub ate: Option<f64>,
+}
+
+/// The learning curve of a run from its metrics log, with `last` (the final test scores, which
+/// the demo computes after training) appended: one point per step that has a validation or a
+/// test record, in step order.
+pub fn learning_curve(
+    records: &[LogRecord],
+    last: Option<(usize, &DepthScores, &AteScores)>,
+) -> Vec<CurvePoint> {
+    let mut points = std::collections::BTreeMap::<usize, CurvePoint>::new();
+    fn point(
+        points: &mut std::collections::BTreeMap<usize, CurvePoint>,
+        step: usize,
+    ) -> &mut CurvePoint {
+        points.entry(step).or_insert(CurvePoint {
+            step,
+            val: None,
+            test: None,
+            test_moving_image_scaled: None,
+            ate: None,
+        })
+    }
+    let tests = records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Test { step, depth, ate } => Some((*step, depth, ate)),
+            _ => None,
+        })
+        .chain(last);
+    for (step, depth, ate) in tests {
+        let p = point(&mut points, step);
+        p.test = depth.all;
+        p.test_moving_image_scaled = depth.moving_image_scaled;
+        p.ate = Some(ate.mean);
+    }
+    for r in records {
+        if let LogRecord::Validation {
+            step,
+            depth: Some(d),
+            ..
+        } = r
+        {
+            point(&mut points, *step).val = Some(*d);
+        }
+    }
+    points.into_values().collect()
 }
 
 /// Progress of the demo's stages (the CLI draws bars with it).
@@ -83,6 +153,9 @@ pub struct DemoReport {
     /// [`crate::train::TrainSummary::depth_saturated_at`]).
     #[serde(default)]
     pub depth_saturated_at: Option<usize>,
+    /// The learning curve (validation and test scores against the step).
+    #[serde(default)]
+    pub curve: Vec<CurvePoint>,
 }
 
 /// Wall-clock time per stage.
@@ -152,8 +225,22 @@ pub fn run_demo<B: AutodiffBackend>(
         }
     }
     let mut trainer = Trainer::<B>::new(config.clone(), &opts.run_dir, device.clone(), resume)?;
+    let train = Sequence::open_split(&opts.world_dir.join("train"))?;
+    let test = Sequence::open_split(&opts.world_dir.join("test"))?;
+    let opts_eval = DepthEvalOptions::default();
+    let snippet_length = config.data.snippet_length;
+    // The learning curve: the test scores on the way (the end is scored below, with the prior).
+    let probe = (opts.eval_every > 0).then(|| Probe::<B> {
+        every: opts.eval_every,
+        call: Box::new(|step, model| {
+            let (depth, _) =
+                evaluate_depth(&model.depth, &test, None, &opts_eval, &device, &|_, _| {})?;
+            let ate = evaluate_pose(&model.camera, &test, snippet_length, &device)?;
+            Ok(LogRecord::Test { step, depth, ate })
+        }),
+    });
     observer.stage("training", trainer.total_steps());
-    let summary = trainer.run(stop, observer)?;
+    let summary = trainer.run_with_probe(stop, observer, probe)?;
     if summary.stopped {
         return Ok(None);
     }
@@ -164,26 +251,24 @@ pub fn run_demo<B: AutodiffBackend>(
         .model()
         .ok_or_else(|| CbwError::Invalid("the trainer lost its model".into()))?
         .valid();
-    let inner = device.clone();
-    let train = Sequence::open_split(&opts.world_dir.join("train"))?;
-    let test = Sequence::open_split(&opts.world_dir.join("test"))?;
     let (h, w) = (config.data.height, config.data.width);
     let prior = mean_depth_prior(&train, h, w)?;
     let test_frames: usize = test.iter().map(|s| s.frames.len()).sum();
     observer.stage("evaluating depth", test_frames);
-    let opts_eval = DepthEvalOptions::default();
     let (depth, depth_prior) = evaluate_depth(
         &model.depth,
         &test,
         Some(&prior),
         &opts_eval,
-        &inner,
+        &device,
         &|d, _| observer.progress(d),
     )?;
     let depth_prior = depth_prior.ok_or_else(|| CbwError::Invalid("prior not scored".into()))?;
     observer.stage("evaluating pose", test.len());
-    let ate = evaluate_pose(&model.camera, &test, config.data.snippet_length, &inner)?;
+    let ate = evaluate_pose(&model.camera, &test, snippet_length, &device)?;
     let ate_mean_odometry = mean_odometry_ate(&train, &test)?;
+    let records = MetricsLog::read(&opts.run_dir.join(METRICS_FILE))?;
+    let curve = learning_curve(&records, Some((summary.steps, &depth, &ate)));
     observer.stage("pictures", opts.pictures + 1);
     let pictures = write_pictures(
         &model,
@@ -191,9 +276,18 @@ pub fn run_demo<B: AutodiffBackend>(
         &test,
         &opts.run_dir,
         opts.pictures,
-        &inner,
+        &device,
         observer,
     )?;
+    let curve_picture = "pictures/learning_curve.png";
+    learning_curve_picture(
+        &curve,
+        depth_prior.all.map(|m| m.abs_rel),
+        ate_mean_odometry.mean,
+    )
+    .save(&opts.run_dir.join(curve_picture))?;
+    let mut pictures = pictures;
+    pictures.push(curve_picture.to_string());
     let report = DemoReport {
         synth: opts.synth,
         config,
@@ -209,6 +303,7 @@ pub fn run_demo<B: AutodiffBackend>(
         ate_mean_odometry,
         pictures,
         depth_saturated_at: summary.depth_saturated_at,
+        curve,
     };
     let json =
         serde_json::to_string_pretty(&report).map_err(|e| CbwError::Invalid(e.to_string()))?;
@@ -233,7 +328,7 @@ fn write_pictures<BK: burn::tensor::backend::Backend>(
     let (h, w) = (config.data.height, config.data.width);
     let ds = SnippetDataset::new(test.to_vec(), config.data.snippet_length, h, w)?;
     let picks: Vec<usize> = (0..n.max(1)).map(|i| i * ds.len() / n.max(1)).collect();
-    let mut loss = CbwLoss::new(config.loss.resolved_weights());
+    let mut loss = config.loss.build();
     loss.collect_maps = true;
     let mut written = Vec::new();
     let mut rows = Vec::new();
@@ -299,6 +394,53 @@ fn write_pictures<BK: burn::tensor::backend::Backend>(
     written.push("pictures/depth.png".to_string());
     observer.progress(n + 1);
     Ok(written)
+}
+
+/// `pictures/learning_curve.png`: top, AbsRel against the step (test: blue line; validation:
+/// orange squares; the per-pixel-mean prior: grey dashes); bottom, the 5-frame ATE (red line;
+/// mean odometry: grey dashes). 640x480.
+fn learning_curve_picture(
+    curve: &[CurvePoint],
+    prior_abs_rel: Option<f64>,
+    mean_odometry_ate: f64,
+) -> Picture {
+    let series = |f: &dyn Fn(&CurvePoint) -> Option<f64>| -> Vec<(f64, f64)> {
+        curve
+            .iter()
+            .filter_map(|p| f(p).map(|v| (p.step as f64, v)))
+            .collect()
+    };
+    let grey = [150, 150, 150];
+    let depth = crate::viz::chart(
+        &[
+            crate::viz::Series {
+                points: series(&|p| p.test.map(|m| m.abs_rel)),
+                colour: [30, 80, 200],
+                markers: false,
+            },
+            crate::viz::Series {
+                points: series(&|p| p.val.map(|m| m.abs_rel)),
+                colour: [240, 140, 20],
+                markers: true,
+            },
+        ],
+        &prior_abs_rel.map(|v| vec![(v, grey)]).unwrap_or_default(),
+        None,
+        640,
+        240,
+    );
+    let pose = crate::viz::chart(
+        &[crate::viz::Series {
+            points: series(&|p| p.ate),
+            colour: [210, 30, 30],
+            markers: false,
+        }],
+        &[(mean_odometry_ate, grey)],
+        None,
+        640,
+        240,
+    );
+    Picture::vstack(&[depth, pose])
 }
 
 fn metric_row(name: &str, m: Option<DepthMetrics>) -> String {
@@ -394,9 +536,45 @@ impl DemoReport {
             self.ate_mean_odometry.std,
             self.ate_mean_odometry.snippets
         ));
+        md.push_str(&self.curve_markdown());
         md.push_str("\n## Pictures\n\n");
         md.push_str("- `pictures/depth.png`: per row, input | predicted depth | ground truth (brighter = closer) | AbsRel error (black 0, white >= 0.5).\n");
         md.push_str("- `pictures/masks.png`: target | synthesized target (from the first reference) | occlusion mask (white = occluded) | adaptive weights (darker = down-weighted) | ground-truth moving objects.\n");
+        md.push_str("- `pictures/learning_curve.png`: top, AbsRel against the step (blue line: test; orange squares: validation; grey dashes: the per-pixel-mean prior); bottom, the 5-frame ATE (red line; grey dashes: mean odometry). The table above has the numbers.\n");
+        md
+    }
+
+    /// The learning curve as a Markdown section (empty when there is no point).
+    pub fn curve_markdown(&self) -> String {
+        if self.curve.is_empty() {
+            return String::new();
+        }
+        let f =
+            |v: Option<f64>, d: usize| v.map(|x| format!("{x:.d$}")).unwrap_or_else(|| "–".into());
+        let mut md = String::from(
+            "\n## Learning curve\n\nValidation: the validation sequence at each epoch's end; test: the held-out test sequences (all pixels; moving objects at each image's scale).\n\n| step | val AbsRel | val δ<1.25 | test AbsRel | test RMSE | test δ<1.25 | moving AbsRel | ATE 5-frame |\n|---|---|---|---|---|---|---|---|\n",
+        );
+        for p in &self.curve {
+            md.push_str(&format!(
+                "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                p.step,
+                f(p.val.map(|m| m.abs_rel), 4),
+                f(p.val.map(|m| m.a1), 3),
+                f(p.test.map(|m| m.abs_rel), 4),
+                f(p.test.map(|m| m.rmse), 3),
+                f(p.test.map(|m| m.a1), 3),
+                f(p.test_moving_image_scaled.map(|m| m.abs_rel), 4),
+                f(p.ate, 4),
+            ));
+        }
+        md.push_str(&format!(
+            "| prior / mean odometry | | | {} | {} | {} | {} | {:.4} |\n",
+            f(self.depth_prior.all.map(|m| m.abs_rel), 4),
+            f(self.depth_prior.all.map(|m| m.rmse), 3),
+            f(self.depth_prior.all.map(|m| m.a1), 3),
+            f(self.depth_prior.moving_image_scaled.map(|m| m.abs_rel), 4),
+            self.ate_mean_odometry.mean
+        ));
         md
     }
 }

@@ -5,8 +5,8 @@ use cbwloss::{
     config::Config,
     data::synthetic_dataset::SynthConfig,
     demo::{run_demo, DemoObserver, DemoOptions},
-    losses::Preset,
-    models::{Backbone, PoseNetKind},
+    losses::{Preset, SmoothnessOn},
+    models::{Backbone, PoseInit, PoseNetKind},
     train::{StepReport, TrainObserver, ValidationReport},
 };
 use indicatif::ProgressBar;
@@ -54,6 +54,10 @@ pub struct WorldAndBudget {
     /// Seed of the world, the initialisation and the data order.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Seed of the world alone (default: `--seed`): compare initialisations on one world with
+    /// `--world-seed 0 --seed 1`, `--seed 2`, ...
+    #[arg(long)]
+    pub world_seed: Option<u64>,
     /// DepthNet encoder.
     #[arg(long, default_value = "resnet18")]
     pub backbone: Backbone,
@@ -61,6 +65,22 @@ pub struct WorldAndBudget {
     /// encoder, about 20 % more training time) or pn7-gn (PN7 with GroupNorm, "PN7*").
     #[arg(long, default_value = "pn7")]
     pub pose_net: PoseNetKind,
+    /// PN7's initialisation: uniform (burn's and PyTorch's default) or xavier (Xavier-uniform
+    /// weights, zero biases, as SfMLearner and SC-SfMLearner).
+    #[arg(long, default_value = "uniform")]
+    pub pose_init: PoseInit,
+    /// Beyond the paper: monodepth2's auto-masking of pixels the unwarped reference explains.
+    #[arg(long)]
+    pub automask: bool,
+    /// Beyond the paper: monodepth2's per-pixel minimum over the references.
+    #[arg(long)]
+    pub min_reprojection: bool,
+    /// Depth smoothness on mean-normalised depth (the paper) or disparity (monodepth2).
+    #[arg(long, default_value = "depth")]
+    pub smoothness_on: SmoothnessOn,
+    /// Step decay of the learning rate: x0.1 after this fraction of the steps (0: constant).
+    #[arg(long, default_value_t = 0.0)]
+    pub lr_decay_at: f64,
     /// AdamW learning rate (above the paper's 1e-4: the demo trains for minutes, not days).
     #[arg(long, default_value_t = 5e-4)]
     pub lr: f64,
@@ -77,6 +97,10 @@ pub struct WorldAndBudget {
     /// references, about twice the time per step).
     #[arg(long, default_value_t = 3)]
     pub snippet_length: usize,
+    /// Score the model on the test sequences every N steps (the learning curve in the report
+    /// and pictures/learning_curve.png; about 5 s each; 0: only at the end).
+    #[arg(long, default_value_t = 100)]
+    pub eval_every: usize,
     /// Train without augmentation (by default the demo, like `cbw train`, uses SPEC §7's
     /// random zoom + crop, flip and colour jitter).
     #[arg(long)]
@@ -93,12 +117,17 @@ impl WorldAndBudget {
             frames: self.frames,
             height: self.size.0,
             width: self.size.1,
-            seed: self.seed,
+            seed: self.world_seed.unwrap_or(self.seed),
         };
         let mut config = Config::default();
         config.loss.preset = preset;
         config.model.backbone = self.backbone;
         config.model.pose_net = self.pose_net;
+        config.model.pose_init = self.pose_init;
+        config.loss.automask = self.automask;
+        config.loss.min_reprojection = self.min_reprojection;
+        config.loss.smoothness_on = self.smoothness_on;
+        config.train.lr_decay_at = (self.lr_decay_at > 0.0).then_some(self.lr_decay_at);
         config.train.max_steps = Some(self.steps);
         config.train.epochs = 10_000;
         config.train.learning_rate = self.lr;
@@ -116,6 +145,7 @@ impl WorldAndBudget {
             synth,
             config,
             pictures,
+            eval_every: self.eval_every,
         }
     }
 }

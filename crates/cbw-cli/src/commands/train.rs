@@ -8,8 +8,8 @@ use burn::tensor::{backend::AutodiffBackend, Device};
 use cbwloss::{
     config::{Config, InversePose},
     data::datasets::DatasetKind,
-    losses::Preset,
-    models::{Backbone, PoseNetKind},
+    losses::{Preset, SmoothnessOn},
+    models::{Backbone, PoseInit, PoseNetKind},
     train::{StepReport, TrainObserver, Trainer, ValidationReport},
 };
 use indicatif::ProgressBar;
@@ -67,6 +67,21 @@ pub struct TrainArgs {
     /// Inverse pose: computed (closed form, "Cinv") or predicted (second pass, "Pinv").
     #[arg(long)]
     inverse_pose: Option<InversePose>,
+    /// PN7's initialisation: uniform (burn's and PyTorch's default) or xavier (Xavier-uniform
+    /// weights, zero biases, as SfMLearner and SC-SfMLearner).
+    #[arg(long)]
+    pose_init: Option<PoseInit>,
+    /// Beyond the paper: monodepth2's auto-masking (pixels the unwarped reference explains at
+    /// least as well are left out of the photometric terms).
+    #[arg(long)]
+    automask: bool,
+    /// Beyond the paper: monodepth2's per-pixel minimum over the references in the ref->tgt
+    /// photometric term.
+    #[arg(long)]
+    min_reprojection: bool,
+    /// Depth smoothness on mean-normalised depth (the paper) or disparity (monodepth2).
+    #[arg(long)]
+    smoothness_on: Option<SmoothnessOn>,
     /// Frames per snippet, target in the middle: 3 or 5.
     #[arg(long)]
     snippet_length: Option<usize>,
@@ -108,6 +123,10 @@ impl TrainArgs {
             || self.backbone.is_some()
             || self.pose_net.is_some()
             || self.inverse_pose.is_some()
+            || self.pose_init.is_some()
+            || self.automask
+            || self.min_reprojection
+            || self.smoothness_on.is_some()
             || self.snippet_length.is_some()
             || self.size.is_some()
             || self.batch_size.is_some()
@@ -152,6 +171,18 @@ impl TrainArgs {
         }
         if let Some(v) = self.inverse_pose {
             c.model.inverse_pose = v;
+        }
+        if let Some(v) = self.pose_init {
+            c.model.pose_init = v;
+        }
+        if self.automask {
+            c.loss.automask = true;
+        }
+        if self.min_reprojection {
+            c.loss.min_reprojection = true;
+        }
+        if let Some(v) = self.smoothness_on {
+            c.loss.smoothness_on = v;
         }
         if let Some(v) = self.snippet_length {
             c.data.snippet_length = v;

@@ -206,11 +206,55 @@ pub struct LossOutput<B: Backend> {
     pub ref_maps: Vec<DirectionMaps<B>>,
 }
 
+/// What the depth smoothness term (eq. 22) is computed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SmoothnessOn {
+    /// Depth divided by its per-image mean (the paper and SPEC §9.4; SC-SfMLearner).
+    #[default]
+    Depth,
+    /// Disparity (1 / depth) divided by its per-image mean (monodepth2).
+    Disparity,
+}
+
+impl std::str::FromStr for SmoothnessOn {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "depth" => Ok(SmoothnessOn::Depth),
+            "disparity" => Ok(SmoothnessOn::Disparity),
+            _ => Err(format!(
+                "unknown smoothness target `{s}`; expected depth or disparity"
+            )),
+        }
+    }
+}
+
+/// Choices beyond the paper's weights (all off by default, as in the paper).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossOptions {
+    /// monodepth2's auto-masking: a pixel is left out of the photometric terms of a reference
+    /// when the unwarped reference already matches it at least as well as the warped one
+    /// (static scenes, objects moving with the camera). With `min_reprojection` the test is
+    /// monodepth2's: the smallest warped error against the smallest identity error.
+    pub automask: bool,
+    /// monodepth2's per-pixel minimum over the references in the ref->tgt photometric term:
+    /// each target pixel takes the reference whose photometric error is smallest there (with
+    /// that reference's occlusion and adaptive weights), instead of one mean per reference.
+    /// The tgt->ref term lives on each reference's own grid and keeps its mean.
+    pub min_reprojection: bool,
+    /// What the depth smoothness is computed on.
+    pub smoothness_on: SmoothnessOn,
+}
+
 /// The CbwLoss with its weights.
 #[derive(Debug, Clone)]
 pub struct CbwLoss {
     /// The λ of every term.
     pub weights: LossWeights,
+    /// Choices beyond the paper.
+    pub options: LossOptions,
     /// Keep the finest-scale per-pixel maps in the output.
     pub collect_maps: bool,
 }
@@ -225,10 +269,24 @@ struct DirectionWeights {
 }
 
 struct DirectionResult<B: Backend> {
-    photo: Option<Tensor<B, 1>>,
+    photo: Option<PhotoPieces<B>>,
     dsc: Option<Tensor<B, 1>>,
     maps: DirectionMaps<B>,
 }
+
+/// The photometric term of one direction and reference before its reduction.
+struct PhotoPieces<B: Backend> {
+    /// `M_valid · W_aw · L_photo`, `[B, 1, H, W]`.
+    weighted: Tensor<B, 4>,
+    /// `L_photo` alone (the per-pixel minimum and the auto-mask compare it), `[B, 1, H, W]`.
+    raw: Tensor<B, 4>,
+    /// In-view pixels, `[B, 1, H, W]`.
+    valid: Tensor<B, 4>,
+}
+
+/// Offset that takes out-of-view pixels out of the per-pixel minimum (photometric errors are
+/// at most ~1).
+const OUT_OF_VIEW_ERROR: f64 = 1e3;
 
 #[derive(Default)]
 struct Accumulator<B: Backend> {
@@ -268,10 +326,69 @@ impl<B: Backend> Accumulator<B> {
 impl CbwLoss {
     /// A loss with the given weights, without map collection.
     pub fn new(weights: LossWeights) -> Self {
+        Self::with_options(weights, LossOptions::default())
+    }
+
+    /// A loss with the given weights and options, without map collection.
+    pub fn with_options(weights: LossWeights, options: LossOptions) -> Self {
         Self {
             weights,
+            options,
             collect_maps: false,
         }
+    }
+
+    /// The ref->tgt photometric term over every reference: one masked mean per reference, or
+    /// (with `min_reprojection`) one masked mean of the per-pixel minimum. `identity`: the
+    /// unwarped photometric error per reference when auto-masking. Returns `[1]` (without λ).
+    fn reduce_photo<B: Backend>(
+        &self,
+        pieces: Vec<PhotoPieces<B>>,
+        identity: Option<&[Tensor<B, 4>]>,
+    ) -> Option<Tensor<B, 1>> {
+        if !self.options.min_reprojection || pieces.len() < 2 {
+            return pieces
+                .into_iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    let valid = match identity {
+                        Some(id) => p.valid * p.raw.lower(id[i].clone()).float(),
+                        None => p.valid,
+                    };
+                    masked_mean(p.weighted, valid)
+                })
+                .reduce(|a, b| a + b);
+        }
+        let raw: Vec<Tensor<B, 4>> = pieces
+            .iter()
+            .map(|p| p.raw.clone() + (-p.valid.clone() + 1.0) * OUT_OF_VIEW_ERROR)
+            .collect();
+        let min_raw = Tensor::cat(raw.clone(), 1).min_dim(1); // [B, 1, H, W]
+        let picks: Vec<Tensor<B, 4>> = raw
+            .iter()
+            .map(|r| r.clone().lower_equal(min_raw.clone()).float().detach())
+            .collect();
+        let count = picks
+            .iter()
+            .cloned()
+            .reduce(|a, b| a + b)
+            .map(|c| c.clamp_min(1.0))?;
+        let weighted = pieces
+            .iter()
+            .zip(&picks)
+            .map(|(p, k)| p.weighted.clone() * k.clone())
+            .reduce(|a, b| a + b)?
+            / count;
+        let mut valid = min_raw
+            .clone()
+            .lower_elem(OUT_OF_VIEW_ERROR * 0.5)
+            .float()
+            .detach();
+        if let Some(id) = identity {
+            let min_id = Tensor::cat(id.to_vec(), 1).min_dim(1);
+            valid = valid * min_raw.lower(min_id).float().detach();
+        }
+        Some(masked_mean(weighted, valid))
     }
 
     /// Computes every active term for a batch.
@@ -302,12 +419,25 @@ impl CbwLoss {
         let need_f =
             ref_dir.photo > 0.0 || ref_dir.dsc > 0.0 || (tgt_dir.photo > 0.0 && tgt_dir.occ > 0.0);
 
+        // The auto-mask's identity errors: the unwarped reference against the target (the same
+        // map on either grid: the error is symmetric). They do not depend on the scale.
+        let identity: Option<Vec<Tensor<B, 4>>> = self.options.automask.then(|| {
+            x.ref_images
+                .iter()
+                .map(|r| photometric_error(x.tgt_image.clone(), r.clone()).detach())
+                .collect()
+        });
+        let smooth_input = |d: Tensor<B, 4>| match self.options.smoothness_on {
+            SmoothnessOn::Depth => mean_normalised(d),
+            SmoothnessOn::Disparity => mean_normalised(d.recip()),
+        };
         for (s, d_tgt) in x.tgt_depth.iter().enumerate() {
             if w.smooth_depth_tgt > 0.0 {
                 let (v, _) =
-                    edge_aware_smoothness(mean_normalised(d_tgt.clone()), x.tgt_image.clone());
+                    edge_aware_smoothness(smooth_input(d_tgt.clone()), x.tgt_image.clone());
                 acc.add(TermName::SmoothDepthTgt, v * (w.smooth_depth_tgt / scales));
             }
+            let mut tgt_photo = Vec::new();
             for (i, i_ref) in x.ref_images.iter().enumerate() {
                 let d_ref = x.ref_depth.get(i).map(|v| v[s].clone());
                 let warp_b = need_b.then(|| {
@@ -334,7 +464,7 @@ impl CbwLoss {
                         tgt_dir,
                         i,
                     );
-                    acc.add_opt(TermName::PhotoTgt, r.photo.map(|v| v / scales));
+                    tgt_photo.extend(r.photo);
                     acc.add_opt(TermName::DscTgt, r.dsc.map(|v| v / scales));
                     if self.collect_maps && s == 0 {
                         tgt_maps.push(r.maps);
@@ -350,7 +480,12 @@ impl CbwLoss {
                         ref_dir,
                         i,
                     );
-                    acc.add_opt(TermName::PhotoRef, r.photo.map(|v| v / scales));
+                    let id = identity.as_ref().map(|v| &v[i..=i]);
+                    let photo = r.photo.and_then(|p| self.reduce_photo(vec![p], id));
+                    acc.add_opt(
+                        TermName::PhotoRef,
+                        photo.map(|v| v * (ref_dir.photo / scales)),
+                    );
                     acc.add_opt(TermName::DscRef, r.dsc.map(|v| v / scales));
                     if self.collect_maps && s == 0 {
                         ref_maps.push(r.maps);
@@ -358,10 +493,15 @@ impl CbwLoss {
                 }
                 if w.smooth_depth_ref > 0.0 {
                     let d = d_ref.expect("reference depth needed by smooth_depth_ref");
-                    let (v, _) = edge_aware_smoothness(mean_normalised(d), i_ref.clone());
+                    let (v, _) = edge_aware_smoothness(smooth_input(d), i_ref.clone());
                     acc.add(TermName::SmoothDepthRef, v * (w.smooth_depth_ref / scales));
                 }
             }
+            let photo = self.reduce_photo(tgt_photo, identity.as_deref());
+            acc.add_opt(
+                TermName::PhotoTgt,
+                photo.map(|v| v * (tgt_dir.photo / scales)),
+            );
         }
         self.feature_terms(x, &mut acc);
         LossOutput {
@@ -475,8 +615,12 @@ fn direction<B: Backend>(
             maps.adaptive_weights = Some(aw);
         }
         maps.synthesized = Some(synth);
-        maps.photometric = Some(err);
-        masked_mean(weighted, warp.valid.clone()) * l.photo
+        maps.photometric = Some(err.clone());
+        PhotoPieces {
+            weighted,
+            raw: err,
+            valid: warp.valid.clone(),
+        }
     });
     DirectionResult { photo, dsc, maps }
 }

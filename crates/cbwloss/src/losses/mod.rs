@@ -20,7 +20,10 @@ pub mod reduce;
 pub mod smoothness;
 pub mod weights;
 
-pub use cbw::{CbwLoss, DirectionMaps, LossBreakdown, LossInputs, LossOutput, TermName};
+pub use cbw::{
+    CbwLoss, DirectionMaps, LossBreakdown, LossInputs, LossOptions, LossOutput, SmoothnessOn,
+    TermName,
+};
 pub use weights::{LossWeights, Preset};
 
 /// ε of the robust error function `ERF(m, n) = sqrt((m - n)² + ε²)` (eq. 7).

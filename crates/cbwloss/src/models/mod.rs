@@ -7,7 +7,7 @@ pub mod pose_net;
 pub mod resnet;
 
 pub use depth_net::{disparity_to_depth, DepthNet, DepthNetConfig, DepthOutput};
-pub use pose_net::{CameraNet, CameraNetConfig, PoseNetKind, POSE_SCALE};
+pub use pose_net::{CameraNet, CameraNetConfig, PoseInit, PoseNetKind, POSE_SCALE};
 pub use resnet::{Backbone, ResNet, ResNetConfig};
 
 use burn::nn::{

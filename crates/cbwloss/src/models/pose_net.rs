@@ -6,7 +6,7 @@
 //! `[B, N_ref, 6]` pose vectors `(tx, ty, tz, rx, ry, rz)` of `T_tgt_to_ref`.
 
 use burn::{
-    module::Module,
+    module::{Initializer, Module},
     nn::{conv::Conv2d, GroupNorm, GroupNormConfig},
     tensor::{activation::relu, backend::Backend, Device, Tensor},
 };
@@ -64,6 +64,41 @@ impl std::str::FromStr for PoseNetKind {
     }
 }
 
+/// How PN7's (and PN7*'s) convolutions are initialised. The paper does not say.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PoseInit {
+    /// burn's (= PyTorch's) default: weights and biases U(±1/sqrt(fan_in)). Through seven
+    /// ReLU convolutions the input-dependent part of the output starts far below the biases'.
+    #[default]
+    Uniform,
+    /// Xavier-uniform weights and zero biases, as SfMLearner and SC-SfMLearner initialise PN7.
+    Xavier,
+}
+
+impl PoseInit {
+    /// The name on the command line and in configs.
+    pub fn name(&self) -> &'static str {
+        match self {
+            PoseInit::Uniform => "uniform",
+            PoseInit::Xavier => "xavier",
+        }
+    }
+}
+
+impl std::str::FromStr for PoseInit {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "uniform" => Ok(PoseInit::Uniform),
+            "xavier" => Ok(PoseInit::Xavier),
+            _ => Err(format!(
+                "unknown pose-net initialisation `{s}`; expected uniform or xavier"
+            )),
+        }
+    }
+}
+
 /// CameraNet configuration.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CameraNetConfig {
@@ -71,6 +106,32 @@ pub struct CameraNetConfig {
     pub kind: PoseNetKind,
     /// Number of reference frames per snippet (2 for 3-frame, 4 for 5-frame snippets).
     pub num_refs: usize,
+    /// PN7's initialisation (the RN18 variant ignores it).
+    #[serde(default)]
+    pub init: PoseInit,
+}
+
+/// A PN7 convolution with the chosen initialisation.
+fn pn7_conv<B: Backend>(
+    c_in: usize,
+    c_out: usize,
+    k: usize,
+    stride: usize,
+    init: PoseInit,
+    device: &Device<B>,
+) -> Conv2d<B> {
+    let mut c = conv(c_in, c_out, k, stride, (k - 1) / 2, true, device);
+    if init == PoseInit::Xavier {
+        let (fan_in, fan_out) = (c_in * k * k, c_out * k * k);
+        c.weight = Initializer::XavierUniform { gain: 1.0 }.init_with(
+            [c_out, c_in, k, k],
+            Some(fan_in),
+            Some(fan_out),
+            device,
+        );
+        c.bias = Some(Initializer::Zeros.init([c_out], device));
+    }
+    c
 }
 
 impl CameraNetConfig {
@@ -84,7 +145,7 @@ impl CameraNetConfig {
                 let mut norms = Vec::new();
                 let mut prev = c_in;
                 for (c, k) in PN7_CHANNELS.iter().zip(PN7_KERNELS) {
-                    convs.push(conv(prev, *c, k, 2, (k - 1) / 2, true, device));
+                    convs.push(pn7_conv(prev, *c, k, 2, self.init, device));
                     if self.kind == PoseNetKind::Pn7Gn {
                         norms.push(GroupNormConfig::new(PN7_GROUPS, *c).init(device));
                     }
@@ -94,7 +155,7 @@ impl CameraNetConfig {
                     convs,
                     norms,
                     encoder: None,
-                    pred: conv(prev, c_out, 1, 1, 0, true, device),
+                    pred: pn7_conv(prev, c_out, 1, 1, self.init, device),
                     num_refs: self.num_refs,
                 }
             }

@@ -10,7 +10,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::{
     error::{CbwError, Result},
-    eval::DepthMetrics,
+    eval::{
+        split::{AteScores, DepthScores},
+        DepthMetrics,
+    },
 };
 
 /// File name of the metrics log inside a run directory.
@@ -34,6 +37,13 @@ pub enum LogRecord {
         data_ms: f64,
         /// Time of forward + backward + optimiser, ms.
         step_ms: f64,
+        /// Mean of the target batch's finest predicted depth (the run's depth scale: the loss is
+        /// scale-invariant except for its ε terms, so a drift shows here first).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        depth_mean: Option<f32>,
+        /// Mean translation length of CameraNet's poses in the batch (same units as the depth).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        translation_mean: Option<f32>,
     },
     /// Validation at the end of an epoch.
     Validation {
@@ -45,6 +55,16 @@ pub enum LogRecord {
         loss: f32,
         /// Depth metrics on the validation targets, when they have ground truth.
         depth: Option<DepthMetrics>,
+    },
+    /// Scores on held-out test data at a point of the run (a learning-curve point; `cbw demo`
+    /// writes them every `--eval-every` steps).
+    Test {
+        /// Steps done.
+        step: usize,
+        /// Depth on the test frames.
+        depth: DepthScores,
+        /// CameraNet's 5-frame snippet ATE on the test sequences.
+        ate: AteScores,
     },
 }
 
@@ -78,7 +98,9 @@ impl MetricsLog {
                 .lines()
                 .filter(|l| match serde_json::from_str::<LogRecord>(l) {
                     Ok(LogRecord::Train { step: s, .. }) => s < step,
-                    Ok(LogRecord::Validation { step: s, .. }) => s <= step,
+                    Ok(LogRecord::Validation { step: s, .. } | LogRecord::Test { step: s, .. }) => {
+                        s <= step
+                    }
                     Err(_) => false,
                 })
                 .flat_map(|l| [l, "\n"])

@@ -10,5 +10,5 @@ pub use model::{
     forward_loss, forward_loss_given_poses, predict_poses, CbwModel, ForwardPass, PoseOutput,
 };
 pub use trainer::{
-    NoopObserver, StepReport, TrainObserver, TrainSummary, Trainer, ValidationReport,
+    NoopObserver, Probe, StepReport, TrainObserver, TrainSummary, Trainer, ValidationReport,
 };

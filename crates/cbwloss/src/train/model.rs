@@ -45,6 +45,7 @@ impl<B: Backend> CbwModel<B> {
             camera: CameraNetConfig {
                 kind: config.model.pose_net,
                 num_refs: config.num_refs(),
+                init: config.model.pose_init,
             }
             .init(device),
         }

@@ -81,6 +81,17 @@ pub trait TrainObserver: Sync {
 pub struct NoopObserver;
 impl TrainObserver for NoopObserver {}
 
+/// A learning-curve probe: called with the steps done and the current model (without autodiff)
+/// every `every` steps and at the end of the run; the record it returns is appended to the
+/// metrics log.
+pub struct Probe<'a, B: AutodiffBackend> {
+    /// Steps between calls.
+    pub every: usize,
+    /// The probe.
+    #[allow(clippy::type_complexity)]
+    pub call: Box<dyn FnMut(usize, &CbwModel<B::InnerBackend>) -> Result<LogRecord> + 'a>,
+}
+
 /// What a finished (or stopped) run did.
 #[derive(Debug, Clone)]
 pub struct TrainSummary {
@@ -125,6 +136,20 @@ fn depth_is_constant<B: Backend>(depth: &Tensor<B, 4>) -> bool {
     match crate::host_values(both) {
         Ok(v) if v.len() == 2 => v[0] - v[1] <= 1e-6 * v[0].abs(),
         _ => false,
+    }
+}
+
+/// The batch's mean finest target depth and mean CameraNet translation length (one read-back),
+/// for the metrics log: `None` when they cannot be read.
+fn scale_diagnostics<B: Backend>(
+    pass: &super::model::ForwardPass<B>,
+) -> (Option<f32>, Option<f32>) {
+    let depth = pass.tgt_depth.clone().detach().mean();
+    let t = pass.poses.vectors.clone().detach().narrow(2, 0, 3); // [B, N, 3]
+    let length = (t.clone() * t).sum_dim(2).sqrt().mean();
+    match crate::host_values(Tensor::cat(vec![depth, length], 0)) {
+        Ok(v) if v.len() == 2 => (Some(v[0]), Some(v[1])),
+        _ => (None, None),
     }
 }
 
@@ -225,7 +250,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             std::fs::write(&tmp, config.to_toml()).map_err(|e| CbwError::io(&tmp, e))?;
             std::fs::rename(&tmp, &config_path).map_err(|e| CbwError::io(&config_path, e))?;
         }
-        let loss = CbwLoss::new(config.loss.resolved_weights());
+        let loss = config.loss.build();
         Ok(Self {
             config,
             run_dir: run_dir.to_path_buf(),
@@ -291,6 +316,16 @@ impl<B: AutodiffBackend> Trainer<B> {
     /// and the summary says `stopped`). A non-finite loss ends the run with
     /// [`CbwError::NonFiniteLoss`] and writes no checkpoint.
     pub fn run(&mut self, stop: &AtomicBool, observer: &dyn TrainObserver) -> Result<TrainSummary> {
+        self.run_with_probe(stop, observer, None)
+    }
+
+    /// [`Trainer::run`], calling `probe` on the way (see [`Probe`]).
+    pub fn run_with_probe(
+        &mut self,
+        stop: &AtomicBool,
+        observer: &dyn TrainObserver,
+        mut probe: Option<Probe<'_, B>>,
+    ) -> Result<TrainSummary> {
         let total = self.total_steps();
         let spe = self.steps_per_epoch();
         observer.on_start(self.state.step, total);
@@ -334,7 +369,16 @@ impl<B: AutodiffBackend> Trainer<B> {
                     }
                 }
             });
-            this.consume(rx, total, spe, stop, observer, &mut log, &mut summary)
+            this.consume(
+                rx,
+                total,
+                spe,
+                stop,
+                observer,
+                &mut log,
+                &mut summary,
+                probe.as_mut(),
+            )
         });
         let (model, optim, state) = result?;
         self.model = Some(model);
@@ -355,6 +399,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         observer: &dyn TrainObserver,
         log: &mut MetricsLog,
         summary: &mut TrainSummary,
+        mut probe: Option<&mut Probe<'_, B>>,
     ) -> Result<(CbwModel<B>, Optim<B>, TrainState)> {
         let mut model = self
             .model
@@ -378,6 +423,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             let batch = host.to_device::<B>(&self.device);
             let pass = forward_loss(&model, &batch, &self.loss, self.config.model.inverse_pose);
             let values = pass.loss.breakdown.values();
+            let (depth_mean, translation_mean) = scale_diagnostics(&pass);
             if let Some((term, value)) = values.first_non_finite() {
                 return Err(CbwError::NonFiniteLoss {
                     step: state.step,
@@ -443,6 +489,8 @@ impl<B: AutodiffBackend> Trainer<B> {
                     .collect(),
                 data_ms,
                 step_ms,
+                depth_mean,
+                translation_mean,
             })?;
             summary.losses.push(values.total);
             summary.data_wait_ms += data_ms;
@@ -466,6 +514,11 @@ impl<B: AutodiffBackend> Trainer<B> {
                     })?;
                     observer.on_validation(&report);
                     summary.validation.push(report);
+                }
+            }
+            if let Some(p) = probe.as_deref_mut() {
+                if state.step.is_multiple_of(p.every.max(1)) || state.step == total {
+                    log.write(&(p.call)(state.step, &model.valid())?)?;
                 }
             }
             if state
@@ -515,6 +568,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             match r {
                 LogRecord::Train { step, total, .. } => train.push((step, total)),
                 LogRecord::Validation { step, loss, .. } => val.push((step, loss)),
+                LogRecord::Test { .. } => {}
             }
         }
         val.extend(pending);

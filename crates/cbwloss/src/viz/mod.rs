@@ -214,12 +214,25 @@ pub fn trajectory_plot(gt: &[[f64; 3]], pred: &[[f64; 3]], size: usize) -> Pictu
     pic
 }
 
-/// Loss curves on a white `width x height` picture with a light 4x4 grid: the training loss
-/// (moving average over 20 steps, blue) and validation losses (red squares), against the step.
-/// The vertical range runs from the smallest value to the 98th percentile (early spikes clipped).
-pub fn loss_curve(
-    train: &[(usize, f32)],
-    val: &[(usize, f32)],
+/// One data series of a [`chart`]: points `(x, y)`, drawn as a 2-pixel line or as 5x5 squares.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    /// The points, in x order.
+    pub points: Vec<(f64, f64)>,
+    /// Colour.
+    pub colour: [u8; 3],
+    /// Squares at the points instead of a line through them.
+    pub markers: bool,
+}
+
+/// A line chart on a white `width x height` picture with a light 4x4 grid: `series` and
+/// horizontal reference lines `hlines` (value, colour; dashed), x from 0 to the largest x, y over
+/// `y_range` (or from the smallest value to the largest, references included). Values outside
+/// the range are clamped to its edge.
+pub fn chart(
+    series: &[Series],
+    hlines: &[(f64, [u8; 3])],
+    y_range: Option<(f64, f64)>,
     width: usize,
     height: usize,
 ) -> Picture {
@@ -243,60 +256,108 @@ pub fn loss_curve(
             put(&mut pic, (k * w / 4) as i64, y as i64, [225, 225, 225]);
         }
     }
-    let smooth: Vec<(usize, f32)> = (0..train.len())
-        .map(|i| {
-            let lo = i.saturating_sub(19);
-            let win = &train[lo..=i];
-            (
-                train[i].0,
-                win.iter().map(|v| v.1).sum::<f32>() / win.len() as f32,
-            )
-        })
-        .collect();
-    let mut all: Vec<f32> = smooth
+    let ys = series
         .iter()
-        .chain(val)
-        .map(|v| v.1)
-        .filter(|v| v.is_finite())
-        .collect();
-    if all.is_empty() {
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .chain(hlines.iter().map(|l| l.0))
+        .filter(|v| v.is_finite());
+    let (lo, hi) = y_range.unwrap_or_else(|| {
+        ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        })
+    });
+    if !(lo.is_finite() && hi.is_finite()) {
         return pic;
     }
-    all.sort_by(|a, b| a.total_cmp(b));
-    let lo = all[0];
-    let hi = all[(all.len() - 1) * 98 / 100].max(lo + 1e-6);
-    let max_step = smooth
+    let hi = hi.max(lo + 1e-9);
+    let max_x = series
         .iter()
-        .chain(val)
-        .map(|v| v.0)
-        .max()
-        .unwrap_or(1)
-        .max(1);
+        .flat_map(|s| s.points.iter().map(|p| p.0))
+        .fold(0.0f64, f64::max)
+        .max(1e-9);
     let margin = 4.0;
-    let to_px = |s: usize, v: f32| -> (f64, f64) {
-        let x = margin + (w as f64 - 2.0 * margin) * s as f64 / max_step as f64;
-        let t = ((v.clamp(lo, hi) - lo) / (hi - lo)) as f64;
-        (x, margin + (h as f64 - 2.0 * margin) * (1.0 - t))
+    let to_px = |x: f64, v: f64| -> (f64, f64) {
+        let t = (v.clamp(lo, hi) - lo) / (hi - lo);
+        (
+            margin + (w as f64 - 2.0 * margin) * x / max_x,
+            margin + (h as f64 - 2.0 * margin) * (1.0 - t),
+        )
     };
-    for seg in smooth.windows(2) {
-        let (a, b) = (to_px(seg[0].0, seg[0].1), to_px(seg[1].0, seg[1].1));
-        let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
-        for s in 0..=n {
-            let t = s as f64 / n as f64;
-            let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-            put(&mut pic, x as i64, y as i64, [30, 80, 200]);
-            put(&mut pic, x as i64, y as i64 + 1, [30, 80, 200]);
+    for &(v, c) in hlines {
+        let (_, y) = to_px(0.0, v);
+        for x in (0..w).filter(|x| x % 8 < 5) {
+            put(&mut pic, x as i64, y as i64, c);
         }
     }
-    for &(s, v) in val {
-        let (x, y) = to_px(s, v);
-        for dx in -2..=2 {
-            for dy in -2..=2 {
-                put(&mut pic, x as i64 + dx, y as i64 + dy, [210, 30, 30]);
+    for s in series {
+        let pts: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .filter(|p| p.1.is_finite())
+            .map(|p| to_px(p.0, p.1))
+            .collect();
+        if s.markers {
+            for &(x, y) in &pts {
+                for dx in -2..=2 {
+                    for dy in -2..=2 {
+                        put(&mut pic, x as i64 + dx, y as i64 + dy, s.colour);
+                    }
+                }
+            }
+            continue;
+        }
+        for seg in pts.windows(2) {
+            let (a, b) = (seg[0], seg[1]);
+            let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
+            for k in 0..=n {
+                let t = k as f64 / n as f64;
+                let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+                put(&mut pic, x as i64, y as i64, s.colour);
+                put(&mut pic, x as i64, y as i64 + 1, s.colour);
             }
         }
     }
     pic
+}
+
+/// Loss curves ([`chart`], `width x height`): the training loss (moving average over 20
+/// steps, blue) and validation losses (red squares), against the step. The vertical range runs
+/// from the smallest value to the 98th percentile (early spikes clipped).
+pub fn loss_curve(
+    train: &[(usize, f32)],
+    val: &[(usize, f32)],
+    width: usize,
+    height: usize,
+) -> Picture {
+    let smooth: Vec<(f64, f64)> = (0..train.len())
+        .map(|i| {
+            let win = &train[i.saturating_sub(19)..=i];
+            let mean = win.iter().map(|v| v.1 as f64).sum::<f64>() / win.len() as f64;
+            (train[i].0 as f64, mean)
+        })
+        .collect();
+    let val: Vec<(f64, f64)> = val.iter().map(|v| (v.0 as f64, v.1 as f64)).collect();
+    let mut all: Vec<f64> = smooth
+        .iter()
+        .chain(&val)
+        .map(|v| v.1)
+        .filter(|v| v.is_finite())
+        .collect();
+    all.sort_by(|a, b| a.total_cmp(b));
+    let range = (!all.is_empty()).then(|| (all[0], all[(all.len() - 1) * 98 / 100]));
+    let series = [
+        Series {
+            points: smooth,
+            colour: [30, 80, 200],
+            markers: false,
+        },
+        Series {
+            points: val,
+            colour: [210, 30, 30],
+            markers: true,
+        },
+    ];
+    chart(&series, &[], range, width, height)
 }
 
 /// The per-pixel AbsRel error `|gt - s·pred| / gt` after per-image median scaling (as the

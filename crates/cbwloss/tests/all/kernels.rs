@@ -198,7 +198,7 @@ fn a_training_step_is_deterministic_and_the_same_with_and_without_the_fused_kern
     let config = config.resolve().expect("valid config");
     let model = CbwModel::<B>::init_seeded(&config, &Default::default(), 7);
     let batch = synthetic_batch(&config, 3).to_device::<B>(&Default::default());
-    let loss = CbwLoss::new(config.loss.resolved_weights());
+    let loss = config.loss.build();
     let run = |on: bool| {
         with_fused(on, || {
             let calls = cbwloss::kernels::fused_calls();

@@ -28,7 +28,12 @@ fn depthnet_outputs_three_sigmoid_scales_and_stem_features() {
 #[test]
 fn cameranet_variants_output_one_pose_per_reference() {
     for kind in [PoseNetKind::Pn7, PoseNetKind::Pn7Gn, PoseNetKind::Resnet18] {
-        let net = CameraNetConfig { kind, num_refs: 2 }.init::<Inner>(&Default::default());
+        let net = CameraNetConfig {
+            kind,
+            num_refs: 2,
+            init: Default::default(),
+        }
+        .init::<Inner>(&Default::default());
         let x = burn::tensor::Tensor::<Inner, 4>::zeros([2, 9, 64, 96], &Default::default());
         assert_eq!(net.forward(x).dims(), [2, 2, 6], "{kind:?}");
     }
@@ -56,6 +61,7 @@ fn parameter_counts_match_the_paper() {
     let pn7 = CameraNetConfig {
         kind: PoseNetKind::Pn7,
         num_refs: 4,
+        init: Default::default(),
     }
     .init::<B>(&d);
     assert_eq!(cbwloss::models::trainable_params(&pn7), 1_598_456);

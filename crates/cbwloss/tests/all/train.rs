@@ -111,6 +111,8 @@ fn resuming_drops_log_records_after_the_checkpoint() {
             terms: Default::default(),
             data_ms: 0.0,
             step_ms: 1.0,
+            depth_mean: None,
+            translation_mean: None,
         })
         .unwrap();
         if step == 2 || step == 4 {
@@ -134,8 +136,78 @@ fn resuming_drops_log_records_after_the_checkpoint() {
         .iter()
         .map(|r| match r {
             LogRecord::Train { step, .. } => (true, *step),
-            LogRecord::Validation { step, .. } => (false, *step),
+            LogRecord::Validation { step, .. } | LogRecord::Test { step, .. } => (false, *step),
         })
         .collect();
     assert_eq!(steps, vec![(true, 0), (true, 1), (true, 2), (false, 3)]);
+}
+
+/// The learning curve merges the log's validation and test records and the final scores by
+/// step, in step order; a validation without depth metrics adds no point.
+#[test]
+fn learning_curve_merges_records_by_step() {
+    use cbwloss::demo::learning_curve;
+    use cbwloss::eval::split::{AteScores, DepthScores};
+    use cbwloss::eval::DepthMetrics;
+    use cbwloss::train::metrics_log::LogRecord;
+    let m = |abs_rel: f64| DepthMetrics {
+        abs_rel,
+        sq_rel: 0.0,
+        rmse: 1.0,
+        rmse_log: 0.0,
+        a1: 0.5,
+        a2: 0.0,
+        a3: 0.0,
+    };
+    let scores = |abs_rel: f64| DepthScores {
+        all: Some(m(abs_rel)),
+        moving: None,
+        moving_image_scaled: Some(m(2.0 * abs_rel)),
+        scale_ratio: None,
+        images: 1,
+    };
+    let ate = |mean: f64| AteScores {
+        mean,
+        std: 0.0,
+        snippets: 1,
+    };
+    let records = vec![
+        LogRecord::Test {
+            step: 100,
+            depth: scores(0.3),
+            ate: ate(0.03),
+        },
+        LogRecord::Validation {
+            step: 152,
+            epoch: 0,
+            loss: 0.5,
+            depth: Some(m(0.35)),
+        },
+        LogRecord::Validation {
+            step: 200,
+            epoch: 1,
+            loss: 0.5,
+            depth: None,
+        },
+        LogRecord::Test {
+            step: 200,
+            depth: scores(0.25),
+            ate: ate(0.02),
+        },
+    ];
+    let (last_depth, last_ate) = (scores(0.2), ate(0.01));
+    let curve = learning_curve(&records, Some((304, &last_depth, &last_ate)));
+    let steps: Vec<usize> = curve.iter().map(|p| p.step).collect();
+    assert_eq!(steps, [100, 152, 200, 304]);
+    assert_eq!(curve[0].test.map(|t| t.abs_rel), Some(0.3));
+    assert_eq!(curve[0].val, None);
+    assert_eq!(curve[1].val.map(|v| v.abs_rel), Some(0.35));
+    assert_eq!(curve[1].test, None);
+    assert_eq!(curve[2].ate, Some(0.02));
+    assert_eq!(curve[2].val, None);
+    assert_eq!(
+        curve[3].test_moving_image_scaled.map(|t| t.abs_rel),
+        Some(0.4)
+    );
+    assert_eq!(curve[3].ate, Some(0.01));
 }
