@@ -11,6 +11,10 @@ use clap::{Parser, Subcommand};
 ///
 /// Start with `cbw synth` to generate the built-in synthetic driving world, then
 /// `cbw train --data DIR`. `cbw presets` lists the paper's loss-weight presets.
+///
+/// Exit status: 0 done; 1 an error (the message names the file and the problem); 2 a usage
+/// error; 130 stopped by Ctrl-C after writing a checkpoint (run the same command, or
+/// `cbw train --resume`, to continue).
 #[derive(Parser)]
 #[command(name = "cbw", version, about, long_about = None)]
 struct Cli {
@@ -72,6 +76,10 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<commands::Interrupted>().is_some() => {
+            eprintln!("{e}");
+            ExitCode::from(commands::Interrupted::EXIT_CODE)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

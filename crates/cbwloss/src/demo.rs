@@ -212,8 +212,8 @@ pub fn run_demo<B: AutodiffBackend>(
     config.data.height = opts.synth.height;
     config.data.width = opts.synth.width;
     let config = config.resolve()?;
-    let resume = opts.run_dir.join(RESOLVED_CONFIG_FILE).exists();
-    if resume {
+    let started = opts.run_dir.join(RESOLVED_CONFIG_FILE).exists();
+    if started {
         let saved = Config::from_run_dir(&opts.run_dir)?;
         if saved != config {
             return Err(CbwError::Config {
@@ -224,6 +224,8 @@ pub fn run_demo<B: AutodiffBackend>(
             });
         }
     }
+    // A run that never reached its first checkpoint starts over.
+    let resume = started && crate::train::checkpoint::latest(&opts.run_dir)?.is_some();
     let mut trainer = Trainer::<B>::new(config.clone(), &opts.run_dir, device.clone(), resume)?;
     let train = Sequence::open_split(&opts.world_dir.join("train"))?;
     let test = Sequence::open_split(&opts.world_dir.join("test"))?;

@@ -5,16 +5,18 @@ use std::path::PathBuf;
 /// Every error the library reports. Messages name the file (and line or index) at fault.
 #[derive(Debug, thiserror::Error)]
 pub enum CbwError {
-    /// An I/O failure on a named file.
-    #[error("{path}: {source}")]
+    /// An I/O failure on a named file (the OS error's text once: it is not chained again as a
+    /// source).
+    #[error("{path}: {error}")]
     Io {
         /// The file or directory.
         path: PathBuf,
         /// The underlying error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
-    /// An image that cannot be decoded or encoded.
-    #[error("{path}: cannot read image: {message}")]
+    /// An image that cannot be decoded or encoded (`message` says which: "cannot read image:
+    /// ..." or "cannot write image: ...").
+    #[error("{path}: {message}")]
     Image {
         /// The image file.
         path: PathBuf,
@@ -68,14 +70,22 @@ pub enum CbwError {
     /// Invalid argument (shape, size, range) given to a library function.
     #[error("invalid input: {0}")]
     Invalid(String),
+    /// A run directory another process is using.
+    #[error("{path}: the run directory is in use by {holder} (cbw takes an exclusive lock on a run while it trains); wait for it to finish or stop it first")]
+    Busy {
+        /// The run directory.
+        path: PathBuf,
+        /// Who holds it ("process 1234").
+        holder: String,
+    },
 }
 
 impl CbwError {
     /// Wraps an I/O error with the path it concerns.
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
         CbwError::Io {
             path: path.into(),
-            source,
+            error,
         }
     }
 }

@@ -15,11 +15,20 @@ fn temporary_sibling(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so
-/// readers never see a partial file.
+/// Writes `bytes` to `path` through a temporary file in the same folder (fsync'ed) and a
+/// rename, so readers never see a partial file. On failure (a full disk: "No space left on
+/// device", naming `path`) the temporary is removed and nothing is left under `path`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
     let tmp = temporary_sibling(path);
-    std::fs::write(&tmp, bytes).map_err(|e| CbwError::io(&tmp, e))?;
+    let written = std::fs::File::create(&tmp).and_then(|mut f| {
+        f.write_all(bytes)?;
+        f.sync_all()
+    });
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(CbwError::io(path, e));
+    }
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         CbwError::io(path, e)
@@ -119,24 +128,29 @@ impl NpyArray {
             return Err("Fortran-ordered arrays are not supported; save with C order".into());
         }
         let shape_text = field("shape")?;
-        let close = shape_text
-            .find(')')
-            .ok_or("malformed shape in the .npy header")?;
-        let shape = shape_text[1..close]
+        let inner = shape_text
+            .strip_prefix('(')
+            .and_then(|t| t.split_once(')'))
+            .map(|(inner, _)| inner)
+            .ok_or("malformed shape in the .npy header (expected a tuple like (2, 3))")?;
+        let shape = inner
             .split(',')
             .map(str::trim)
             .filter(|t| !t.is_empty())
             .map(|t| {
                 t.parse::<usize>()
-                    .map_err(|_| format!("bad dimension `{t}`"))
+                    .map_err(|_| format!("bad dimension `{t}` in the .npy shape"))
             })
             .collect::<std::result::Result<Vec<usize>, String>>()?;
-        let count: usize = shape.iter().product();
+        // The byte count, without wrapping: a shape like (2^62, 1, 1) is refused here.
+        let needed = shape
+            .iter()
+            .try_fold(width, |acc, d| acc.checked_mul(*d))
+            .ok_or_else(|| format!("shape {shape:?} is too large"))?;
         let body = &bytes[start + header_len..];
-        if body.len() != count * width {
+        if body.len() != needed {
             return Err(format!(
-                "shape {shape:?} needs {} bytes of data, the file has {}",
-                count * width,
+                "shape {shape:?} needs {needed} bytes of data, the file has {}",
                 body.len()
             ));
         }

@@ -33,8 +33,10 @@ pub fn run(args: AblateArgs) -> Result<()> {
             .common
             .options(*preset, args.out.join(preset.name()), 2);
         let Some(report) = run_one(&opts)? else {
-            tracing::info!("stopped; run the same `cbw ablate` again to resume");
-            return Ok(());
+            return Err(super::Interrupted {
+                resume_with: "cbw ablate with the same flags".into(),
+            }
+            .into());
         };
         rows.push((*preset, report));
     }
@@ -42,19 +44,17 @@ pub fn run(args: AblateArgs) -> Result<()> {
     println!("{md}");
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    std::fs::write(args.out.join("ablation.md"), &md)
-        .with_context(|| format!("writing {}", args.out.join("ablation.md").display()))?;
+    cbwloss::io::write_atomic(&args.out.join("ablation.md"), md.as_bytes())?;
     let json: Vec<_> = rows
         .iter()
         .map(
             |(p, r)| serde_json::json!({"preset": p.name(), "label": p.paper_label(), "report": r}),
         )
         .collect();
-    std::fs::write(
-        args.out.join("ablation.json"),
-        serde_json::to_string_pretty(&json)?,
-    )
-    .with_context(|| format!("writing {}", args.out.join("ablation.json").display()))?;
+    cbwloss::io::write_atomic(
+        &args.out.join("ablation.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
     Ok(())
 }
 

@@ -1,6 +1,6 @@
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use burn::tensor::backend::AutodiffBackend;
 use cbwloss::{
     bench::{bench_train_steps, StepBench},
@@ -119,8 +119,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         );
     }
     if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_string_pretty(&results)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        cbwloss::io::write_atomic(path, serde_json::to_string_pretty(&results)?.as_bytes())?;
     }
     Ok(())
 }

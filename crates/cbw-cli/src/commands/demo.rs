@@ -167,8 +167,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
         .options(args.preset, args.out.clone(), args.pictures);
     super::train::install_ctrlc()?;
     let Some(report) = run_one(&opts)? else {
-        tracing::info!("stopped; run `cbw demo` again with the same flags to resume");
-        return Ok(());
+        return Err(super::Interrupted {
+            resume_with: "cbw demo with the same flags".into(),
+        }
+        .into());
     };
     println!("{}", report.markdown());
     tracing::info!("report: {}", args.out.join("report.md").display());

@@ -42,3 +42,28 @@ pub fn require_cuda_build() -> Result<()> {
         bail!("this `cbw` was built without GPU support; rebuild with `cargo build --release --features cuda`")
     }
 }
+
+/// A command stopped on request (Ctrl-C) after writing a checkpoint: not an error, but not a
+/// finished run either; `main` exits with [`Interrupted::EXIT_CODE`].
+#[derive(Debug)]
+pub struct Interrupted {
+    /// What to run to continue.
+    pub resume_with: String,
+}
+
+impl Interrupted {
+    /// The exit status of a stopped run (128 + SIGINT, as shells report it).
+    pub const EXIT_CODE: u8 = 130;
+}
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "stopped after writing a checkpoint; continue with `{}`",
+            self.resume_with
+        )
+    }
+}
+
+impl std::error::Error for Interrupted {}

@@ -300,11 +300,7 @@ fn train_on<B: AutodiffBackend>(
     let summary = trainer.run(&STOP, &observer).context("training")?;
     observer.bar.finish_and_clear();
     if summary.stopped {
-        tracing::info!(
-            "stopped at step {}; resume with `cbw train --resume --run-dir {}`",
-            summary.steps,
-            run_dir.display()
-        );
+        tracing::info!("stopped at step {}", summary.steps);
     } else {
         tracing::info!(
             "finished {} steps; run dir {}",
@@ -321,6 +317,12 @@ fn train_on<B: AutodiffBackend>(
     );
     if let Some(dir) = summary.checkpoint {
         tracing::info!("checkpoint: {}", dir.display());
+    }
+    if summary.stopped {
+        return Err(super::Interrupted {
+            resume_with: format!("cbw train --resume --run-dir {}", run_dir.display()),
+        }
+        .into());
     }
     Ok(())
 }

@@ -83,10 +83,8 @@ impl Problem {
                 line: (*line > 0).then_some(*line),
                 message: message.clone(),
             },
-            CbwError::Image { path, message } => {
-                Self::new(path, format!("cannot read image: {message}"))
-            }
-            CbwError::Io { path, source } => Self::new(path, source.to_string()),
+            CbwError::Image { path, message } => Self::new(path, message.clone()),
+            CbwError::Io { path, error } => Self::new(path, error.to_string()),
             other => Self::new(fallback, other.to_string()),
         }
     }

@@ -331,7 +331,7 @@ fn folder_sequences(root: &Path, fps: Option<f64>) -> Result<Vec<Sequence>> {
             video::decode_video(root, &tmp, fps)?;
             let _ = std::fs::remove_dir_all(&cache);
             std::fs::rename(&tmp, &cache).map_err(|e| CbwError::io(&cache, e))?;
-            std::fs::write(&done, b"").map_err(|e| CbwError::io(&done, e))?;
+            crate::io::write_atomic(&done, b"")?;
             list_images(&cache)?
         };
         let size = image_io::image_size(&frames[0])?;

@@ -21,18 +21,53 @@ pub struct RgbImage {
 fn image_err(path: &Path, e: impl std::fmt::Display) -> CbwError {
     CbwError::Image {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        message: format!("cannot read image: {e}"),
     }
 }
 
-fn decode_rgb8(path: &Path) -> Result<image::RgbImage> {
-    Ok(image::ImageReader::open(path)
-        .map_err(|e| CbwError::io(path, e))?
+fn write_err(path: &Path, e: impl std::fmt::Display) -> CbwError {
+    CbwError::Image {
+        path: path.to_path_buf(),
+        message: format!("cannot write image: {e}"),
+    }
+}
+
+/// Decodes an image file, strictly: a JPEG without its end-of-image marker (a truncated file,
+/// which the decoder would otherwise complete with grey) is an error.
+fn decode(path: &Path) -> Result<image::DynamicImage> {
+    let bytes = std::fs::read(path).map_err(|e| CbwError::io(path, e))?;
+    if bytes.starts_with(&[0xFF, 0xD8]) {
+        // The EOI marker FF D9 ends a complete JPEG (some writers pad a few bytes after it).
+        let tail = &bytes[bytes.len().saturating_sub(64)..];
+        if !tail.windows(2).any(|w| w == [0xFF, 0xD9]) {
+            return Err(image_err(
+                path,
+                "truncated JPEG (no end-of-image marker): the file is incomplete",
+            ));
+        }
+    }
+    image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| CbwError::io(path, e))?
         .decode()
-        .map_err(|e| image_err(path, e))?
-        .to_rgb8())
+        .map_err(|e| image_err(path, e))
+}
+
+fn decode_rgb8(path: &Path) -> Result<image::RgbImage> {
+    Ok(decode(path)?.to_rgb8())
+}
+
+/// Encodes `img` as PNG and writes it atomically (nothing under `path` unless complete).
+fn save_png<P, C>(path: &Path, img: &ImageBuffer<P, C>) -> Result<()>
+where
+    P: image::Pixel + image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+    C: std::ops::Deref<Target = [P::Subpixel]>,
+{
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|e| write_err(path, e))?;
+    crate::io::write_atomic(path, bytes.get_ref())
 }
 
 fn planar(img: &image::RgbImage) -> RgbImage {
@@ -84,15 +119,15 @@ pub fn image_size(path: &Path) -> Result<(usize, usize)> {
 /// Writes interleaved 8-bit RGB (`h·w·3`) as PNG.
 pub fn write_rgb8(path: &Path, h: usize, w: usize, rgb: &[u8]) -> Result<()> {
     let img: ImageBuffer<Rgb<u8>, _> = ImageBuffer::from_raw(w as u32, h as u32, rgb.to_vec())
-        .ok_or_else(|| image_err(path, "buffer size does not match the image size"))?;
-    img.save(path).map_err(|e| image_err(path, e))
+        .ok_or_else(|| write_err(path, "buffer size does not match the image size"))?;
+    save_png(path, &img)
 }
 
 /// Writes an 8-bit single-channel image (`h·w`) as PNG.
 pub fn write_gray8(path: &Path, h: usize, w: usize, data: &[u8]) -> Result<()> {
     let img: ImageBuffer<Luma<u8>, _> = ImageBuffer::from_raw(w as u32, h as u32, data.to_vec())
-        .ok_or_else(|| image_err(path, "buffer size does not match the image size"))?;
-    img.save(path).map_err(|e| image_err(path, e))
+        .ok_or_else(|| write_err(path, "buffer size does not match the image size"))?;
+    save_png(path, &img)
 }
 
 /// Largest depth a 16-bit PNG can hold (65535 / 256 m).
@@ -112,16 +147,13 @@ pub fn write_depth16(path: &Path, h: usize, w: usize, depth: &[f32]) -> Result<(
         })
         .collect();
     let img: ImageBuffer<Luma<u16>, _> = ImageBuffer::from_raw(w as u32, h as u32, data)
-        .ok_or_else(|| image_err(path, "buffer size does not match the image size"))?;
-    img.save(path).map_err(|e| image_err(path, e))
+        .ok_or_else(|| write_err(path, "buffer size does not match the image size"))?;
+    save_png(path, &img)
 }
 
 /// Reads a 16-bit depth PNG: metres = value / 256 (0 = no depth). Returns `(h, w, depth)`.
 pub fn read_depth16(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| CbwError::io(path, e))?
-        .decode()
-        .map_err(|e| image_err(path, e))?;
+    let img = decode(path)?;
     let img = match img {
         image::DynamicImage::ImageLuma16(i) => i,
         other => {
@@ -144,11 +176,7 @@ pub fn read_depth16(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
 
 /// Reads an 8-bit mask: true where the value is above 127. Returns `(h, w, mask)`.
 pub fn read_mask(path: &Path) -> Result<(usize, usize, Vec<bool>)> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| CbwError::io(path, e))?
-        .decode()
-        .map_err(|e| image_err(path, e))?
-        .to_luma8();
+    let img = decode(path)?.to_luma8();
     let (w, h) = (img.width() as usize, img.height() as usize);
     Ok((h, w, img.as_raw().iter().map(|&v| v > 127).collect()))
 }

@@ -94,7 +94,7 @@ pub fn write_cam_txt(path: &Path, k: &Intrinsics) -> Result<()> {
         .iter()
         .map(|r| format!("{:.6} {:.6} {:.6}\n", r[0], r[1], r[2]))
         .collect();
-    std::fs::write(path, text).map_err(|e| CbwError::io(path, e))
+    crate::io::write_atomic(path, text.as_bytes())
 }
 
 /// Parses whitespace-separated numbers on one line, naming the file and line on error.
@@ -129,7 +129,7 @@ pub fn write_kitti_poses(path: &Path, poses: &[Se3]) -> Result<()> {
             s.join(" ") + "\n"
         })
         .collect();
-    std::fs::write(path, text).map_err(|e| CbwError::io(path, e))
+    crate::io::write_atomic(path, text.as_bytes())
 }
 
 impl Sequence {

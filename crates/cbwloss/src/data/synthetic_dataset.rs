@@ -231,7 +231,7 @@ pub fn generate(
     let mpath = tmp.join("dataset.json");
     let text =
         serde_json::to_string_pretty(&manifest).map_err(|e| CbwError::Invalid(e.to_string()))?;
-    std::fs::write(&mpath, text).map_err(|e| CbwError::io(&mpath, e))?;
+    crate::io::write_atomic(&mpath, text.as_bytes())?;
     if out.exists() {
         std::fs::remove_dir(out).map_err(|e| CbwError::io(out, e))?; // empty, checked above
     }

@@ -193,6 +193,12 @@ pub fn prediction_at_gt_size(
     gt_w: usize,
     index: usize,
 ) -> Result<Vec<f32>> {
+    if pred.height == 0 || pred.width == 0 || gt_h == 0 || gt_w == 0 {
+        return Err(CbwError::Invalid(format!(
+            "prediction {index}: an empty map ({}x{} predicted, {gt_h}x{gt_w} ground truth)",
+            pred.height, pred.width
+        )));
+    }
     if pred.values.len() != pred.height * pred.width {
         return Err(CbwError::Invalid(format!(
             "prediction {index}: {} values for a {}x{} map",

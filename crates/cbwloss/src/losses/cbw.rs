@@ -234,10 +234,11 @@ impl std::str::FromStr for SmoothnessOn {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LossOptions {
-    /// monodepth2's auto-masking: a pixel is left out of the photometric terms of a reference
-    /// when the unwarped reference already matches it at least as well as the warped one
-    /// (static scenes, objects moving with the camera). With `min_reprojection` the test is
-    /// monodepth2's: the smallest warped error against the smallest identity error.
+    /// monodepth2's auto-masking: where the unwarped reference already matches a pixel at
+    /// least as well as the warped one (static scenes, objects moving with the camera), the
+    /// pixel contributes that identity error (no gradient) instead of its warped error. With
+    /// `min_reprojection` the test is monodepth2's: the smallest warped error against the
+    /// smallest identity error.
     pub automask: bool,
     /// monodepth2's per-pixel minimum over the references in the ref->tgt photometric term:
     /// each target pixel takes the reference whose photometric error is smallest there (with
@@ -340,22 +341,29 @@ impl CbwLoss {
 
     /// The ref->tgt photometric term over every reference: one masked mean per reference, or
     /// (with `min_reprojection`) one masked mean of the per-pixel minimum. `identity`: the
-    /// unwarped photometric error per reference when auto-masking. Returns `[1]` (without λ).
+    /// unwarped photometric error per reference when auto-masking: where it is not above the
+    /// warped error, the pixel contributes the identity error (no gradient) instead, as in
+    /// monodepth2, whose loss is the mean of `min(warped errors, identity errors)` over all
+    /// pixels. Returns `[1]` (without λ).
     fn reduce_photo<B: Backend>(
         &self,
         pieces: Vec<PhotoPieces<B>>,
         identity: Option<&[Tensor<B, 4>]>,
     ) -> Option<Tensor<B, 1>> {
+        let automasked = |weighted: Tensor<B, 4>, raw: Tensor<B, 4>, id: Tensor<B, 4>| {
+            let keep = raw.lower(id.clone()).float().detach();
+            weighted * keep.clone() + id * (-keep + 1.0)
+        };
         if !self.options.min_reprojection || pieces.len() < 2 {
             return pieces
                 .into_iter()
                 .enumerate()
                 .map(|(i, p)| {
-                    let valid = match identity {
-                        Some(id) => p.valid * p.raw.lower(id[i].clone()).float(),
-                        None => p.valid,
+                    let weighted = match identity {
+                        Some(id) => automasked(p.weighted, p.raw, id[i].clone()),
+                        None => p.weighted,
                     };
-                    masked_mean(p.weighted, valid)
+                    masked_mean(weighted, p.valid)
                 })
                 .reduce(|a, b| a + b);
         }
@@ -373,20 +381,20 @@ impl CbwLoss {
             .cloned()
             .reduce(|a, b| a + b)
             .map(|c| c.clamp_min(1.0))?;
-        let weighted = pieces
+        let mut weighted = pieces
             .iter()
             .zip(&picks)
             .map(|(p, k)| p.weighted.clone() * k.clone())
             .reduce(|a, b| a + b)?
             / count;
-        let mut valid = min_raw
+        let valid = min_raw
             .clone()
             .lower_elem(OUT_OF_VIEW_ERROR * 0.5)
             .float()
             .detach();
         if let Some(id) = identity {
             let min_id = Tensor::cat(id.to_vec(), 1).min_dim(1);
-            valid = valid * min_raw.lower(min_id).float().detach();
+            weighted = automasked(weighted, min_raw, min_id);
         }
         Some(masked_mean(weighted, valid))
     }

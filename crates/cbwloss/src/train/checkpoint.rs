@@ -1,23 +1,40 @@
-//! Checkpoints: model + optimizer + training position, written atomically.
+//! Checkpoints: model + optimizer + training position, written atomically and durably, with a
+//! manifest that lets every load verify what it reads.
 //!
 //! Layout inside a run directory:
 //! ```text
-//! checkpoints/step-00000123/{model.mpk, optimizer.mpk, state.json, config.toml}
+//! checkpoints/step-00000123/{model.mpk, optimizer.mpk, state.json, config.toml, manifest.json}
 //! checkpoints/latest            the name of the newest complete checkpoint
 //! ```
-//! A checkpoint is written into `checkpoints/.tmp-step-…`, renamed into place, and only then
-//! named in `latest` (itself replaced by rename), so a crash at any point leaves the previous
-//! checkpoint intact and `latest` never names a partial one.
+//! The guarantees:
+//! - A checkpoint is written into `checkpoints/.tmp-step-…`, every file fsync'ed, the folder
+//!   fsync'ed, renamed into place (the parent fsync'ed), and only then named in `latest`
+//!   (itself written, fsync'ed and renamed), so a crash or a power loss at any point leaves the
+//!   previous checkpoint intact and `latest` never names a partial one.
+//! - The checkpoint `latest` names is never removed or rewritten in place: saving the same step
+//!   again keeps it; older ones are pruned only after `latest` moved past them.
+//! - `manifest.json` holds the SHA-256 and size of every file and the shape of every parameter:
+//!   a load verifies the checksums (a changed byte is an error naming the file) and compares the
+//!   shapes with the network it loads into (another architecture is an error naming the first
+//!   tensors that differ) before it touches the weights.
 
-use std::path::{Path, PathBuf};
+use std::{
+    collections::BTreeMap,
+    io::Write,
+    path::{Path, PathBuf},
+};
 
 use burn::{
-    module::{AutodiffModule, Module},
+    module::{AutodiffModule, Module, ModuleVisitor, Param},
     optim::Optimizer,
-    record::{FullPrecisionSettings, NamedMpkFileRecorder, Recorder},
-    tensor::{backend::AutodiffBackend, Device},
+    record::{FullPrecisionSettings, NamedMpkBytesRecorder, Recorder},
+    tensor::{
+        backend::{AutodiffBackend, Backend},
+        Device, Tensor,
+    },
 };
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 
 use crate::error::{CbwError, Result};
 
@@ -38,12 +55,51 @@ pub struct TrainState {
     pub skipped_in_a_row: usize,
 }
 
+impl TrainState {
+    /// Checks the position against the run's schedule (`steps_per_epoch` batches per epoch):
+    /// a state that another dataset or a hand edit produced is refused before anything of the
+    /// run is touched.
+    pub fn validate(&self, steps_per_epoch: usize) -> std::result::Result<(), String> {
+        if self.batch_in_epoch >= steps_per_epoch {
+            return Err(format!(
+                "batch_in_epoch = {} but an epoch has {steps_per_epoch} batches",
+                self.batch_in_epoch
+            ));
+        }
+        let expected = self
+            .epoch
+            .checked_mul(steps_per_epoch)
+            .and_then(|v| v.checked_add(self.batch_in_epoch));
+        if expected != Some(self.step) {
+            return Err(format!(
+                "step = {} does not match epoch {} x {steps_per_epoch} batches + {}: was the \
+                 dataset changed since this checkpoint?",
+                self.step, self.epoch, self.batch_in_epoch
+            ));
+        }
+        if self.skipped_in_a_row > self.skipped_updates || self.skipped_updates > self.step {
+            return Err(format!(
+                "skipped_updates = {}, skipped_in_a_row = {} do not fit step {}",
+                self.skipped_updates, self.skipped_in_a_row, self.step
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Folder of checkpoints inside a run directory.
 pub const CHECKPOINT_DIR: &str = "checkpoints";
+/// The manifest of a checkpoint folder.
+pub const MANIFEST_FILE: &str = "manifest.json";
 const LATEST: &str = "latest";
+const TMP_PREFIX: &str = ".tmp-";
+const LATEST_TMP: &str = ".latest.tmp";
+const MODEL_FILE: &str = "model.mpk";
+const OPTIMIZER_FILE: &str = "optimizer.mpk";
+const STATE_FILE: &str = "state.json";
 
-fn recorder() -> NamedMpkFileRecorder<FullPrecisionSettings> {
-    NamedMpkFileRecorder::<FullPrecisionSettings>::new()
+fn recorder() -> NamedMpkBytesRecorder<FullPrecisionSettings> {
+    NamedMpkBytesRecorder::<FullPrecisionSettings>::default()
 }
 
 fn ckpt_err(path: &Path, e: impl std::fmt::Display) -> CbwError {
@@ -53,8 +109,108 @@ fn ckpt_err(path: &Path, e: impl std::fmt::Display) -> CbwError {
     }
 }
 
+/// One file of a checkpoint in its manifest.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ManifestFile {
+    /// Size in bytes.
+    pub bytes: u64,
+    /// SHA-256, lower-case hex.
+    pub sha256: String,
+}
+
+/// What a checkpoint holds, for verification on load.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Format version of this manifest (1).
+    pub version: u32,
+    /// Every file of the checkpoint but the manifest.
+    pub files: BTreeMap<String, ManifestFile>,
+    /// Module path -> shape of every parameter of the model.
+    pub parameters: BTreeMap<String, Vec<usize>>,
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// The shape of every parameter of `module`, by module path (`depth.encoder.conv1.weight`).
+pub fn parameter_shapes<B: Backend, M: Module<B>>(module: &M) -> BTreeMap<String, Vec<usize>> {
+    struct Shapes {
+        path: Vec<String>,
+        out: BTreeMap<String, Vec<usize>>,
+    }
+    impl<B: Backend> ModuleVisitor<B> for Shapes {
+        fn enter_module(&mut self, name: &str, _container: &str) {
+            self.path.push(name.to_string());
+        }
+        fn exit_module(&mut self, _name: &str, _container: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<B, D>>) {
+            let mut key = self.path.join(".");
+            // Two tensors of one module (a conv's weight and bias) share the path: number the
+            // later ones.
+            let base = key.clone();
+            let mut k = 1;
+            while self.out.contains_key(&key) {
+                key = format!("{base}#{k}");
+                k += 1;
+            }
+            self.out.insert(key, param.val().dims().to_vec());
+        }
+    }
+    let mut v = Shapes {
+        path: Vec::new(),
+        out: BTreeMap::new(),
+    };
+    module.visit(&mut v);
+    v.out
+}
+
+/// Writes `bytes` to `path` and fsyncs it. A full disk says so, with the path.
+fn write_synced(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut f = std::fs::File::create(path).map_err(|e| CbwError::io(path, e))?;
+    f.write_all(bytes)
+        .and_then(|_| f.sync_all())
+        .map_err(|e| CbwError::io(path, e))
+}
+
+/// fsyncs a directory, so the renames inside it survive a power loss.
+pub(crate) fn sync_dir(dir: &Path) -> Result<()> {
+    std::fs::File::open(dir)
+        .and_then(|f| f.sync_all())
+        .map_err(|e| CbwError::io(dir, e))
+}
+
+/// The name `latest` holds, if the file exists.
+fn latest_name(root: &Path) -> Result<Option<String>> {
+    let path = root.join(LATEST);
+    match std::fs::read_to_string(&path) {
+        Ok(name) => Ok(Some(name.trim().to_string())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(CbwError::io(&path, e)),
+    }
+}
+
+/// Test-only fault injection: with `CBW_FAULT=checkpoint:STAGE:STEP` in the environment the
+/// process aborts (as a `kill -9` would stop it) at that stage of the save of that step, so the
+/// crash tests can hit every window of a checkpoint write.
+fn fault_point(stage: &str, step: usize) {
+    if let Ok(spec) = std::env::var("CBW_FAULT") {
+        if spec == format!("checkpoint:{stage}:{step}") {
+            std::process::abort();
+        }
+    }
+}
+
 /// Writes a checkpoint (with the run's resolved configuration `config_toml`, so a checkpoint
 /// folder is usable on its own) and prunes all but the `keep` newest. Returns its folder.
+///
+/// Saving a step whose checkpoint `latest` already names (a stop request during that step's
+/// save) keeps the existing one: the folder `latest` names is never rewritten.
 pub fn save<B, M, O>(
     run_dir: &Path,
     model: &M,
@@ -71,36 +227,69 @@ where
     let root = run_dir.join(CHECKPOINT_DIR);
     std::fs::create_dir_all(&root).map_err(|e| CbwError::io(&root, e))?;
     let name = format!("step-{:08}", state.step);
-    let tmp = root.join(format!(".tmp-{name}"));
+    let dest = root.join(&name);
+    if latest_name(&root)?.as_deref() == Some(name.as_str()) && dest.join(STATE_FILE).exists() {
+        return Ok(dest);
+    }
+    let tmp = root.join(format!("{TMP_PREFIX}{name}"));
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(|e| CbwError::io(&tmp, e))?;
     }
     std::fs::create_dir_all(&tmp).map_err(|e| CbwError::io(&tmp, e))?;
-    model
-        .clone()
-        .save_file(tmp.join("model"), &recorder())
-        .map_err(|e| ckpt_err(&tmp, e))?;
-    Recorder::<B>::record(&recorder(), optim.to_record(), tmp.join("optimizer"))
-        .map_err(|e| ckpt_err(&tmp, e))?;
-    let state_path = tmp.join("state.json");
-    let text = serde_json::to_string_pretty(&state).map_err(|e| ckpt_err(&state_path, e))?;
-    std::fs::write(&state_path, text).map_err(|e| CbwError::io(&state_path, e))?;
-    let config_path = tmp.join(crate::config::RESOLVED_CONFIG_FILE);
-    std::fs::write(&config_path, config_toml).map_err(|e| CbwError::io(&config_path, e))?;
-    let dest = root.join(&name);
+    let model_bytes = Recorder::<B>::record(&recorder(), model.clone().into_record(), ())
+        .map_err(|e| ckpt_err(&tmp.join(MODEL_FILE), e))?;
+    let optim_bytes = Recorder::<B>::record(&recorder(), optim.to_record(), ())
+        .map_err(|e| ckpt_err(&tmp.join(OPTIMIZER_FILE), e))?;
+    let state_text = serde_json::to_string_pretty(&state).map_err(|e| ckpt_err(&tmp, e))?;
+    let files: [(&str, &[u8]); 4] = [
+        (MODEL_FILE, &model_bytes),
+        (OPTIMIZER_FILE, &optim_bytes),
+        (STATE_FILE, state_text.as_bytes()),
+        (crate::config::RESOLVED_CONFIG_FILE, config_toml.as_bytes()),
+    ];
+    let mut manifest = Manifest {
+        version: 1,
+        files: BTreeMap::new(),
+        parameters: parameter_shapes(model),
+    };
+    for (i, (file, bytes)) in files.iter().enumerate() {
+        write_synced(&tmp.join(file), bytes)?;
+        manifest.files.insert(
+            file.to_string(),
+            ManifestFile {
+                bytes: bytes.len() as u64,
+                sha256: sha256_hex(bytes),
+            },
+        );
+        if i == 0 {
+            fault_point("files", state.step);
+        }
+    }
+    let manifest_text = serde_json::to_string_pretty(&manifest).map_err(|e| ckpt_err(&tmp, e))?;
+    write_synced(&tmp.join(MANIFEST_FILE), manifest_text.as_bytes())?;
+    sync_dir(&tmp)?;
     if dest.exists() {
+        // A complete folder of this step that `latest` does not name (a crash between its
+        // rename and the move of `latest`): replaced.
         std::fs::remove_dir_all(&dest).map_err(|e| CbwError::io(&dest, e))?;
     }
+    fault_point("before-rename", state.step);
     std::fs::rename(&tmp, &dest).map_err(|e| CbwError::io(&dest, e))?;
-    let latest_tmp = root.join(".latest.tmp");
-    std::fs::write(&latest_tmp, &name).map_err(|e| CbwError::io(&latest_tmp, e))?;
+    sync_dir(&root)?;
+    fault_point("before-latest", state.step);
+    let latest_tmp = root.join(LATEST_TMP);
+    write_synced(&latest_tmp, name.as_bytes())?;
     std::fs::rename(&latest_tmp, root.join(LATEST))
         .map_err(|e| CbwError::io(root.join(LATEST), e))?;
-    prune(&root, keep)?;
+    sync_dir(&root)?;
+    fault_point("before-prune", state.step);
+    prune(&root, keep, &name)?;
     Ok(dest)
 }
 
-fn prune(root: &Path, keep: usize) -> Result<()> {
+/// Removes all but the `keep` newest complete checkpoints; never `protect` (the one `latest`
+/// names).
+fn prune(root: &Path, keep: usize, protect: &str) -> Result<()> {
     let mut done: Vec<PathBuf> = std::fs::read_dir(root)
         .map_err(|e| CbwError::io(root, e))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -112,8 +301,31 @@ fn prune(root: &Path, keep: usize) -> Result<()> {
         .collect();
     done.sort();
     let n = done.len();
-    for old in done.into_iter().take(n.saturating_sub(keep)) {
+    for old in done.into_iter().take(n.saturating_sub(keep.max(1))) {
+        if old.file_name().is_some_and(|n| n == protect) {
+            continue;
+        }
         std::fs::remove_dir_all(&old).map_err(|e| CbwError::io(&old, e))?;
+    }
+    Ok(())
+}
+
+/// Removes what an interrupted save of this run left behind (`checkpoints/.tmp-*`,
+/// `checkpoints/.latest.tmp`). Call it only while holding the run's lock.
+pub fn remove_stale_temporaries(run_dir: &Path) -> Result<()> {
+    let root = run_dir.join(CHECKPOINT_DIR);
+    let Ok(entries) = std::fs::read_dir(&root) else {
+        return Ok(());
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with(TMP_PREFIX) {
+            tracing::info!("removing {} (left by an interrupted save)", p.display());
+            std::fs::remove_dir_all(&p).map_err(|e| CbwError::io(&p, e))?;
+        } else if name == LATEST_TMP {
+            std::fs::remove_file(&p).map_err(|e| CbwError::io(&p, e))?;
+        }
     }
     Ok(())
 }
@@ -121,35 +333,112 @@ fn prune(root: &Path, keep: usize) -> Result<()> {
 /// The newest complete checkpoint of a run, if any.
 pub fn latest(run_dir: &Path) -> Result<Option<PathBuf>> {
     let root = run_dir.join(CHECKPOINT_DIR);
-    let path = root.join(LATEST);
-    if !path.exists() {
+    let Some(name) = latest_name(&root)? else {
         return Ok(None);
-    }
-    let name = std::fs::read_to_string(&path).map_err(|e| CbwError::io(&path, e))?;
-    let dir = root.join(name.trim());
-    if !dir.join("state.json").exists() {
+    };
+    let dir = root.join(&name);
+    if !dir.join(STATE_FILE).exists() {
         return Err(ckpt_err(
-            &path,
+            &root.join(LATEST),
             format!("names {} which is not a complete checkpoint", dir.display()),
         ));
     }
     Ok(Some(dir))
 }
 
-/// Loads the model of a checkpoint folder into `model` (any backend).
-pub fn load_model<B: burn::tensor::backend::Backend, M: Module<B>>(
-    dir: &Path,
-    model: M,
-    device: &Device<B>,
-) -> Result<M> {
-    model
-        .load_file(dir.join("model"), &recorder(), device)
-        .map_err(|e| ckpt_err(&dir.join("model.mpk"), e))
+/// The manifest of a checkpoint folder; `None` for a checkpoint written before manifests.
+pub fn read_manifest(dir: &Path) -> Result<Option<Manifest>> {
+    let path = dir.join(MANIFEST_FILE);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(CbwError::io(&path, e)),
+    };
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| ckpt_err(&path, format!("unreadable manifest: {e}")))
+}
+
+/// Reads one file of a checkpoint and checks it against the manifest.
+fn read_verified(dir: &Path, file: &str, manifest: Option<&Manifest>) -> Result<Vec<u8>> {
+    let path = dir.join(file);
+    let bytes = std::fs::read(&path).map_err(|e| CbwError::io(&path, e))?;
+    if let Some(m) = manifest {
+        let entry = m
+            .files
+            .get(file)
+            .ok_or_else(|| ckpt_err(&path, "not listed in the checkpoint's manifest"))?;
+        if entry.bytes != bytes.len() as u64 || entry.sha256 != sha256_hex(&bytes) {
+            return Err(ckpt_err(
+                &path,
+                format!(
+                    "checksum mismatch: the file changed after the checkpoint was written \
+                     ({} bytes, manifest says {})",
+                    bytes.len(),
+                    entry.bytes
+                ),
+            ));
+        }
+    }
+    Ok(bytes)
+}
+
+/// The differences between the parameter shapes a checkpoint recorded and a network's.
+fn shape_differences(
+    recorded: &BTreeMap<String, Vec<usize>>,
+    here: &BTreeMap<String, Vec<usize>>,
+) -> Vec<String> {
+    let mut out = Vec::new();
+    for (k, v) in recorded {
+        match here.get(k) {
+            Some(h) if h == v => {}
+            Some(h) => out.push(format!("`{k}` is {v:?} in the checkpoint, {h:?} here")),
+            None => out.push(format!("`{k}` {v:?} is in the checkpoint, not here")),
+        }
+    }
+    for (k, h) in here {
+        if !recorded.contains_key(k) {
+            out.push(format!("`{k}` {h:?} is here, not in the checkpoint"));
+        }
+    }
+    out
+}
+
+/// Loads the model of a checkpoint folder into `model` (any backend), after verifying the
+/// file's checksum and the network's parameter shapes against the manifest.
+pub fn load_model<B: Backend, M: Module<B>>(dir: &Path, model: M, device: &Device<B>) -> Result<M> {
+    let manifest = read_manifest(dir)?;
+    let path = dir.join(MODEL_FILE);
+    if let Some(m) = &manifest {
+        let diff = shape_differences(&m.parameters, &parameter_shapes(&model));
+        if !diff.is_empty() {
+            return Err(ckpt_err(
+                dir,
+                format!(
+                    "written for another architecture ({} tensors differ: {}{}); the run's \
+                     config.toml must match the network that trained it",
+                    diff.len(),
+                    diff[..diff.len().min(3)].join("; "),
+                    if diff.len() > 3 { "; ..." } else { "" }
+                ),
+            ));
+        }
+    } else {
+        tracing::warn!(
+            "{}: no manifest (a checkpoint from an older cbw): not verified",
+            dir.display()
+        );
+    }
+    let bytes = read_verified(dir, MODEL_FILE, manifest.as_ref())?;
+    let record = Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
+    // burn panics when a record does not fit the module (only possible without a manifest).
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| model.load_record(record)))
+        .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))
 }
 
 /// The model of a run directory's newest checkpoint, with the run's resolved configuration
 /// (so inference and evaluation never repeat training flags).
-pub fn load_run<B: burn::tensor::backend::Backend>(
+pub fn load_run<B: Backend>(
     run_dir: &Path,
     device: &Device<B>,
 ) -> Result<(crate::config::Config, crate::train::CbwModel<B>)> {
@@ -160,7 +449,8 @@ pub fn load_run<B: burn::tensor::backend::Backend>(
     Ok((config, model))
 }
 
-/// Loads model, optimizer and state of a checkpoint folder.
+/// Loads model, optimizer and state of a checkpoint folder, each verified against the
+/// manifest.
 pub fn load<B, M, O>(
     dir: &Path,
     model: M,
@@ -172,12 +462,17 @@ where
     M: AutodiffModule<B>,
     O: Optimizer<M, B>,
 {
+    let manifest = read_manifest(dir)?;
+    let state_path = dir.join(STATE_FILE);
+    let state_bytes = read_verified(dir, STATE_FILE, manifest.as_ref())?;
+    let state: TrainState =
+        serde_json::from_slice(&state_bytes).map_err(|e| ckpt_err(&state_path, e))?;
     let model = load_model(dir, model, device)?;
-    let record = Recorder::<B>::load(&recorder(), dir.join("optimizer"), device)
-        .map_err(|e| ckpt_err(&dir.join("optimizer.mpk"), e))?;
-    let optim = optim.load_record(record);
-    let state_path = dir.join("state.json");
-    let text = std::fs::read_to_string(&state_path).map_err(|e| CbwError::io(&state_path, e))?;
-    let state = serde_json::from_str(&text).map_err(|e| ckpt_err(&state_path, e))?;
+    let path = dir.join(OPTIMIZER_FILE);
+    let bytes = read_verified(dir, OPTIMIZER_FILE, manifest.as_ref())?;
+    let record = Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
+    let optim =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| optim.load_record(record)))
+            .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))?;
     Ok((model, optim, state))
 }

@@ -2,6 +2,7 @@
 //! validation, checkpoints (atomic, resumable), the metrics log and run directories.
 
 pub mod checkpoint;
+pub mod lock;
 pub mod metrics_log;
 pub mod model;
 pub mod trainer;

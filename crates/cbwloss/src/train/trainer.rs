@@ -167,6 +167,7 @@ pub struct Trainer<B: AutodiffBackend> {
     optim: Optim<B>,
     state: TrainState,
     loss: CbwLoss,
+    _lock: super::lock::RunLock,
 }
 
 /// Validation targets shown in each epoch's `pictures/val_epoch_NNN.png`.
@@ -221,6 +222,20 @@ impl<B: AutodiffBackend> Trainer<B> {
     pub fn new(config: Config, run_dir: &Path, device: Device<B>, resume: bool) -> Result<Self> {
         let config = config.resolve()?;
         let (train, val) = open_splits(&config)?;
+        if config.train.batch_size > train.len() {
+            return Err(CbwError::Config {
+                path: None,
+                message: format!(
+                    "train.batch_size = {} is larger than the training set ({} snippets)",
+                    config.train.batch_size,
+                    train.len()
+                ),
+            });
+        }
+        let steps_per_epoch = (train.len() / config.train.batch_size).max(1);
+        // Nothing in the run directory is read or written before the lock is held.
+        let lock = super::lock::RunLock::acquire(run_dir)?;
+        checkpoint::remove_stale_temporaries(run_dir)?;
         let config_path = run_dir.join(RESOLVED_CONFIG_FILE);
         let mut model = CbwModel::<B>::init_seeded(&config, &device, config.train.seed);
         if let Some(path) = &config.model.encoder_weights {
@@ -229,26 +244,45 @@ impl<B: AutodiffBackend> Trainer<B> {
         }
         let mut optim = optimizer::<B>(&config);
         let mut state = TrainState::default();
+        let newest = checkpoint::latest(run_dir)?;
         if resume {
-            let ckpt = checkpoint::latest(run_dir)?.ok_or_else(|| CbwError::Checkpoint {
+            let ckpt = newest.ok_or_else(|| CbwError::Checkpoint {
                 path: run_dir.to_path_buf(),
-                message: "--resume: the run has no checkpoint yet".into(),
+                message: "--resume: the run has no checkpoint yet (it stopped before its first \
+                          one); run the same command without --resume to start it over"
+                    .into(),
             })?;
             let (m, o, s) = checkpoint::load(&ckpt, model, optim, &device)?;
+            s.validate(steps_per_epoch)
+                .map_err(|message| CbwError::Checkpoint {
+                    path: ckpt.join("state.json"),
+                    message,
+                })?;
             model = m;
             optim = o;
             state = s;
         } else {
             if config_path.exists() {
-                return Err(CbwError::Config {
-                    path: Some(config_path),
-                    message: "the run directory already holds a run; pass --resume to continue it, or choose another --run-dir".into(),
-                });
+                if let Some(ckpt) = newest {
+                    return Err(CbwError::Config {
+                        path: Some(config_path),
+                        message: format!(
+                            "the run directory already holds a run (newest checkpoint {}); pass \
+                             --resume to continue it, or choose another --run-dir",
+                            ckpt.display()
+                        ),
+                    });
+                }
+                tracing::info!(
+                    "{} holds a run that stopped before its first checkpoint; starting it over",
+                    run_dir.display()
+                );
+                let log = run_dir.join(super::metrics_log::METRICS_FILE);
+                if log.exists() {
+                    std::fs::remove_file(&log).map_err(|e| CbwError::io(&log, e))?;
+                }
             }
-            std::fs::create_dir_all(run_dir).map_err(|e| CbwError::io(run_dir, e))?;
-            let tmp = run_dir.join(".config.toml.tmp");
-            std::fs::write(&tmp, config.to_toml()).map_err(|e| CbwError::io(&tmp, e))?;
-            std::fs::rename(&tmp, &config_path).map_err(|e| CbwError::io(&config_path, e))?;
+            crate::io::write_atomic(&config_path, config.to_toml().as_bytes())?;
         }
         let loss = config.loss.build();
         Ok(Self {
@@ -261,6 +295,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             optim,
             state,
             loss,
+            _lock: lock,
         })
     }
 

@@ -168,7 +168,6 @@ fn a_training_step_is_deterministic_and_the_same_with_and_without_the_fused_kern
         bench::synthetic_batch,
         config::Config,
         kernels::with_fused,
-        losses::CbwLoss,
         train::{forward_loss, CbwModel},
     };
 

@@ -9,7 +9,7 @@ use cbwloss::{
         photometric::{photometric_error, SSIM_WEIGHT},
         reduce::masked_mean,
         smoothness::{edge_aware_smoothness, mean_normalised},
-        CbwLoss, LossInputs, LossWeights, Preset, TermName, ERF_EPSILON,
+        CbwLoss, LossInputs, LossOptions, LossWeights, Preset, SmoothnessOn, TermName, ERF_EPSILON,
     },
 };
 
@@ -234,4 +234,146 @@ fn maps_are_collected_at_the_finest_scale() {
         vec![0.0; 48]
     );
     assert!(m.adaptive_weights.is_some() && m.depth_diff.is_some() && m.synthesized.is_some());
+}
+
+/// The loss with `options` on top of the full preset (feature smoothness off: random features
+/// are not smooth, and these tests look at the photometric terms).
+fn full_with(options: LossOptions) -> CbwLoss {
+    let mut weights = Preset::Full.weights();
+    weights.smooth_feat_tgt = 0.0;
+    weights.smooth_feat_ref = 0.0;
+    CbwLoss::with_options(weights, options)
+}
+
+#[test]
+fn automask_replaces_pixels_the_unwarped_reference_explains_by_the_identity_error() {
+    // Identical frames, identity poses: the warped error equals the identity error at every
+    // pixel, so with auto-masking each pixel contributes the identity error (1 - α)·ε, which
+    // the adaptive weights (< 1 at this depth) do not scale; without it, the weighted error.
+    let d = 0.1;
+    let x = static_inputs(6, 8, d);
+    let get = |loss: &CbwLoss, t: TermName| {
+        scalar(loss.forward(&x).breakdown.get(t).expect("term").clone())
+    };
+    let plain = full_with(LossOptions::default());
+    let masked = full_with(LossOptions {
+        automask: true,
+        ..Default::default()
+    });
+    let floor = (1.0 - SSIM_WEIGHT) * ERF_EPSILON;
+    let aw = 1.0 - ERF_EPSILON / (2.0 * d as f64);
+    for t in [TermName::PhotoTgt, TermName::PhotoRef] {
+        assert!(
+            (get(&plain, t) - 2.0 * floor * aw).abs() < tol::LOSS_F32,
+            "{t:?} plain"
+        );
+        assert!(
+            (get(&masked, t) - 2.0 * floor).abs() < tol::LOSS_F32,
+            "{t:?} masked"
+        );
+    }
+    assert!((get(&plain, TermName::DscTgt) - get(&masked, TermName::DscTgt)).abs() < 1e-9);
+}
+
+#[test]
+fn automasked_pixels_pass_no_gradient_to_the_depth() {
+    // Identical frames and a sideways translation: the warp shifts the reference by a fraction
+    // of a pixel, which blurs it, so every warped error is above the identity error. The
+    // auto-mask then takes the identity error everywhere: the target photometric term has no
+    // gradient with respect to the depth, while without the mask it has one.
+    let grad_norm = |automask: bool| {
+        let mut x = static_inputs(6, 8, 4.0);
+        let depth = x.tgt_depth[0].clone().require_grad();
+        x.tgt_depth = vec![depth.clone()];
+        let shift = pose_vec_to_mat(tensor(vec![0.15, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]));
+        x.tgt_to_ref = vec![shift.clone(), shift];
+        let mut weights = LossWeights::from_row([0.0; 14]);
+        weights.photo_tgt = 1.0;
+        let loss = CbwLoss::with_options(
+            weights,
+            LossOptions {
+                automask,
+                ..Default::default()
+            },
+        );
+        let grads = loss.forward(&x).breakdown.total.backward();
+        // No gradient at all (None) counts as zero.
+        let g = depth.grad(&grads).map(to_vec).unwrap_or_default();
+        g.iter().map(|v| v * v).sum::<f64>().sqrt()
+    };
+    assert!(
+        grad_norm(false) > 1e-6,
+        "the warped error depends on the depth"
+    );
+    assert_eq!(grad_norm(true), 0.0);
+}
+
+#[test]
+fn min_reprojection_takes_the_better_reference_per_pixel() {
+    // Reference 0 is the target itself (its error is the floor (1 - α)·ε everywhere),
+    // reference 1 is unrelated noise: the per-pixel minimum keeps reference 0 alone, while the
+    // mean over references adds reference 1's larger error.
+    let d = 4.0;
+    let mut x = static_inputs(6, 8, d);
+    x.ref_images[1] = image(11, 1, 6, 8);
+    let aw = 1.0 - ERF_EPSILON / (2.0 * d as f64); // λ_aw = 1, equal depths
+    let floor = (1.0 - SSIM_WEIGHT) * ERF_EPSILON * aw;
+    let photo_tgt = |o: LossOptions| {
+        scalar(
+            full_with(o)
+                .forward(&x)
+                .breakdown
+                .get(TermName::PhotoTgt)
+                .expect("term")
+                .clone(),
+        )
+    };
+    let min = photo_tgt(LossOptions {
+        min_reprojection: true,
+        ..Default::default()
+    });
+    assert!((min - floor).abs() < 1e-6, "min {min} vs {floor}");
+    assert!(photo_tgt(LossOptions::default()) > floor + 0.05);
+    // With the auto-mask too: reference 0 also explains every pixel unwarped (monodepth2's
+    // test compares the two minima), so every pixel takes that identity error, unweighted.
+    let both = photo_tgt(LossOptions {
+        min_reprojection: true,
+        automask: true,
+        ..Default::default()
+    });
+    assert!((both - floor / aw).abs() < 1e-6, "{both}");
+}
+
+#[test]
+fn smoothness_on_disparity_normalises_the_inverse_depth() {
+    // Depth columns 1, 2, 3 on a flat image (edge weights 1), rows equal: mean-normalised depth
+    // [1/2, 1, 3/2] has mean |∂x| 1/2; mean-normalised disparity [1, 1/2, 1/3] / (11/18) has
+    // mean |∂x| (2/3) / (2 · 11/18) = 6/11.
+    let (h, w) = (2, 3);
+    let depth = tensor(vec![1.0, 2.0, 3.0, 1.0, 2.0, 3.0], [1, 1, h, w]);
+    let img = tensor(vec![0.5; 3 * h * w], [1, 3, h, w]);
+    let mut x = static_inputs(2, 4, 1.0);
+    x.tgt_image = img.clone();
+    x.ref_images = vec![img];
+    x.tgt_depth = vec![depth];
+    let mut weights = LossWeights::from_row([0.0; 14]);
+    weights.smooth_depth_tgt = 1.0;
+    let smooth = |on: SmoothnessOn| {
+        let loss = CbwLoss::with_options(
+            weights,
+            LossOptions {
+                smoothness_on: on,
+                ..Default::default()
+            },
+        );
+        scalar(
+            loss.forward(&x)
+                .breakdown
+                .get(TermName::SmoothDepthTgt)
+                .expect("term")
+                .clone(),
+        )
+    };
+    assert!((smooth(SmoothnessOn::Depth) - 0.5).abs() < tol::LOSS_F32);
+    assert!((smooth(SmoothnessOn::Disparity) - 6.0 / 11.0).abs() < tol::LOSS_F32);
 }

@@ -246,3 +246,57 @@ fn non_finite_gradients_are_found_and_named() {
     let names = cbwloss::models::non_finite_grads(&lin, &grads);
     assert_eq!(names.len(), 1, "{names:?}"); // the weight's gradient holds inf; the bias's is 1
 }
+
+#[test]
+fn pn7_xavier_init_has_zero_biases_and_xavier_bounded_weights() {
+    use cbwloss::models::PoseInit;
+    let config = |init| CameraNetConfig {
+        kind: PoseNetKind::Pn7,
+        num_refs: 2,
+        init,
+    };
+    let xavier = config(PoseInit::Xavier).init::<Inner>(&Default::default());
+    let uniform = config(PoseInit::Uniform).init::<Inner>(&Default::default());
+    // Every conv: biases (1-D) zero; weights (4-D) within sqrt(6 / (fan_in + fan_out)).
+    struct Check {
+        biases_nonzero: usize,
+        weights_outside: usize,
+        tensors: usize,
+    }
+    impl burn::module::ModuleVisitor<Inner> for Check {
+        fn visit_float<const D: usize>(
+            &mut self,
+            p: &burn::module::Param<burn::tensor::Tensor<Inner, D>>,
+        ) {
+            let t = p.val();
+            let v = to_vec(t.clone());
+            self.tensors += 1;
+            if D == 1 {
+                self.biases_nonzero += v.iter().filter(|x| **x != 0.0).count();
+            } else {
+                let dims = t.dims();
+                let (c_out, c_in, k) = (dims[0], dims[1], dims[2]);
+                let bound = (6.0 / ((c_in + c_out) * k * k) as f64).sqrt();
+                self.weights_outside += v.iter().filter(|x| x.abs() > bound + 1e-7).count();
+            }
+        }
+    }
+    let mut c = Check {
+        biases_nonzero: 0,
+        weights_outside: 0,
+        tensors: 0,
+    };
+    xavier.visit(&mut c);
+    assert_eq!(
+        c.tensors, 16,
+        "7 convs + the 1x1 prediction, weight and bias each"
+    );
+    assert_eq!((c.biases_nonzero, c.weights_outside), (0, 0));
+    let mut u = Check {
+        biases_nonzero: 0,
+        weights_outside: 0,
+        tensors: 0,
+    };
+    uniform.visit(&mut u);
+    assert!(u.biases_nonzero > 0, "the default init draws biases");
+}

@@ -1,0 +1,383 @@
+//! Nothing lost, nothing silently wrong: the real `cbw` binary killed inside checkpoint writes
+//! and at random moments, two processes on one run, tampered and mismatched checkpoints, runs
+//! that never reached a checkpoint, and Ctrl-C. Every case resumes to the losses of an
+//! uninterrupted run or fails with a message naming the file, never with a panic.
+//!
+//! Single-threaded runs (RAYON_NUM_THREADS=1): CPU training is then deterministic whatever else
+//! the machine does, so interrupted and uninterrupted runs are compared step by step.
+
+use std::{
+    path::{Path, PathBuf},
+    process::{Command, Output, Stdio},
+    time::{Duration, Instant},
+};
+
+fn cbw_cmd(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_cbw"));
+    c.args(args)
+        .env("RUST_LOG", "warn")
+        .env("RAYON_NUM_THREADS", "1")
+        .env_remove("CBW_FAULT");
+    c
+}
+
+fn cbw(args: &[&str]) -> Output {
+    cbw_cmd(args).output().expect("runs cbw")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A one-sequence world of 5 frames at 64x128: 3 snippets, one batch of 2 per epoch.
+fn world(tmp: &Path) -> PathBuf {
+    let dir = tmp.join("world");
+    let o = cbw(&[
+        "synth",
+        "--out",
+        dir.to_str().unwrap(),
+        "--sequences",
+        "1",
+        "--frames",
+        "5",
+        "--size",
+        "64x128",
+    ]);
+    assert!(o.status.success(), "synth: {}", stderr(&o));
+    dir
+}
+
+/// `cbw train` arguments for a fresh run of `steps` steps, a checkpoint after every step.
+fn train_args(world: &Path, run: &Path, steps: usize) -> Vec<String> {
+    [
+        "train",
+        "--data",
+        world.to_str().unwrap(),
+        "--run-dir",
+        run.to_str().unwrap(),
+        "--size",
+        "64x128",
+        "--max-steps",
+        &steps.to_string(),
+        "--checkpoint-every",
+        "1",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+fn resume_args(run: &Path) -> Vec<String> {
+    ["train", "--resume", "--run-dir", run.to_str().unwrap()]
+        .map(String::from)
+        .to_vec()
+}
+
+fn run_args(args: &[String], fault: Option<&str>) -> Output {
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut c = cbw_cmd(&a);
+    if let Some(f) = fault {
+        c.env("CBW_FAULT", f);
+    }
+    c.output().expect("runs cbw")
+}
+
+/// The training loss of every step in the run's metrics log, in step order (each step once).
+fn losses(run: &Path) -> Vec<(u64, f64)> {
+    let text = std::fs::read_to_string(run.join("metrics.jsonl")).expect("metrics.jsonl");
+    let mut out: Vec<(u64, f64)> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["kind"] == "train")
+        .map(|v| (v["step"].as_u64().unwrap(), v["total"].as_f64().unwrap()))
+        .collect();
+    out.sort_by_key(|p| p.0);
+    out
+}
+
+fn assert_same_losses(reference: &[(u64, f64)], got: &[(u64, f64)], what: &str) {
+    let steps: Vec<u64> = got.iter().map(|p| p.0).collect();
+    let want: Vec<u64> = reference.iter().map(|p| p.0).collect();
+    assert_eq!(steps, want, "{what}: every step logged exactly once");
+    for ((s, a), (_, b)) in reference.iter().zip(got) {
+        let rel = ((a - b) / a).abs();
+        assert!(rel < 1e-5, "{what}: step {s}: uninterrupted {a} vs {b}");
+    }
+}
+
+/// The checkpoint `latest` names exists and is complete.
+fn assert_latest_is_complete(run: &Path, what: &str) {
+    let root = run.join("checkpoints");
+    if let Ok(name) = std::fs::read_to_string(root.join("latest")) {
+        let dir = root.join(name.trim());
+        for f in ["model.mpk", "optimizer.mpk", "state.json", "manifest.json"] {
+            assert!(
+                dir.join(f).exists(),
+                "{what}: latest names {} without {f}",
+                dir.display()
+            );
+        }
+    }
+}
+
+/// Continues a run until it finishes: `--resume` when it has a checkpoint, otherwise the fresh
+/// command again (a run that never reached its first checkpoint starts over).
+fn finish(fresh: &[String], run: &Path) {
+    let has_checkpoint = run.join("checkpoints/latest").exists();
+    let args = if has_checkpoint {
+        resume_args(run)
+    } else {
+        fresh.to_vec()
+    };
+    let o = run_args(&args, None);
+    assert!(o.status.success(), "continuing {:?}: {}", args, stderr(&o));
+}
+
+#[test]
+fn a_crash_inside_any_checkpoint_write_resumes_to_the_uninterrupted_losses() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = world(tmp.path());
+    let steps = 4;
+    let reference_run = tmp.path().join("reference");
+    let o = run_args(&train_args(&world, &reference_run, steps), None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let reference = losses(&reference_run);
+    assert_eq!(reference.len(), steps);
+    for (i, stage) in ["files", "before-rename", "before-latest", "before-prune"]
+        .iter()
+        .enumerate()
+    {
+        for step in [1, 2] {
+            let run = tmp.path().join(format!("crash-{i}-{step}"));
+            let fresh = train_args(&world, &run, steps);
+            let crashed = run_args(&fresh, Some(&format!("checkpoint:{stage}:{step}")));
+            assert!(
+                !crashed.status.success(),
+                "{stage}:{step}: the fault must stop the process"
+            );
+            assert_latest_is_complete(&run, stage);
+            finish(&fresh, &run);
+            assert_same_losses(
+                &reference,
+                &losses(&run),
+                &format!("{stage} at step {step}"),
+            );
+            let leftovers: Vec<_> = std::fs::read_dir(run.join("checkpoints"))
+                .expect("checkpoints")
+                .flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with(".tmp-"))
+                .collect();
+            assert!(leftovers.is_empty(), "{stage}: stale temporaries left");
+        }
+    }
+}
+
+#[test]
+fn kill_9_at_any_moment_loses_nothing() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = world(tmp.path());
+    let steps = 6;
+    let reference_run = tmp.path().join("reference");
+    let t0 = Instant::now();
+    let o = run_args(&train_args(&world, &reference_run, steps), None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let full = t0.elapsed();
+    let reference = losses(&reference_run);
+    // Kills spread over the run's duration (start-up, steps, checkpoint writes), each followed
+    // by a resume; the property holds wherever each one lands.
+    for (i, frac) in [0.35, 0.55, 0.75, 0.9].iter().enumerate() {
+        let run = tmp.path().join(format!("killed-{i}"));
+        let fresh = train_args(&world, &run, steps);
+        let a: Vec<&str> = fresh.iter().map(String::as_str).collect();
+        let mut child = cbw_cmd(&a)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawns");
+        std::thread::sleep(full.mul_f64(*frac));
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        assert_latest_is_complete(&run, "after kill -9");
+        finish(&fresh, &run);
+        assert_same_losses(&reference, &losses(&run), &format!("kill at {frac}"));
+    }
+}
+
+#[test]
+fn a_second_process_on_a_run_in_use_is_refused_naming_the_holder() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = world(tmp.path());
+    let run = tmp.path().join("run");
+    let fresh = train_args(&world, &run, 200);
+    let a: Vec<&str> = fresh.iter().map(String::as_str).collect();
+    let mut first = cbw_cmd(&a)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawns");
+    // Wait until the first process holds the run (its config is written under the lock).
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !run.join("checkpoints/latest").exists() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let second = run_args(&resume_args(&run), None);
+    let _ = first.kill();
+    let _ = first.wait();
+    assert_eq!(second.status.code(), Some(1), "{}", stderr(&second));
+    let msg = stderr(&second);
+    assert!(
+        msg.contains("in use by process") && msg.contains(&first.id().to_string()),
+        "{msg}"
+    );
+    // Once the holder is gone (killed: the OS released its lock), the run can be taken again:
+    // a resume that crashes on purpose at its next checkpoint got past the lock.
+    let name = std::fs::read_to_string(run.join("checkpoints/latest")).expect("latest");
+    let step = name
+        .trim()
+        .trim_start_matches("step-")
+        .parse::<usize>()
+        .expect("a step")
+        + 1;
+    let again = run_args(
+        &resume_args(&run),
+        Some(&format!("checkpoint:files:{step}")),
+    );
+    assert!(!stderr(&again).contains("in use by"), "{}", stderr(&again));
+}
+
+/// A finished 2-step run with checkpoints.
+fn finished_run(tmp: &Path, world: &Path, name: &str) -> PathBuf {
+    let run = tmp.join(name);
+    let o = run_args(&train_args(world, &run, 2), None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    run
+}
+
+fn latest_dir(run: &Path) -> PathBuf {
+    let name = std::fs::read_to_string(run.join("checkpoints/latest")).expect("latest");
+    run.join("checkpoints").join(name.trim())
+}
+
+fn flip_bytes(path: &Path) {
+    let mut bytes = std::fs::read(path).expect("reads");
+    let mid = bytes.len() / 2;
+    for b in &mut bytes[mid..mid + 4] {
+        *b ^= 0x5a;
+    }
+    std::fs::write(path, bytes).expect("writes");
+}
+
+fn infer_depth(run: &Path, image: &Path, out: &Path) -> Output {
+    cbw(&[
+        "infer",
+        "depth",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        image.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
+#[test]
+fn tampered_or_mismatched_checkpoints_are_refused_naming_the_file() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = world(tmp.path());
+    let image = world.join("train/seq_000/image/000002.png");
+    for file in ["model.mpk", "optimizer.mpk", "state.json"] {
+        let run = finished_run(tmp.path(), &world, &format!("tampered-{file}"));
+        flip_bytes(&latest_dir(&run).join(file));
+        let resumed = run_args(&resume_args(&run), None);
+        assert_eq!(
+            resumed.status.code(),
+            Some(1),
+            "{file}: {}",
+            stderr(&resumed)
+        );
+        let msg = stderr(&resumed);
+        assert!(
+            msg.contains(file) && msg.contains("checksum"),
+            "{file}: {msg}"
+        );
+        if file == "model.mpk" {
+            let o = infer_depth(&run, &image, &tmp.path().join("out"));
+            assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+            assert!(stderr(&o).contains("checksum"), "{}", stderr(&o));
+        }
+        // The log was not touched by the refused resume.
+        assert_eq!(losses(&run).len(), 2, "{file}");
+    }
+    // The run's config says another CameraNet: refused before loading, naming tensors.
+    let run = finished_run(tmp.path(), &world, "other-architecture");
+    let config = run.join("config.toml");
+    let text = std::fs::read_to_string(&config).expect("config");
+    std::fs::write(
+        &config,
+        text.replace("pose_net = \"pn7\"", "pose_net = \"resnet18\""),
+    )
+    .expect("writes");
+    for o in [
+        infer_depth(&run, &image, &tmp.path().join("out2")),
+        run_args(&resume_args(&run), None),
+    ] {
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains("another architecture"),
+            "{}",
+            stderr(&o)
+        );
+    }
+}
+
+#[test]
+fn a_run_that_never_reached_a_checkpoint_can_be_started_again() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = world(tmp.path());
+    let run = tmp.path().join("run");
+    let fresh = train_args(&world, &run, 2);
+    // Killed while writing its first checkpoint.
+    let crashed = run_args(&fresh, Some("checkpoint:files:1"));
+    assert!(!crashed.status.success());
+    assert!(run.join("config.toml").exists() && !run.join("checkpoints/latest").exists());
+    let resumed = run_args(&resume_args(&run), None);
+    assert_eq!(resumed.status.code(), Some(1));
+    assert!(
+        stderr(&resumed).contains("without --resume"),
+        "{}",
+        stderr(&resumed)
+    );
+    let again = run_args(&fresh, None);
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert_eq!(
+        losses(&run).len(),
+        2,
+        "the first attempt's records are gone"
+    );
+}
+
+#[test]
+fn ctrl_c_checkpoints_and_exits_130() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = world(tmp.path());
+    let run = tmp.path().join("run");
+    let fresh = train_args(&world, &run, 500);
+    let a: Vec<&str> = fresh.iter().map(String::as_str).collect();
+    let child = cbw_cmd(&a)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawns");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !run.join("checkpoints/latest").exists() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let pid = child.id().to_string();
+    let kill = Command::new("kill")
+        .args(["-INT", &pid])
+        .status()
+        .expect("kill");
+    assert!(kill.success());
+    let out = child.wait_with_output().expect("waits");
+    assert_eq!(out.status.code(), Some(130), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--resume"), "{}", stderr(&out));
+    assert_latest_is_complete(&run, "after Ctrl-C");
+}
