@@ -145,7 +145,7 @@ impl NpyArray {
         // The byte count, without wrapping: a shape like (2^62, 1, 1) is refused here.
         let needed = shape
             .iter()
-            .try_fold(width, |acc, d| acc.checked_mul(*d))
+            .try_fold(width as usize, |acc: usize, d| acc.checked_mul(*d))
             .ok_or_else(|| format!("shape {shape:?} is too large"))?;
         let body = &bytes[start + header_len..];
         if body.len() != needed {

@@ -15,4 +15,5 @@ mod kernels;
 mod losses;
 mod models;
 mod presets;
+mod readers;
 mod train;
