@@ -381,3 +381,203 @@ fn ctrl_c_checkpoints_and_exits_130() {
     assert!(stderr(&out).contains("--resume"), "{}", stderr(&out));
     assert_latest_is_complete(&run, "after Ctrl-C");
 }
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).expect("mkdir");
+    for e in std::fs::read_dir(from).expect("reads").flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            copy_dir(&p, &to.join(e.file_name()));
+        } else {
+            std::fs::copy(&p, to.join(e.file_name())).expect("copies");
+        }
+    }
+}
+
+fn data_check(world: &Path, dataset: &str) -> Output {
+    cbw(&[
+        "data",
+        "check",
+        "--data",
+        world.to_str().unwrap(),
+        "--dataset",
+        dataset,
+    ])
+}
+
+fn all_output(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn broken_data_is_refused_before_step_0_naming_the_file() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let clean = world(tmp.path());
+    let case = |name: &str, damage: &dyn Fn(&Path), needle: &str| {
+        let w = tmp.path().join(name);
+        copy_dir(&clean, &w);
+        damage(&w);
+        let check = data_check(&w, "synthetic");
+        assert_eq!(
+            check.status.code(),
+            Some(1),
+            "{name}: {}",
+            all_output(&check)
+        );
+        assert!(
+            all_output(&check).contains(needle),
+            "{name}: {}",
+            all_output(&check)
+        );
+        let run = tmp.path().join(format!("run-{name}"));
+        let o = run_args(&train_args(&w, &run, 2), None);
+        assert_eq!(o.status.code(), Some(1), "{name}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{name}: {}", stderr(&o));
+        assert!(
+            !run.exists(),
+            "{name}: nothing written into the run directory"
+        );
+    };
+    // A PNG cut in half: its header reads, its pixels do not.
+    case(
+        "corrupt-png",
+        &|w| {
+            let f = w.join("train/seq_000/image/000003.png");
+            let bytes = std::fs::read(&f).expect("reads");
+            std::fs::write(&f, &bytes[..bytes.len() / 2]).expect("writes");
+        },
+        "000003.png",
+    );
+    // A depth map of another size than the frames.
+    case(
+        "depth-size",
+        &|w| {
+            let f = w.join("train/seq_000/depth/000001.png");
+            image::ImageBuffer::<image::Luma<u16>, _>::from_pixel(7, 5, image::Luma([256u16]))
+                .save(&f)
+                .expect("png");
+        },
+        "depth map is 5x7",
+    );
+    // An unreadable moving-object mask.
+    case(
+        "moving",
+        &|w| {
+            std::fs::write(w.join("val/seq_000/moving/000002.png"), b"not a png").expect("w");
+        },
+        "000002.png",
+    );
+    // A focal length no camera has.
+    case(
+        "intrinsics",
+        &|w| {
+            std::fs::write(
+                w.join("train/seq_000/cam.txt"),
+                "1e300 0 63.5\n0 1e300 31.5\n0 0 1\n",
+            )
+            .expect("writes");
+        },
+        "implausible focal lengths",
+    );
+
+    // A truncated JPEG in a folder of frames (the decoder would complete it with grey).
+    let folder = tmp.path().join("jpegs");
+    std::fs::create_dir_all(&folder).expect("mkdir");
+    for i in 0..4 {
+        let img = image::RgbImage::from_fn(128, 64, |x, y| {
+            image::Rgb([(x * 2) as u8, (y * 4) as u8, (i * 40) as u8])
+        });
+        img.save(folder.join(format!("{i:06}.jpg"))).expect("jpeg");
+    }
+    let cut = folder.join("000002.jpg");
+    let bytes = std::fs::read(&cut).expect("reads");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).expect("writes");
+    std::fs::write(folder.join("cam.txt"), "74 0 63.5\n0 74 31.5\n0 0 1\n").expect("writes");
+    let check = data_check(&folder, "folder");
+    assert_eq!(check.status.code(), Some(1), "{}", all_output(&check));
+    assert!(
+        all_output(&check).contains("000002.jpg") && all_output(&check).contains("truncated"),
+        "{}",
+        all_output(&check)
+    );
+}
+
+#[test]
+fn settings_out_of_range_and_sizes_the_networks_cannot_take_are_refused() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = world(tmp.path());
+    let run = tmp.path().join("run");
+    let mut args = train_args(&world, &run, 2);
+    args.extend(["--batch-size".to_string(), "100000".to_string()]);
+    let o = run_args(&args, None);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("larger than the training set (3 snippets)"),
+        "{}",
+        stderr(&o)
+    );
+    for (key, value) in [
+        ("weight_decay", "nan"),
+        ("beta1", "1.0"),
+        ("adam_epsilon", "0.0"),
+    ] {
+        let cfg = tmp.path().join(format!("{key}.toml"));
+        std::fs::write(&cfg, format!("[train]\n{key} = {value}\n")).expect("writes");
+        let mut args = train_args(&world, &run, 2);
+        args.extend(["--config".to_string(), cfg.display().to_string()]);
+        let o = run_args(&args, None);
+        assert_eq!(o.status.code(), Some(1), "{key}");
+        assert!(
+            stderr(&o).contains(&format!("train.{key}")),
+            "{}",
+            stderr(&o)
+        );
+    }
+    assert!(!run.exists(), "refused before the run directory was made");
+    // The OS's error text appears once.
+    let missing = tmp.path().join("missing.txt");
+    let o = cbw(&[
+        "eval",
+        "pose",
+        "--gt",
+        missing.to_str().unwrap(),
+        "--pred",
+        missing.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(
+        stderr(&o).matches("os error 2").count(),
+        1,
+        "{}",
+        stderr(&o)
+    );
+    // A trained model on frames DepthNet cannot take: an error, not a panic in the padding.
+    let trained = finished_run(tmp.path(), &world, "trained");
+    let small = tmp.path().join("small");
+    let made = cbw(&[
+        "synth",
+        "--out",
+        small.to_str().unwrap(),
+        "--sequences",
+        "1",
+        "--frames",
+        "5",
+        "--size",
+        "32x96",
+    ]);
+    assert!(made.status.success(), "{}", stderr(&made));
+    let o = cbw(&[
+        "eval",
+        "depth",
+        "--checkpoint",
+        trained.to_str().unwrap(),
+        "--data",
+        small.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("cannot run on 32x96"), "{}", stderr(&o));
+}

@@ -304,16 +304,14 @@ impl Config {
         }
         self.loss.resolved_weights().validate().map_err(invalid)?;
         let d = &self.data;
-        if d.height < 64
-            || d.width < 64
-            || !d.height.is_multiple_of(32)
-            || !d.width.is_multiple_of(32)
-        {
-            return Err(invalid(format!(
-                "data.height x data.width = {}x{}: both must be multiples of 32 and at least 64",
-                d.height, d.width
-            )));
-        }
+        crate::models::depth_net::check_input_size(d.height, d.width).map_err(|e| {
+            invalid(format!(
+                "data.height x data.width = {}x{}: {}",
+                d.height,
+                d.width,
+                e.to_string().replace("invalid input: ", "")
+            ))
+        })?;
         if d.snippet_length != 3 && d.snippet_length != 5 {
             return Err(invalid(format!(
                 "data.snippet_length = {}: must be 3 or 5",
@@ -356,6 +354,37 @@ impl Config {
                 "train.lr_decay_factor = {} must be in (0, 1]",
                 t.lr_decay_factor
             )));
+        }
+        let finite_in = |name: &str, v: f64, lo: f64, hi: f64, hi_open: bool| {
+            let ok = v.is_finite() && v >= lo && if hi_open { v < hi } else { v <= hi };
+            if ok {
+                Ok(())
+            } else {
+                Err(invalid(format!(
+                    "train.{name} = {v} must be in [{lo}, {hi}{}",
+                    if hi_open { ")" } else { "]" }
+                )))
+            }
+        };
+        finite_in("weight_decay", t.weight_decay, 0.0, 1.0, false)?;
+        finite_in("beta1", t.beta1, 0.0, 1.0, true)?;
+        finite_in("beta2", t.beta2, 0.0, 1.0, true)?;
+        if !(t.adam_epsilon > 0.0 && t.adam_epsilon < 1.0) {
+            return Err(invalid(format!(
+                "train.adam_epsilon = {} must be in (0, 1)",
+                t.adam_epsilon
+            )));
+        }
+        if let Some(n) = t.grad_clip_norm {
+            if !(n > 0.0 && n.is_finite()) {
+                return Err(invalid(format!("train.grad_clip_norm = {n} must be > 0")));
+            }
+        }
+        if t.val_max_snippets == Some(0) {
+            return Err(invalid(
+                "train.val_max_snippets must be at least 1 (leave it out to validate on all)"
+                    .into(),
+            ));
         }
         if t.epochs == 0 && t.max_steps.is_none() {
             return Err(invalid("train.epochs must be at least 1".into()));

@@ -203,6 +203,43 @@ fn check_frames(
     frames
 }
 
+/// Checks a sequence's `depth/` (16-bit PNGs) and `moving/` (8-bit masks): each readable (fully
+/// decoded when `decode`) and of the frames' size.
+fn check_ground_truth(seq: &Sequence, decode: bool, report: &mut CheckReport) {
+    type Reader = fn(&Path) -> crate::error::Result<(usize, usize)>;
+    let depth: Reader = |p| image_io::read_depth16(p).map(|(h, w, _)| (h, w));
+    let mask: Reader = |p| image_io::read_mask(p).map(|(h, w, _)| (h, w));
+    for (files, read, what) in [
+        (&seq.depth, depth, "depth map"),
+        (&seq.moving, mask, "moving-object mask"),
+    ] {
+        let Some(files) = files else { continue };
+        let results: Vec<_> = files
+            .par_iter()
+            .map(|f| {
+                if decode {
+                    read(f)
+                } else {
+                    image_io::image_size(f)
+                }
+            })
+            .collect();
+        for (f, r) in files.iter().zip(results) {
+            match r {
+                Ok(size) if size != seq.size => report.problems.push(Problem::new(
+                    f,
+                    format!(
+                        "{what} is {}x{}, the frames are {}x{}",
+                        size.0, size.1, seq.size.0, seq.size.1
+                    ),
+                )),
+                Ok(_) => {}
+                Err(e) => report.push_err(f, &e),
+            }
+        }
+    }
+}
+
 /// Total number of image files `check` will read (for a progress bar).
 pub fn count_frames(kind: DatasetKind, root: &Path) -> usize {
     let count = |d: &Path| list_images(d).map(|v| v.len()).unwrap_or(0);
@@ -340,8 +377,9 @@ pub fn check(
                     if frames.is_empty() {
                         continue;
                     }
-                    if let Err(e) = Sequence::open(&s) {
-                        report.push_err(&s, &e);
+                    match Sequence::open(&s) {
+                        Ok(seq) => check_ground_truth(&seq, opts.decode, &mut report),
+                        Err(e) => report.push_err(&s, &e),
                     }
                 }
             }

@@ -149,8 +149,16 @@ impl Sequence {
                 image_dir.display()
             )));
         }
-        let intrinsics = read_cam_txt(&dir.join("cam.txt"))?;
+        let cam = dir.join("cam.txt");
+        let intrinsics = read_cam_txt(&cam)?;
         let size = super::image_io::image_size(&frames[0])?;
+        intrinsics
+            .check_plausible(size)
+            .map_err(|message| CbwError::Parse {
+                path: cam,
+                line: 0,
+                message,
+            })?;
         let poses_path = dir.join("poses.txt");
         let poses = if poses_path.exists() {
             let p = read_kitti_poses(&poses_path)?;
@@ -204,6 +212,9 @@ impl Sequence {
             .first()
             .ok_or_else(|| CbwError::Dataset(format!("{}: no frames", dir.display())))?;
         let size = super::image_io::image_size(first)?;
+        intrinsics
+            .check_plausible(size)
+            .map_err(|m| CbwError::Dataset(format!("{}: the calibration: {m}", dir.display())))?;
         Ok(Self {
             dir: dir.to_path_buf(),
             frames,

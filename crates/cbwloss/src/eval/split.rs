@@ -156,6 +156,7 @@ pub fn evaluate_depth<B: Backend>(
             imgs.extend(img.data);
         }
         let (h, w) = dims.unwrap_or((0, 0));
+        crate::models::depth_net::check_input_size(h, w)?;
         let x = Tensor::<B, 4>::from_data(TensorData::new(imgs, [chunk.len(), 3, h, w]), device);
         let pred = crate::host_values(net.forward(x).depth())?;
         for (b, &(si, f)) in chunk.iter().enumerate() {

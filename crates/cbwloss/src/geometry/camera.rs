@@ -35,6 +35,29 @@ impl Intrinsics {
         ok.then(|| Self::new(m[0][0], m[1][1], m[0][2], m[1][2]))
     }
 
+    /// Checks that these intrinsics can belong to an image of `size = (h, w)`: finite, focal
+    /// lengths between 0.05 and 50 times the image's width (fx) and height (fy) (a fisheye to a
+    /// long telephoto lens), the principal point within one image size of the image. Returns
+    /// what is wrong.
+    pub fn check_plausible(&self, size: (usize, usize)) -> std::result::Result<(), String> {
+        let (h, w) = (size.0 as f64, size.1 as f64);
+        let in_range = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
+        if !in_range(self.fx, 0.05 * w, 50.0 * w) || !in_range(self.fy, 0.05 * h, 50.0 * h) {
+            return Err(format!(
+                "implausible focal lengths fx = {}, fy = {} for a {}x{} image (expected \
+                 0.05-50 times the width and the height, in pixels)",
+                self.fx, self.fy, size.0, size.1
+            ));
+        }
+        if !in_range(self.cx, -w, 2.0 * w) || !in_range(self.cy, -h, 2.0 * h) {
+            return Err(format!(
+                "implausible principal point ({}, {}) for a {}x{} image",
+                self.cx, self.cy, size.0, size.1
+            ));
+        }
+        Ok(())
+    }
+
     /// The row-major 3x3 matrix.
     pub fn matrix(&self) -> [[f64; 3]; 3] {
         [

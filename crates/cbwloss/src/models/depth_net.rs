@@ -23,6 +23,26 @@ pub fn disparity_to_depth<B: Backend>(sigmoid: Tensor<B, 4>) -> Tensor<B, 4> {
     (sigmoid * 10.0 + 0.01).recip()
 }
 
+/// The smallest input side DepthNet takes: the decoder reflection-pads its 1/32-resolution
+/// features, which needs at least 2 pixels there.
+pub const MIN_INPUT_SIDE: usize = 64;
+
+/// Checks that DepthNet can run on `h x w` images (both multiples of 32, at least
+/// [`MIN_INPUT_SIDE`]); the error names the size and the nearest sizes that work.
+pub fn check_input_size(h: usize, w: usize) -> crate::Result<()> {
+    let ok = |v: usize| v >= MIN_INPUT_SIDE && v.is_multiple_of(32);
+    if ok(h) && ok(w) {
+        return Ok(());
+    }
+    let fix = |v: usize| (v.div_ceil(32) * 32).max(MIN_INPUT_SIDE);
+    Err(crate::CbwError::Invalid(format!(
+        "DepthNet cannot run on {h}x{w} images: both sides must be multiples of 32 and at least \
+         {MIN_INPUT_SIDE} (e.g. {}x{}); resize the frames (or generate the world at that --size)",
+        fix(h),
+        fix(w)
+    )))
+}
+
 /// DepthNet configuration.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DepthNetConfig {

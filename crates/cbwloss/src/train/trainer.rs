@@ -193,6 +193,51 @@ pub fn optimizer<B: AutodiffBackend>(config: &Config) -> Optim<B> {
     }
 }
 
+/// The check `cbw data check` makes, before a run starts (so a corrupt frame or depth map
+/// stops it with the file's name before step 0, not at the step that loads it): every frame
+/// decoded once. Real datasets whose static-frame pass decodes every training frame anyway
+/// are checked here by their headers (the pass then fails on a corrupt frame, naming it). A
+/// video input is decoded by ffmpeg later and not checked here.
+fn precheck_data(config: &Config) -> Result<()> {
+    use crate::data::{check, datasets::DatasetKind};
+    let d = &config.data;
+    if d.path.is_file() {
+        return Ok(());
+    }
+    let decodes_anyway = d.dataset != DatasetKind::Synthetic && d.static_threshold > 0.0;
+    tracing::info!(
+        "checking {} ({})",
+        d.path.display(),
+        if decodes_anyway {
+            "headers; the static-frame pass decodes the frames"
+        } else {
+            "decoding every frame"
+        }
+    );
+    let report = check::check(
+        d.dataset,
+        &d.path,
+        &check::CheckOptions {
+            snippet_length: d.snippet_length,
+            split_file: d.split_file.clone(),
+            decode: !decodes_anyway,
+        },
+        &|_| {},
+    );
+    match report.problems.first() {
+        None => Ok(()),
+        Some(first) => Err(CbwError::Dataset(format!(
+            "{} has {} problem{}; the first: {first} (`cbw data check --data {} --dataset {}` \
+             lists them all)",
+            d.path.display(),
+            report.problems.len(),
+            if report.problems.len() == 1 { "" } else { "s" },
+            d.path.display(),
+            d.dataset
+        ))),
+    }
+}
+
 /// Opens the `train` (required) and `val` (optional) splits of the configured dataset
 /// (`data.dataset` picks the reader, [`crate::data::datasets`]).
 pub fn open_splits(config: &Config) -> Result<(SnippetDataset, Option<SnippetDataset>)> {
@@ -221,6 +266,7 @@ impl<B: AutodiffBackend> Trainer<B> {
     /// and the newest checkpoint from `run_dir`.
     pub fn new(config: Config, run_dir: &Path, device: Device<B>, resume: bool) -> Result<Self> {
         let config = config.resolve()?;
+        precheck_data(&config)?;
         let (train, val) = open_splits(&config)?;
         if config.train.batch_size > train.len() {
             return Err(CbwError::Config {
