@@ -144,7 +144,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
 
 fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     let text = serde_json::to_string_pretty(value)?;
-    write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+    Ok(write_atomic(path, text.as_bytes())?)
 }
 
 fn metrics_table(rows: &[(&str, DepthMetrics)]) -> String {
@@ -582,9 +582,7 @@ fn pose(a: PoseArgs) -> Result<()> {
         };
         let first_inv = gt[0].inverse();
         let p: Vec<[f64; 3]> = aligned.iter().map(|q| first_inv.compose(q).t).collect();
-        trajectory_plot(&g, &p, 512)
-            .save(path)
-            .with_context(|| format!("writing {}", path.display()))?;
+        trajectory_plot(&g, &p, 512).save(path)?;
     }
     if let Some(path) = &a.json {
         write_json(

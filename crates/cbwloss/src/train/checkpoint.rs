@@ -236,11 +236,49 @@ where
         std::fs::remove_dir_all(&tmp).map_err(|e| CbwError::io(&tmp, e))?;
     }
     std::fs::create_dir_all(&tmp).map_err(|e| CbwError::io(&tmp, e))?;
+    // A failed write (a full disk) removes the partial folder at once: it would only hold
+    // the space the next attempt needs.
+    write_folder(&tmp, model, optim, state, config_toml).inspect_err(|_| {
+        let _ = std::fs::remove_dir_all(&tmp);
+    })?;
+    if dest.exists() {
+        // A complete folder of this step that `latest` does not name (a crash between its
+        // rename and the move of `latest`): replaced.
+        std::fs::remove_dir_all(&dest).map_err(|e| CbwError::io(&dest, e))?;
+    }
+    fault_point("before-rename", state.step);
+    std::fs::rename(&tmp, &dest).map_err(|e| CbwError::io(&dest, e))?;
+    sync_dir(&root)?;
+    fault_point("before-latest", state.step);
+    let latest_tmp = root.join(LATEST_TMP);
+    write_synced(&latest_tmp, name.as_bytes())?;
+    std::fs::rename(&latest_tmp, root.join(LATEST))
+        .map_err(|e| CbwError::io(root.join(LATEST), e))?;
+    sync_dir(&root)?;
+    fault_point("before-prune", state.step);
+    prune(&root, keep, &name)?;
+    Ok(dest)
+}
+
+/// Writes every file of a checkpoint and its manifest into `tmp`, each fsync'ed, then the
+/// folder.
+fn write_folder<B, M, O>(
+    tmp: &Path,
+    model: &M,
+    optim: &O,
+    state: TrainState,
+    config_toml: &str,
+) -> Result<()>
+where
+    B: AutodiffBackend,
+    M: AutodiffModule<B>,
+    O: Optimizer<M, B>,
+{
     let model_bytes = Recorder::<B>::record(&recorder(), model.clone().into_record(), ())
         .map_err(|e| ckpt_err(&tmp.join(MODEL_FILE), e))?;
     let optim_bytes = Recorder::<B>::record(&recorder(), optim.to_record(), ())
         .map_err(|e| ckpt_err(&tmp.join(OPTIMIZER_FILE), e))?;
-    let state_text = serde_json::to_string_pretty(&state).map_err(|e| ckpt_err(&tmp, e))?;
+    let state_text = serde_json::to_string_pretty(&state).map_err(|e| ckpt_err(tmp, e))?;
     let files: [(&str, &[u8]); 4] = [
         (MODEL_FILE, &model_bytes),
         (OPTIMIZER_FILE, &optim_bytes),
@@ -267,24 +305,7 @@ where
     }
     let manifest_text = serde_json::to_string_pretty(&manifest).map_err(|e| ckpt_err(&tmp, e))?;
     write_synced(&tmp.join(MANIFEST_FILE), manifest_text.as_bytes())?;
-    sync_dir(&tmp)?;
-    if dest.exists() {
-        // A complete folder of this step that `latest` does not name (a crash between its
-        // rename and the move of `latest`): replaced.
-        std::fs::remove_dir_all(&dest).map_err(|e| CbwError::io(&dest, e))?;
-    }
-    fault_point("before-rename", state.step);
-    std::fs::rename(&tmp, &dest).map_err(|e| CbwError::io(&dest, e))?;
-    sync_dir(&root)?;
-    fault_point("before-latest", state.step);
-    let latest_tmp = root.join(LATEST_TMP);
-    write_synced(&latest_tmp, name.as_bytes())?;
-    std::fs::rename(&latest_tmp, root.join(LATEST))
-        .map_err(|e| CbwError::io(root.join(LATEST), e))?;
-    sync_dir(&root)?;
-    fault_point("before-prune", state.step);
-    prune(&root, keep, &name)?;
-    Ok(dest)
+    sync_dir(tmp)
 }
 
 /// Removes all but the `keep` newest complete checkpoints; never `protect` (the one `latest`
