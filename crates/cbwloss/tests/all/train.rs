@@ -211,3 +211,40 @@ fn learning_curve_merges_records_by_step() {
     );
     assert_eq!(curve[3].ate, Some(0.01));
 }
+
+/// Saving the step whose checkpoint `latest` names again (a stop request landing during that
+/// step's save) keeps the existing folder untouched: it is never deleted and rewritten.
+#[test]
+fn saving_the_latest_step_again_keeps_its_checkpoint() {
+    use cbwloss::train::{checkpoint::TrainState, trainer::optimizer, CbwModel};
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let run = tmp.path().join("run");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let c = tiny_config(&world, 2);
+    let optim = optimizer::<B>(&c);
+    let state = TrainState {
+        step: 2,
+        epoch: 2,
+        batch_in_epoch: 0,
+        ..Default::default()
+    };
+    let a = CbwModel::<B>::init_seeded(&c, &dev(), 1);
+    let dir = checkpoint::save(&run, &a, &optim, state, "", 2).expect("saves");
+    let manifest = checkpoint::read_manifest(&dir).expect("reads");
+    let b = CbwModel::<B>::init_seeded(&c, &dev(), 2);
+    let again = checkpoint::save(&run, &b, &optim, state, "", 2).expect("saves again");
+    assert_eq!(again, dir);
+    assert_eq!(checkpoint::read_manifest(&dir).expect("reads"), manifest);
+    assert_eq!(checkpoint::latest(&run).expect("reads"), Some(dir));
+}
+
+/// A failed image write says so (not "cannot read image") and leaves nothing behind.
+#[test]
+fn a_failed_image_write_says_write() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let path = tmp.path().join("out.png");
+    let err = cbwloss::data::image_io::write_rgb8(&path, 4, 4, &[0u8; 5]).expect_err("short");
+    assert!(err.to_string().contains("cannot write image"), "{err}");
+    assert!(!path.exists());
+}
