@@ -215,6 +215,8 @@ pub struct TrainConfig {
     pub lr_decay_at: Option<f64>,
     /// The factor of the step decay (in (0, 1]).
     pub lr_decay_factor: f64,
+    /// Write TensorBoard event files into `RUN/tb/` as the run goes.
+    pub tensorboard: bool,
 }
 
 impl TrainConfig {
@@ -251,6 +253,7 @@ impl Default for TrainConfig {
             grad_clip_norm: None,
             lr_decay_at: None,
             lr_decay_factor: 0.1,
+            tensorboard: true,
         }
     }
 }

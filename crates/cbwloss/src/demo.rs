@@ -269,6 +269,13 @@ pub fn run_demo<B: AutodiffBackend>(
     observer.stage("evaluating pose", test.len());
     let ate = evaluate_pose(&model.camera, &test, snippet_length, &device)?;
     let ate_mean_odometry = mean_odometry_ate(&train, &test)?;
+    if config.train.tensorboard {
+        // The end of the learning curve (the probe scored the points on the way).
+        let mut tb = crate::train::tensorboard::EventWriter::create(
+            &opts.run_dir.join(crate::train::tensorboard::TB_DIR),
+        )?;
+        crate::train::trainer::write_test_events(&mut tb, summary.steps, &depth, &ate)?;
+    }
     let records = MetricsLog::read(&opts.run_dir.join(METRICS_FILE))?;
     let curve = learning_curve(&records, Some((summary.steps, &depth, &ate)));
     observer.stage("pictures", opts.pictures + 1);

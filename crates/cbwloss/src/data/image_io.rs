@@ -57,8 +57,8 @@ fn decode_rgb8(path: &Path) -> Result<image::RgbImage> {
     Ok(decode(path)?.to_rgb8())
 }
 
-/// Encodes `img` as PNG and writes it atomically (nothing under `path` unless complete).
-fn save_png<P, C>(path: &Path, img: &ImageBuffer<P, C>) -> Result<()>
+/// Encodes `img` as PNG (`path` names it in errors).
+fn encode_png<P, C>(path: &Path, img: &ImageBuffer<P, C>) -> Result<Vec<u8>>
 where
     P: image::Pixel + image::PixelWithColorType,
     [P::Subpixel]: image::EncodableLayout,
@@ -67,7 +67,25 @@ where
     let mut bytes = std::io::Cursor::new(Vec::new());
     img.write_to(&mut bytes, image::ImageFormat::Png)
         .map_err(|e| write_err(path, e))?;
-    crate::io::write_atomic(path, bytes.get_ref())
+    Ok(bytes.into_inner())
+}
+
+/// Encodes `img` as PNG and writes it atomically (nothing under `path` unless complete).
+fn save_png<P, C>(path: &Path, img: &ImageBuffer<P, C>) -> Result<()>
+where
+    P: image::Pixel + image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+    C: std::ops::Deref<Target = [P::Subpixel]>,
+{
+    crate::io::write_atomic(path, &encode_png(path, img)?)
+}
+
+/// Interleaved 8-bit RGB (`h·w·3`) as the bytes of a PNG file.
+pub fn encode_png_rgb8(h: usize, w: usize, rgb: &[u8]) -> Result<Vec<u8>> {
+    let path = Path::new("(in-memory PNG)");
+    let img: ImageBuffer<Rgb<u8>, _> = ImageBuffer::from_raw(w as u32, h as u32, rgb.to_vec())
+        .ok_or_else(|| write_err(path, "buffer size does not match the image size"))?;
+    encode_png(path, &img)
 }
 
 fn planar(img: &image::RgbImage) -> RgbImage {

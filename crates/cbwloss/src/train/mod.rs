@@ -5,6 +5,7 @@ pub mod checkpoint;
 pub mod lock;
 pub mod metrics_log;
 pub mod model;
+pub mod tensorboard;
 pub mod trainer;
 
 pub use model::{

@@ -19,6 +19,7 @@ use rand::{seq::SliceRandom, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::kernels::adamw::FusedAdamW;
+use crate::train::tensorboard::{EventWriter, TB_DIR};
 use crate::viz::Picture;
 
 use super::{
@@ -62,6 +63,9 @@ pub struct ValidationReport {
     pub loss: f32,
     /// Depth metrics (median-scaled) when the validation data has ground truth.
     pub depth: Option<DepthMetrics>,
+    /// Pictures of the validation, by TensorBoard tag: the first targets with their predicted
+    /// (and ground-truth) depth, and the first snippet's occlusion masks.
+    pub pictures: Vec<(String, Picture)>,
 }
 
 /// Receives progress from the loop (the CLI draws a progress bar with it).
@@ -139,6 +143,30 @@ fn depth_is_constant<B: Backend>(depth: &Tensor<B, 4>) -> bool {
     }
 }
 
+/// The first snippet's occlusion masks (white = occluded; black = consistent flows) on the
+/// target grid (ref->tgt) and the first reference's grid (tgt->ref), when the loss computes
+/// them.
+fn occlusion_pictures<B: Backend>(
+    out: &crate::losses::LossOutput<B>,
+    h: usize,
+    w: usize,
+) -> Result<Vec<(String, Picture)>> {
+    let mut pictures = Vec::new();
+    for (tag, maps) in [
+        ("val/occlusion_ref_to_tgt", &out.tgt_maps),
+        ("val/occlusion_tgt_to_ref", &out.ref_maps),
+    ] {
+        if let Some(occ) = maps.first().and_then(|m| m.occlusion.clone()) {
+            let v = crate::host_values(occ)?;
+            pictures.push((
+                tag.to_string(),
+                Picture::from_scalar(h, w, &v[..h * w], 0.0, 1.0, crate::viz::gray),
+            ));
+        }
+    }
+    Ok(pictures)
+}
+
 /// The batch's mean finest target depth and mean CameraNet translation length (one read-back),
 /// for the metrics log: `None` when they cannot be read.
 fn scale_diagnostics<B: Backend>(
@@ -151,6 +179,46 @@ fn scale_diagnostics<B: Backend>(
         Ok(v) if v.len() == 2 => (Some(v[0]), Some(v[1])),
         _ => (None, None),
     }
+}
+
+/// A validation's scalars and pictures as TensorBoard events.
+fn write_validation_events(tb: &mut EventWriter, r: &ValidationReport) -> Result<()> {
+    let mut scalars = vec![("val/loss", r.loss)];
+    if let Some(d) = r.depth {
+        scalars.extend([
+            ("val/abs_rel", d.abs_rel as f32),
+            ("val/sq_rel", d.sq_rel as f32),
+            ("val/rmse", d.rmse as f32),
+            ("val/rmse_log", d.rmse_log as f32),
+            ("val/a1", d.a1 as f32),
+        ]);
+    }
+    tb.scalars(r.step, &scalars)?;
+    for (tag, picture) in &r.pictures {
+        tb.image(r.step, tag, picture)?;
+    }
+    Ok(())
+}
+
+/// A learning-curve point's test scores as TensorBoard scalars.
+pub fn write_test_events(
+    tb: &mut EventWriter,
+    step: usize,
+    depth: &crate::eval::split::DepthScores,
+    ate: &crate::eval::split::AteScores,
+) -> Result<()> {
+    let mut scalars = vec![("test/ate_5_frame", ate.mean as f32)];
+    if let Some(d) = depth.all {
+        scalars.extend([
+            ("test/abs_rel", d.abs_rel as f32),
+            ("test/rmse", d.rmse as f32),
+            ("test/a1", d.a1 as f32),
+        ]);
+    }
+    if let Some(d) = depth.moving_image_scaled {
+        scalars.push(("test/moving_abs_rel_image_scaled", d.abs_rel as f32));
+    }
+    tb.scalars(step, &scalars)
 }
 
 /// The optimiser of a training run.
@@ -411,6 +479,11 @@ impl<B: AutodiffBackend> Trainer<B> {
         let spe = self.steps_per_epoch();
         observer.on_start(self.state.step, total);
         let mut log = MetricsLog::open_at(&self.run_dir, self.state.step)?;
+        let mut tb = if self.config.train.tensorboard {
+            Some(EventWriter::create(&self.run_dir.join(TB_DIR))?)
+        } else {
+            None
+        };
         let mut summary = TrainSummary {
             steps: self.state.step,
             stopped: false,
@@ -457,6 +530,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                 stop,
                 observer,
                 &mut log,
+                &mut tb,
                 &mut summary,
                 probe.as_mut(),
             )
@@ -479,6 +553,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         stop: &AtomicBool,
         observer: &dyn TrainObserver,
         log: &mut MetricsLog,
+        tb: &mut Option<EventWriter>,
         summary: &mut TrainSummary,
         mut probe: Option<&mut Probe<'_, B>>,
     ) -> Result<(CbwModel<B>, Optim<B>, TrainState)> {
@@ -573,6 +648,28 @@ impl<B: AutodiffBackend> Trainer<B> {
                 depth_mean,
                 translation_mean,
             })?;
+            if let Some(tb) = tb.as_mut() {
+                let mut scalars: Vec<(String, f32)> = vec![("loss/total".into(), values.total)];
+                scalars.extend(
+                    values
+                        .terms
+                        .iter()
+                        .map(|(n, v)| (format!("loss/{}", n.name()), *v)),
+                );
+                scalars.extend([
+                    ("train/learning_rate".into(), lr as f32),
+                    (
+                        "train/steps_per_second".into(),
+                        (1e3 / (data_ms + step_ms).max(1e-3)) as f32,
+                    ),
+                    ("train/data_wait_ms".into(), data_ms as f32),
+                ]);
+                scalars.extend(depth_mean.map(|v| ("train/depth_mean".into(), v)));
+                scalars.extend(translation_mean.map(|v| ("train/translation_mean".into(), v)));
+                let refs: Vec<(&str, f32)> =
+                    scalars.iter().map(|(t, v)| (t.as_str(), *v)).collect();
+                tb.scalars(state.step - 1, &refs)?;
+            }
             summary.losses.push(values.total);
             summary.data_wait_ms += data_ms;
             summary.compute_ms += step_ms;
@@ -593,13 +690,21 @@ impl<B: AutodiffBackend> Trainer<B> {
                         loss: report.loss,
                         depth: report.depth,
                     })?;
+                    if let Some(tb) = tb.as_mut() {
+                        write_validation_events(tb, &report)?;
+                    }
                     observer.on_validation(&report);
                     summary.validation.push(report);
                 }
             }
             if let Some(p) = probe.as_deref_mut() {
                 if state.step.is_multiple_of(p.every.max(1)) || state.step == total {
-                    log.write(&(p.call)(state.step, &model.valid())?)?;
+                    let record = (p.call)(state.step, &model.valid())?;
+                    if let (Some(tb), LogRecord::Test { step, depth, ate }) = (tb.as_mut(), &record)
+                    {
+                        write_test_events(tb, *step, depth, ate)?;
+                    }
+                    log.write(&record)?;
                 }
             }
             if state
@@ -685,10 +790,18 @@ impl<B: AutodiffBackend> Trainer<B> {
         let opts = DepthEvalOptions::default();
         // A panel of the first few validation targets: input | predicted depth (| ground truth).
         let mut panel_rows = Vec::new();
-        for chunk in picks.chunks(bs) {
+        let mut pictures = Vec::new();
+        let mut with_maps = self.loss.clone();
+        with_maps.collect_maps = true;
+        for (k, chunk) in picks.chunks(bs).enumerate() {
             let host = val.load(chunk)?;
             let batch = host.to_device::<B::InnerBackend>(&self.device);
-            let pass = forward_loss(&inner, &batch, &self.loss, self.config.model.inverse_pose);
+            // The first batch keeps the loss's maps, for the occlusion pictures.
+            let loss = if k == 0 { &with_maps } else { &self.loss };
+            let pass = forward_loss(&inner, &batch, loss, self.config.model.inverse_pose);
+            if k == 0 {
+                pictures.extend(occlusion_pictures(&pass.loss, host.height, host.width)?);
+            }
             let values = pass.loss.breakdown.values();
             if let Some((term, value)) = values.first_non_finite() {
                 return Err(CbwError::NonFiniteLoss {
@@ -731,13 +844,16 @@ impl<B: AutodiffBackend> Trainer<B> {
         }
         let dir = self.run_dir.join("pictures");
         std::fs::create_dir_all(&dir).map_err(|e| CbwError::io(&dir, e))?;
-        Picture::vstack(&panel_rows).save(&dir.join(format!("val_epoch_{epoch:03}.png")))?;
+        let panel = Picture::vstack(&panel_rows);
+        panel.save(&dir.join(format!("val_epoch_{epoch:03}.png")))?;
+        pictures.insert(0, ("val/depth".to_string(), panel));
         self.write_loss_curve(Some((step, (loss_sum / batches.max(1) as f64) as f32)))?;
         Ok(Some(ValidationReport {
             epoch,
             step,
             loss: (loss_sum / batches.max(1) as f64) as f32,
             depth: metrics.mean(),
+            pictures,
         }))
     }
 }

@@ -248,3 +248,77 @@ fn a_failed_image_write_says_write() {
     assert!(err.to_string().contains("cannot write image"), "{err}");
     assert!(!path.exists());
 }
+
+/// A run writes TensorBoard events as it goes: the file-version header, every loss term and
+/// the learning rate per step, validation metrics and pictures; every record's CRCs check.
+#[test]
+fn a_run_writes_tensorboard_events() {
+    use cbwloss::train::tensorboard::{read_events, ValueKind, TB_DIR};
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let c = tiny_config(&world, 2);
+    let run = tmp.path().join("run");
+    Trainer::<B>::new(c, &run, dev(), false)
+        .expect("trainer")
+        .run(&AtomicBool::new(false), &NoopObserver)
+        .expect("trains");
+    let files: Vec<_> = std::fs::read_dir(run.join(TB_DIR))
+        .expect("tb/")
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    assert!(files[0]
+        .file_name()
+        .is_some_and(|n| n.to_string_lossy().starts_with("events.out.tfevents.")));
+    let events = read_events(&files[0]).expect("reads back");
+    assert_eq!(events[0].file_version.as_deref(), Some("brain.Event:2"));
+    let tagged = |tag: &str| -> Vec<(i64, ValueKind)> {
+        events
+            .iter()
+            .flat_map(|e| {
+                e.values
+                    .iter()
+                    .filter(|v| v.tag == tag)
+                    .map(move |v| (e.step, v.kind.clone()))
+            })
+            .collect()
+    };
+    let total = tagged("loss/total");
+    assert_eq!(total.iter().map(|t| t.0).collect::<Vec<_>>(), [0, 1]);
+    assert!(matches!(total[0].1, ValueKind::Scalar(v) if v.is_finite() && v > 0.0));
+    for tag in [
+        "loss/photo_tgt",
+        "loss/feat_ref",
+        "train/learning_rate",
+        "train/steps_per_second",
+        "val/loss",
+        "val/abs_rel",
+    ] {
+        assert!(!tagged(tag).is_empty(), "{tag}");
+    }
+    for tag in [
+        "val/depth",
+        "val/occlusion_ref_to_tgt",
+        "val/occlusion_tgt_to_ref",
+    ] {
+        let images = tagged(tag);
+        assert!(!images.is_empty(), "{tag}");
+        let ValueKind::Image { height, width, png } = &images[0].1 else {
+            panic!("{tag} is not an image")
+        };
+        let decoded = image::load_from_memory(png).expect("a PNG");
+        assert_eq!(
+            (decoded.height(), decoded.width()),
+            (*height, *width),
+            "{tag}"
+        );
+    }
+    // A changed byte is caught by the record's CRC.
+    let mut bytes = std::fs::read(&files[0]).expect("reads");
+    let n = bytes.len();
+    bytes[n - 10] ^= 0xff;
+    std::fs::write(&files[0], bytes).expect("writes");
+    assert!(read_events(&files[0]).is_err());
+}
