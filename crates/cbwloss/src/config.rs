@@ -141,6 +141,9 @@ pub struct LossConfig {
     /// What the depth smoothness is computed on: `depth` (the paper) or `disparity`
     /// (monodepth2).
     pub smoothness_on: SmoothnessOn,
+    /// The depth structure difference's ε in units of each image's mean depth
+    /// ([`LossOptions::relative_dsc_epsilon`]) instead of the paper's absolute units.
+    pub relative_dsc_epsilon: bool,
 }
 
 impl Default for LossConfig {
@@ -152,6 +155,7 @@ impl Default for LossConfig {
             automask: options.automask,
             min_reprojection: options.min_reprojection,
             smoothness_on: options.smoothness_on,
+            relative_dsc_epsilon: options.relative_dsc_epsilon,
         }
     }
 }
@@ -168,6 +172,7 @@ impl LossConfig {
             automask: self.automask,
             min_reprojection: self.min_reprojection,
             smoothness_on: self.smoothness_on,
+            relative_dsc_epsilon: self.relative_dsc_epsilon,
         }
     }
 

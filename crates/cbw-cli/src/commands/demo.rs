@@ -78,6 +78,10 @@ pub struct WorldAndBudget {
     /// Depth smoothness on mean-normalised depth (the paper) or disparity (monodepth2).
     #[arg(long, default_value = "depth")]
     pub smoothness_on: SmoothnessOn,
+    /// Beyond the paper: the depth structure difference's ε in units of each image's mean
+    /// depth (scale-invariant DSC and adaptive weights).
+    #[arg(long)]
+    pub relative_dsc_epsilon: bool,
     /// Step decay of the learning rate: x0.1 after this fraction of the steps (0: constant).
     #[arg(long, default_value_t = 0.0)]
     pub lr_decay_at: f64,
@@ -127,6 +131,7 @@ impl WorldAndBudget {
         config.loss.automask = self.automask;
         config.loss.min_reprojection = self.min_reprojection;
         config.loss.smoothness_on = self.smoothness_on;
+        config.loss.relative_dsc_epsilon = self.relative_dsc_epsilon;
         config.train.lr_decay_at = (self.lr_decay_at > 0.0).then_some(self.lr_decay_at);
         config.train.max_steps = Some(self.steps);
         config.train.epochs = 10_000;

@@ -82,6 +82,10 @@ pub struct TrainArgs {
     /// Depth smoothness on mean-normalised depth (the paper) or disparity (monodepth2).
     #[arg(long)]
     smoothness_on: Option<SmoothnessOn>,
+    /// Beyond the paper: the depth structure difference's ε in units of each image's mean
+    /// depth (scale-invariant DSC and adaptive weights).
+    #[arg(long)]
+    relative_dsc_epsilon: bool,
     /// Frames per snippet, target in the middle: 3 or 5.
     #[arg(long)]
     snippet_length: Option<usize>,
@@ -127,6 +131,7 @@ impl TrainArgs {
             || self.automask
             || self.min_reprojection
             || self.smoothness_on.is_some()
+            || self.relative_dsc_epsilon
             || self.snippet_length.is_some()
             || self.size.is_some()
             || self.batch_size.is_some()
@@ -183,6 +188,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.smoothness_on {
             c.loss.smoothness_on = v;
+        }
+        if self.relative_dsc_epsilon {
+            c.loss.relative_dsc_epsilon = true;
         }
         if let Some(v) = self.snippet_length {
             c.data.snippet_length = v;

@@ -14,7 +14,7 @@ use burn::tensor::{
 use serde::{Deserialize, Serialize};
 
 use super::{
-    depth_structure::{adaptive_weights, depth_diff},
+    depth_structure::{adaptive_weights, depth_diff, depth_diff_relative},
     feature_perception::feature_error,
     occlusion::{occlusion_mask, valid_weight},
     photometric::photometric_error,
@@ -247,6 +247,11 @@ pub struct LossOptions {
     pub min_reprojection: bool,
     /// What the depth smoothness is computed on.
     pub smoothness_on: SmoothnessOn,
+    /// The ε of the depth structure difference (DSC and the adaptive weights) in units of each
+    /// image's mean depth instead of absolute depth units (the paper): the term becomes
+    /// scale-invariant, like the photometric ones ([`depth_structure::depth_diff_relative`]).
+    #[serde(default)]
+    pub relative_dsc_epsilon: bool,
 }
 
 /// The CbwLoss with its weights.
@@ -471,6 +476,7 @@ impl CbwLoss {
                         warp_f.as_ref(),
                         tgt_dir,
                         i,
+                        self.options.relative_dsc_epsilon,
                     );
                     tgt_photo.extend(r.photo);
                     acc.add_opt(TermName::DscTgt, r.dsc.map(|v| v / scales));
@@ -487,6 +493,7 @@ impl CbwLoss {
                         warp_b.as_ref(),
                         ref_dir,
                         i,
+                        self.options.relative_dsc_epsilon,
                     );
                     let id = identity.as_ref().map(|v| &v[i..=i]);
                     let photo = r.photo.and_then(|p| self.reduce_photo(vec![p], id));
@@ -572,6 +579,7 @@ impl CbwLoss {
 ///
 /// `warp` maps this grid into the other frame; `other_warp` maps the other frame's grid back
 /// (its flow, sampled at `warp.pixels`, is the opposite flow of the occlusion check).
+#[allow(clippy::too_many_arguments)]
 fn direction<B: Backend>(
     here: &Tensor<B, 4>,
     there: &Tensor<B, 4>,
@@ -580,14 +588,18 @@ fn direction<B: Backend>(
     other_warp: Option<&Warp<B>>,
     l: DirectionWeights,
     reference: usize,
+    relative_epsilon: bool,
 ) -> DirectionResult<B> {
     let needs_dd = (l.photo > 0.0 && l.aw > 0.0) || l.dsc > 0.0;
     let dd = needs_dd.then(|| {
         let d = depth_there.expect("the other frame's depth is needed by an active term");
-        depth_diff(
-            warp.computed_depth.clone(),
-            bilinear_sample(d.clone(), warp.pixels.clone()),
-        )
+        let sampled = bilinear_sample(d.clone(), warp.pixels.clone());
+        if relative_epsilon {
+            let scale = d.clone().mean_dims(&[1, 2, 3]);
+            depth_diff_relative(warp.computed_depth.clone(), sampled, scale)
+        } else {
+            depth_diff(warp.computed_depth.clone(), sampled)
+        }
     });
     let dsc = dd
         .as_ref()

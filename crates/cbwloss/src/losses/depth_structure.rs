@@ -17,6 +17,21 @@ pub fn depth_diff<B: Backend>(computed: Tensor<B, 4>, sampled: Tensor<B, 4>) -> 
     erf(computed, sampled) / sum
 }
 
+/// [`depth_diff`] with ε in units of the scene's depth scale: `sqrt((ẑ - d)² + (ε·m)²) / (ẑ + d)`
+/// with `m` the per-image mean depth `[B, 1, 1, 1]` (no gradient). Scaling every depth by `s`
+/// leaves it unchanged, as the photometric terms are; with the paper's absolute ε, equal depths
+/// give `ε / (2d)`, which falls as the whole scene is predicted farther away.
+pub fn depth_diff_relative<B: Backend>(
+    computed: Tensor<B, 4>,
+    sampled: Tensor<B, 4>,
+    scale: Tensor<B, 4>,
+) -> Tensor<B, 4> {
+    let sum = (computed.clone() + sampled.clone()).clamp_min(1e-3);
+    let d = computed - sampled;
+    let eps = scale.detach() * super::ERF_EPSILON;
+    (d.clone() * d + eps.clone() * eps).sqrt() / sum
+}
+
 /// Adaptive weights `W_aw = 1 - λ_aw·depth_diff`. `diff`: `[B, 1, H, W]`.
 pub fn adaptive_weights<B: Backend>(diff: Tensor<B, 4>, lambda_aw: f64) -> Tensor<B, 4> {
     -(diff * lambda_aw) + 1.0

@@ -377,3 +377,29 @@ fn smoothness_on_disparity_normalises_the_inverse_depth() {
     assert!((smooth(SmoothnessOn::Depth) - 0.5).abs() < tol::LOSS_F32);
     assert!((smooth(SmoothnessOn::Disparity) - 6.0 / 11.0).abs() < tol::LOSS_F32);
 }
+
+#[test]
+fn the_relative_dsc_epsilon_makes_the_depth_difference_scale_invariant() {
+    use cbwloss::losses::depth_structure::depth_diff_relative;
+    let a = tensor(vec![2.0, 5.0, 10.0, 40.0], [1, 1, 2, 2]);
+    let b = tensor(vec![2.0, 4.0, 12.0, 40.0], [1, 1, 2, 2]);
+    let m = tensor(vec![3.0], [1, 1, 1, 1]);
+    let base = to_vec(depth_diff_relative(a.clone(), b.clone(), m.clone()));
+    let scaled = to_vec(depth_diff_relative(
+        a.clone() * 7.0,
+        b.clone() * 7.0,
+        m * 7.0,
+    ));
+    assert!(
+        max_abs_diff(&base, &scaled) < 1e-6,
+        "{base:?} vs {scaled:?}"
+    );
+    // Equal depths: ε·m / (2d); with m = 1 it is the paper's absolute form.
+    assert!((base[0] - ERF_EPSILON * 3.0 / 4.0).abs() < 1e-6);
+    let one = to_vec(depth_diff_relative(
+        a.clone(),
+        b.clone(),
+        tensor(vec![1.0], [1, 1, 1, 1]),
+    ));
+    assert!(max_abs_diff(&one, &to_vec(depth_diff(a, b))) < 1e-6);
+}
