@@ -10,7 +10,7 @@ use cbwloss::{
     data::{image_io::read_depth16, sequence::Sequence, SnippetDataset},
     eval::{depth_metrics::median, split::mean_depth_prior},
     geometry::{invert_pose, pose_vec_to_mat},
-    losses::{CbwLoss, LossInputs},
+    losses::LossInputs,
     train::forward_loss,
 };
 use std::{collections::BTreeMap, path::Path};

@@ -303,7 +303,7 @@ where
             fault_point("files", state.step);
         }
     }
-    let manifest_text = serde_json::to_string_pretty(&manifest).map_err(|e| ckpt_err(&tmp, e))?;
+    let manifest_text = serde_json::to_string_pretty(&manifest).map_err(|e| ckpt_err(tmp, e))?;
     write_synced(&tmp.join(MANIFEST_FILE), manifest_text.as_bytes())?;
     sync_dir(tmp)
 }

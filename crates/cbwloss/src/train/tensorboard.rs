@@ -29,7 +29,7 @@ const CRC32C: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
 
 fn masked_crc(bytes: &[u8]) -> u32 {
     let c = CRC32C.checksum(bytes);
-    ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8)
+    c.rotate_right(15).wrapping_add(0xa282_ead8)
 }
 
 // --- protobuf wire format -------------------------------------------------------------------
@@ -232,6 +232,10 @@ struct Cursor<'a> {
     at: usize,
 }
 
+/// A protobuf field: (number, wire type, payload for length-delimited / fixed, value for
+/// varints).
+type Field<'a> = (u32, u8, &'a [u8], u64);
+
 impl<'a> Cursor<'a> {
     fn varint(&mut self) -> std::result::Result<u64, String> {
         let mut v = 0u64;
@@ -253,7 +257,7 @@ impl<'a> Cursor<'a> {
     }
     /// The next field: (number, wire type, payload for length-delimited / fixed, value for
     /// varints).
-    fn field(&mut self) -> std::result::Result<Option<(u32, u8, &'a [u8], u64)>, String> {
+    fn field(&mut self) -> std::result::Result<Option<Field<'a>>, String> {
         if self.at >= self.bytes.len() {
             return Ok(None);
         }
