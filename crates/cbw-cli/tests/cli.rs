@@ -88,8 +88,16 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
         2
     );
     assert!(run.join("checkpoints/latest").exists());
+    // The loss chart (axes, legend, the run's name; loss, validation, learning-rate panels) and
+    // its SVG.
     let curve = image::open(run.join("pictures/loss.png")).expect("loss curve");
-    assert_eq!((curve.width(), curve.height()), (640, 320));
+    assert_eq!(curve.width(), 800);
+    assert!(curve.height() >= 500, "{}", curve.height());
+    let svg = std::fs::read_to_string(run.join("pictures/loss.svg")).expect("loss.svg");
+    assert!(
+        svg.starts_with("<svg") && svg.contains("run: training"),
+        "{svg:.300}"
+    );
     // Resuming a finished run does nothing more and succeeds; settings with --resume are refused.
     let again = cbw(&["train", "--resume", "--run-dir", run.to_str().unwrap()]);
     assert!(again.status.success(), "{}", stderr(&again));
@@ -348,9 +356,25 @@ fn demo_writes_a_scored_report_and_pictures() {
         "pictures/depth.png",
         "pictures/masks.png",
         "pictures/learning_curve.png",
+        "pictures/learning_curve.svg",
+        "pictures/loss.png",
+        "pictures/loss.svg",
     ] {
         assert!(out.join(p).exists(), "{p}");
     }
+    let listed: Vec<&str> = json["pictures"]
+        .as_array()
+        .expect("pictures")
+        .iter()
+        .filter_map(|p| p.as_str())
+        .collect();
+    assert!(
+        listed.contains(&"pictures/learning_curve.svg"),
+        "{listed:?}"
+    );
+    // Titled, colour-barred panels: taller than the bare 2 rows of 64-pixel pictures.
+    let depth = image::open(out.join("pictures/depth.png")).expect("depth.png");
+    assert!(depth.height() > 2 * 64 * 2 + 2 * 40, "{}", depth.height());
     // Running it again reuses the world and the finished run.
     let again = cbw(&args);
     assert!(again.status.success(), "{}", stderr(&again));
@@ -808,7 +832,11 @@ fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
         let p =
             image::open(fig.join(format!("{name}.png"))).unwrap_or_else(|e| panic!("{name}: {e}"));
         if name != "composite" {
+            // The panels are data: unlabelled, at the network's size.
             assert_eq!((p.width(), p.height()), (128, 64), "{name}");
+        } else {
+            // The composite is labelled: 3 panels a row, scaled up, titles and colour bars.
+            assert!(p.width() >= 3 * 256, "{}", p.width());
         }
     }
     let o = cbw(&[

@@ -35,7 +35,7 @@ use crate::{
         metrics_log::{LogRecord, MetricsLog, METRICS_FILE},
         Probe, TrainObserver, Trainer,
     },
-    viz::{gray, hot, Picture},
+    viz::{composite, gray, hot, ColourBar, Panel, Picture},
 };
 
 /// What the demo does.
@@ -288,15 +288,21 @@ pub fn run_demo<B: AutodiffBackend>(
         &device,
         observer,
     )?;
-    let curve_picture = "pictures/learning_curve.png";
+    let run_name = opts
+        .run_dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| opts.run_dir.display().to_string());
     learning_curve_picture(
+        &run_name,
         &curve,
         depth_prior.all.map(|m| m.abs_rel),
         ate_mean_odometry.mean,
     )
-    .save(&opts.run_dir.join(curve_picture))?;
+    .save(&opts.run_dir.join("pictures/learning_curve.png"))?;
     let mut pictures = pictures;
-    pictures.push(curve_picture.to_string());
+    pictures.push("pictures/learning_curve.png".to_string());
+    pictures.push("pictures/learning_curve.svg".to_string());
     let report = DemoReport {
         synth: opts.synth,
         config,
@@ -322,7 +328,9 @@ pub fn run_demo<B: AutodiffBackend>(
 }
 
 /// Depth panels (input | predicted depth | ground truth | AbsRel error) for `n` test targets and
-/// one panel of the loss's masks (target | synthesized | occlusion | adaptive weights | GT moving).
+/// one panel of the loss's masks (target | synthesized | occlusion | adaptive weights | GT
+/// moving), each panel titled, the colour-mapped ones with a colour bar. The prediction is
+/// median-scaled to the ground truth and shown on the ground truth's colour scale.
 fn write_pictures<BK: burn::tensor::backend::Backend>(
     model: &crate::train::CbwModel<BK>,
     config: &Config,
@@ -340,7 +348,9 @@ fn write_pictures<BK: burn::tensor::backend::Backend>(
     let mut loss = config.loss.build();
     loss.collect_maps = true;
     let mut written = Vec::new();
-    let mut rows = Vec::new();
+    let mut panels = Vec::new();
+    let percent =
+        |v: &[f32]| 100.0 * v.iter().filter(|x| **x > 0.5).count() as f64 / v.len().max(1) as f64;
     for (k, &i) in picks.iter().enumerate() {
         let host = ds.load(&[i])?;
         let batch = host.to_device::<BK>(device);
@@ -350,106 +360,163 @@ fn write_pictures<BK: burn::tensor::backend::Backend>(
         let input = Picture::from_planar(h, w, tgt);
         let gt = host.gt_depth.clone().unwrap_or_else(|| vec![0.0; h * w]);
         // Median-scaled, as the metrics are.
-        let err = crate::viz::abs_rel_error_map(&gt, &pred).unwrap_or_else(|| vec![0.0; h * w]);
-        let row = Picture::hstack(&[
+        let scale = crate::viz::median_scale(&gt, &pred);
+        let scaled: Vec<f32> = pred.iter().map(|d| d * scale.unwrap_or(1.0)).collect();
+        let top = if scale.is_some() {
+            crate::viz::disparity_top(&gt)
+        } else {
+            crate::viz::disparity_top(&scaled)
+        };
+        let unit = if scale.is_some() { "m" } else { "model units" };
+        panels.push(Panel::new(
+            format!("input: test snippet {i}"),
             input.clone(),
-            Picture::from_depth(h, w, &pred),
-            Picture::from_depth(h, w, &gt),
-            Picture::from_scalar(h, w, &err, 0.0, 0.5, hot),
-        ]);
-        rows.push(row);
+        ));
+        panels.push(
+            Panel::new(
+                if scale.is_some() {
+                    "predicted depth (median-scaled)"
+                } else {
+                    "predicted depth"
+                },
+                Picture::from_depth_scaled(h, w, &scaled, top),
+            )
+            .with_bar(ColourBar::depth(top, unit)),
+        );
+        match crate::viz::abs_rel_error_map(&gt, &pred) {
+            Some(err) => {
+                let valid: Vec<f32> = err
+                    .iter()
+                    .zip(&gt)
+                    .filter(|(_, g)| **g > 0.0)
+                    .map(|(e, _)| *e)
+                    .collect();
+                let mean = valid.iter().map(|v| *v as f64).sum::<f64>() / valid.len().max(1) as f64;
+                panels.push(
+                    Panel::new("ground truth", Picture::from_depth_scaled(h, w, &gt, top))
+                        .with_bar(ColourBar::depth(top, "m")),
+                );
+                panels.push(
+                    Panel::new(
+                        format!("AbsRel error (mean {mean:.3})"),
+                        Picture::from_scalar(h, w, &err, 0.0, 0.5, hot),
+                    )
+                    .with_bar(ColourBar::linear(
+                        hot,
+                        0.0,
+                        0.5,
+                        true,
+                        "AbsRel |gt − d| / gt",
+                    )),
+                );
+            }
+            None => {
+                let black = Picture::from_scalar(h, w, &vec![0.0; h * w], 0.0, 1.0, gray);
+                panels.push(Panel::new("ground truth: none", black.clone()));
+                panels.push(Panel::new("AbsRel error: no ground truth", black));
+            }
+        }
         if k == 0 {
             if let Some(m) = pass.loss.tgt_maps.first() {
-                let synth = m
-                    .synthesized
-                    .clone()
-                    .map(crate::host_values)
-                    .transpose()?
-                    .unwrap_or_else(|| vec![0.0; 3 * h * w]);
-                let occ = m
-                    .occlusion
-                    .clone()
-                    .map(crate::host_values)
-                    .transpose()?
-                    .unwrap_or_else(|| vec![0.0; h * w]);
-                let aw = m
-                    .adaptive_weights
-                    .clone()
-                    .map(crate::host_values)
-                    .transpose()?
-                    .unwrap_or_else(|| vec![1.0; h * w]);
-                let moving: Vec<f32> = host
-                    .gt_moving
-                    .clone()
-                    .map(|m| m.iter().map(|v| *v as u8 as f32).collect())
-                    .unwrap_or_else(|| vec![0.0; h * w]);
-                let lo = aw.iter().copied().fold(f32::INFINITY, f32::min).min(0.9);
-                let masks = Picture::hstack(&[
-                    input,
-                    Picture::from_planar(h, w, &synth),
-                    Picture::from_scalar(h, w, &occ, 0.0, 1.0, gray),
-                    Picture::from_scalar(h, w, &aw, lo, 1.0, gray),
-                    Picture::from_scalar(h, w, &moving, 0.0, 1.0, gray),
-                ]);
+                let maybe = |t: &Option<burn::tensor::Tensor<BK, 4>>| -> Result<Option<Vec<f32>>> {
+                    t.clone().map(crate::host_values).transpose()
+                };
+                let mut masks = vec![Panel::new("target", input)];
+                masks.push(match maybe(&m.synthesized)? {
+                    Some(s) => Panel::new(
+                        format!("synthesized from reference {}", m.reference + 1),
+                        Picture::from_planar(h, w, &s),
+                    ),
+                    None => Panel::new(
+                        "synthesized: not computed (no photometric term)",
+                        Picture::from_planar(h, w, &vec![0.0; 3 * h * w]),
+                    ),
+                });
+                masks.push(match maybe(&m.occlusion)? {
+                    Some(occ) => Panel::new(
+                        format!("occlusion: {:.1} % occluded (white)", percent(&occ)),
+                        Picture::from_scalar(h, w, &occ, 0.0, 1.0, gray),
+                    ),
+                    None => Panel::new(
+                        "occlusion: not computed (this run's loss has no λocc)",
+                        Picture::from_scalar(h, w, &vec![0.5; h * w], 0.0, 1.0, gray),
+                    ),
+                });
+                masks.push(match maybe(&m.adaptive_weights)? {
+                    Some(aw) => {
+                        let lo = aw.iter().copied().fold(f32::INFINITY, f32::min).min(0.9);
+                        let mean =
+                            aw.iter().map(|v| *v as f64).sum::<f64>() / aw.len().max(1) as f64;
+                        Panel::new(
+                            format!("adaptive weights (mean {mean:.3})"),
+                            Picture::from_scalar(h, w, &aw, lo, 1.0, gray),
+                        )
+                        .with_bar(ColourBar::linear(
+                            gray,
+                            lo as f64,
+                            1.0,
+                            false,
+                            "weight (darker = down-weighted)",
+                        ))
+                    }
+                    None => Panel::new(
+                        "adaptive weights: not computed (this run's loss has no λaw)",
+                        Picture::from_scalar(h, w, &vec![0.5; h * w], 0.0, 1.0, gray),
+                    ),
+                });
+                masks.push(match &host.gt_moving {
+                    Some(mv) => {
+                        let mv: Vec<f32> = mv.iter().map(|v| *v as u8 as f32).collect();
+                        Panel::new(
+                            format!(
+                                "moving objects (ground truth): {:.1} % (white)",
+                                percent(&mv)
+                            ),
+                            Picture::from_scalar(h, w, &mv, 0.0, 1.0, gray),
+                        )
+                    }
+                    None => Panel::new(
+                        "moving objects: no ground truth",
+                        Picture::from_scalar(h, w, &vec![0.0; h * w], 0.0, 1.0, gray),
+                    ),
+                });
                 let path = dir.join("masks.png");
-                masks.save(&path)?;
+                composite(&masks, masks.len()).save(&path)?;
                 written.push("pictures/masks.png".to_string());
             }
         }
         observer.progress(k + 1);
     }
     let path = dir.join("depth.png");
-    Picture::vstack(&rows).save(&path)?;
+    composite(&panels, 4).save(&path)?;
     written.push("pictures/depth.png".to_string());
     observer.progress(n + 1);
     Ok(written)
 }
 
-/// `pictures/learning_curve.png`: top, AbsRel against the step (test: blue line; validation:
-/// orange squares; the per-pixel-mean prior: grey dashes); bottom, the 5-frame ATE (red line;
-/// mean odometry: grey dashes). 640x480.
+/// `pictures/learning_curve.png` (and `.svg`): top, AbsRel against the step (test: blue line;
+/// validation: orange squares; the per-pixel-mean prior: grey dashes); bottom, the 5-frame ATE
+/// (red line; mean odometry: grey dashes); axes, legends, the run's name as the title.
 fn learning_curve_picture(
+    run: &str,
     curve: &[CurvePoint],
     prior_abs_rel: Option<f64>,
     mean_odometry_ate: f64,
-) -> Picture {
-    let series = |f: &dyn Fn(&CurvePoint) -> Option<f64>| -> Vec<(f64, f64)> {
+) -> crate::viz::Figure {
+    let series = |f: &dyn Fn(&CurvePoint) -> Option<f64>| -> Vec<(usize, f64)> {
         curve
             .iter()
-            .filter_map(|p| f(p).map(|v| (p.step as f64, v)))
+            .filter_map(|p| f(p).map(|v| (p.step, v)))
             .collect()
     };
-    let grey = [150, 150, 150];
-    let depth = crate::viz::chart(
-        &[
-            crate::viz::Series {
-                points: series(&|p| p.test.map(|m| m.abs_rel)),
-                colour: [30, 80, 200],
-                markers: false,
-            },
-            crate::viz::Series {
-                points: series(&|p| p.val.map(|m| m.abs_rel)),
-                colour: [240, 140, 20],
-                markers: true,
-            },
-        ],
-        &prior_abs_rel.map(|v| vec![(v, grey)]).unwrap_or_default(),
-        None,
-        640,
-        240,
-    );
-    let pose = crate::viz::chart(
-        &[crate::viz::Series {
-            points: series(&|p| p.ate),
-            colour: [210, 30, 30],
-            markers: false,
-        }],
-        &[(mean_odometry_ate, grey)],
-        None,
-        640,
-        240,
-    );
-    Picture::vstack(&[depth, pose])
+    crate::viz::learning_curve_figure(&crate::viz::LearningCurveData {
+        run: run.to_string(),
+        test_abs_rel: series(&|p| p.test.map(|m| m.abs_rel)),
+        val_abs_rel: series(&|p| p.val.map(|m| m.abs_rel)),
+        prior_abs_rel,
+        ate: series(&|p| p.ate),
+        mean_odometry_ate: mean_odometry_ate.is_finite().then_some(mean_odometry_ate),
+    })
 }
 
 fn metric_row(name: &str, m: Option<DepthMetrics>) -> String {
@@ -547,9 +614,11 @@ impl DemoReport {
         ));
         md.push_str(&self.curve_markdown());
         md.push_str("\n## Pictures\n\n");
-        md.push_str("- `pictures/depth.png`: per row, input | predicted depth | ground truth (brighter = closer) | AbsRel error (black 0, white >= 0.5).\n");
-        md.push_str("- `pictures/masks.png`: target | synthesized target (from the first reference) | occlusion mask (white = occluded) | adaptive weights (darker = down-weighted) | ground-truth moving objects.\n");
-        md.push_str("- `pictures/learning_curve.png`: top, AbsRel against the step (blue line: test; orange squares: validation; grey dashes: the per-pixel-mean prior); bottom, the 5-frame ATE (red line; grey dashes: mean odometry). The table above has the numbers.\n");
+        md.push_str("Every panel has its title above it and, where colour-mapped, a colour bar with its range below it.\n\n");
+        md.push_str("- `pictures/depth.png`: per row, input | predicted depth (median-scaled to the ground truth, on its colour scale) | ground truth (brighter = closer) | AbsRel error (black 0, white >= 0.5).\n");
+        md.push_str("- `pictures/masks.png`: target | synthesized target (from the first reference) | occlusion mask (white = occluded; the title gives the occluded share, or says the run's loss does not compute it) | adaptive weights (darker = down-weighted) | ground-truth moving objects.\n");
+        md.push_str("- `pictures/learning_curve.png` (and `.svg`): top, AbsRel against the step (blue line: test; orange squares: validation; grey dashes: the per-pixel-mean prior); bottom, the 5-frame ATE in metres (red line; grey dashes: mean odometry). The table above has the numbers.\n");
+        md.push_str("- `pictures/loss.png` (and `.svg`): the training loss per step (faint) and its 20-step moving average, the validation loss, validation AbsRel and δ<1.25, and the learning rate, against the step.\n");
         md
     }
 

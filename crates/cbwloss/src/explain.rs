@@ -15,7 +15,7 @@ use crate::{
     error::{CbwError, Result},
     losses::CbwLoss,
     train::{forward_loss, CbwModel},
-    viz::{gray, hot, magma, Picture},
+    viz::{composite, gray, hot, magma, ColourBar, Panel, Picture},
 };
 
 /// Colour-wheel picture of a flow field `[2, h, w]` (planar u then v): hue = direction,
@@ -193,78 +193,164 @@ pub fn explain<B: Backend>(
             None => Ok(vec![fill; h * w]),
         }
     };
-    let mut panels: Vec<(&str, Picture)> = vec![
-        ("target", Picture::from_planar(h, w, tgt)),
-        ("depth", Picture::from_depth(h, w, &depth)),
-        ("flow_forward", flow_picture(h, w, &to(fwd.flow.clone())?)),
+    let percent =
+        |v: &[f32]| 100.0 * v.iter().filter(|x| **x > 0.5).count() as f64 / v.len().max(1) as f64;
+    let occlusion = |t: &Option<burn::tensor::Tensor<B, 4>>, grid: &str| -> Result<Panel> {
+        Ok(match t {
+            Some(t) => {
+                let occ = to(t.clone())?;
+                Panel::new(
+                    format!(
+                        "occlusion, {grid} grid: {:.1} % occluded (white)",
+                        percent(&occ)
+                    ),
+                    Picture::from_scalar(h, w, &occ, 0.0, 1.0, gray),
+                )
+            }
+            None => Panel::new(
+                format!("occlusion, {grid} grid: not computed"),
+                Picture::from_scalar(h, w, &vec![0.0; h * w], 0.0, 1.0, gray),
+            ),
+        })
+    };
+    // The prediction's units: unknown (monocular) unless the snippet has ground truth.
+    let depth_top = crate::viz::disparity_top(&depth);
+    let mut panels: Vec<(&str, Panel)> = vec![
+        (
+            "target",
+            Panel::new("target", Picture::from_planar(h, w, tgt)),
+        ),
+        (
+            "depth",
+            Panel::new("predicted depth", Picture::from_depth(h, w, &depth))
+                .with_bar(ColourBar::depth(depth_top, "model units")),
+        ),
+        (
+            "flow_forward",
+            Panel::new(
+                "camera flow tgt→ref (hue = direction)",
+                flow_picture(h, w, &to(fwd.flow.clone())?),
+            ),
+        ),
     ];
     if let Some(b) = bwd {
         let bflow = to(b.flow.clone())?;
         let synth = synthesized_backward_flow(h, w, &to(fwd.flow.clone())?, &bflow);
-        panels.push(("flow_backward", flow_picture(h, w, &bflow)));
-        panels.push(("flow_backward_synthesized", flow_picture(h, w, &synth)));
         panels.push((
-            "occlusion_backward",
-            Picture::from_scalar(h, w, &opt(&b.occlusion, 0.0)?, 0.0, 1.0, gray),
+            "flow_backward",
+            Panel::new("camera flow ref→tgt", flow_picture(h, w, &bflow)),
         ));
+        panels.push((
+            "flow_backward_synthesized",
+            Panel::new(
+                "ref→tgt flow synthesized from tgt→ref",
+                flow_picture(h, w, &synth),
+            ),
+        ));
+        panels.push(("occlusion_backward", occlusion(&b.occlusion, "reference")?));
     }
-    panels.push((
-        "occlusion_forward",
-        Picture::from_scalar(h, w, &opt(&fwd.occlusion, 0.0)?, 0.0, 1.0, gray),
-    ));
+    panels.push(("occlusion_forward", occlusion(&fwd.occlusion, "target")?));
+    let projected = to(fwd.computed_depth.clone())?;
+    let projected_top = crate::viz::disparity_top(&projected);
     panels.push((
         "depth_by_projection",
-        Picture::from_depth(h, w, &to(fwd.computed_depth.clone())?),
+        Panel::new(
+            "projected depth (target points, reference camera)",
+            Picture::from_depth(h, w, &projected),
+        )
+        .with_bar(ColourBar::depth(projected_top, "model units")),
     ));
     let diff = opt(&fwd.depth_diff, 0.0)?;
     panels.push((
         "depth_structure_difference",
-        Picture::from_scalar(h, w, &diff, 0.0, 0.5, hot),
+        Panel::new(
+            "depth structure difference",
+            Picture::from_scalar(h, w, &diff, 0.0, 0.5, hot),
+        )
+        .with_bar(ColourBar::linear(
+            hot,
+            0.0,
+            0.5,
+            true,
+            "|z1 − z2| / (z1 + z2), unitless",
+        )),
     ));
     let aw = opt(&fwd.adaptive_weights, 1.0)?;
     let lo = aw.iter().copied().fold(f32::INFINITY, f32::min).min(0.9);
     panels.push((
         "adaptive_weights",
-        Picture::from_scalar(h, w, &aw, lo, 1.0, gray),
+        Panel::new(
+            if fwd.adaptive_weights.is_some() {
+                "adaptive weights"
+            } else {
+                "adaptive weights: not computed"
+            },
+            Picture::from_scalar(h, w, &aw, lo, 1.0, gray),
+        )
+        .with_bar(ColourBar::linear(
+            gray,
+            lo as f64,
+            1.0,
+            false,
+            "weight (darker = down-weighted)",
+        )),
     ));
     panels.push((
         "features_pca",
-        Picture::from_scalar(h, w, &pca, 0.0, 1.0, magma),
+        Panel::new(
+            "DepthNet features: 1st principal component",
+            Picture::from_scalar(h, w, &pca, 0.0, 1.0, magma),
+        )
+        .with_bar(ColourBar::linear(
+            magma,
+            0.0,
+            1.0,
+            false,
+            "projection, normalised",
+        )),
     ));
     if let Some(gt) = &host.gt_depth {
         if let Some(err) = crate::viz::abs_rel_error_map(gt, &depth) {
-            panels.push(("ground_truth", Picture::from_depth(h, w, gt)));
+            let valid: Vec<f64> = err
+                .iter()
+                .zip(gt)
+                .filter(|(_, g)| **g > 0.0)
+                .map(|(e, _)| *e as f64)
+                .collect();
+            let mean = valid.iter().sum::<f64>() / valid.len().max(1) as f64;
+            panels.push((
+                "ground_truth",
+                Panel::new("ground truth", Picture::from_depth(h, w, gt))
+                    .with_bar(ColourBar::depth(crate::viz::disparity_top(gt), "m")),
+            ));
             panels.push((
                 "abs_rel_error",
-                Picture::from_scalar(h, w, &err, 0.0, 0.5, hot),
+                Panel::new(
+                    format!("AbsRel error, median-scaled (mean {mean:.3})"),
+                    Picture::from_scalar(h, w, &err, 0.0, 0.5, hot),
+                )
+                .with_bar(ColourBar::linear(
+                    hot,
+                    0.0,
+                    0.5,
+                    true,
+                    "AbsRel |gt − d| / gt",
+                )),
             ));
         }
     }
     std::fs::create_dir_all(out).map_err(|e| CbwError::io(out, e))?;
     let mut written = Vec::new();
+    // The panels as data: unlabelled.
     for (name, p) in &panels {
         let path = out.join(format!("{name}.png"));
-        p.save(&path)?;
+        p.picture.save(&path)?;
         written.push(path);
     }
-    // Composite: rows of three panels.
-    let blank = Picture {
-        height: h,
-        width: w,
-        rgb: vec![255; h * w * 3],
-    };
-    let rows: Vec<Picture> = panels
-        .chunks(3)
-        .map(|row| {
-            let mut parts: Vec<Picture> = row.iter().map(|(_, p)| p.clone()).collect();
-            while parts.len() < 3 {
-                parts.push(blank.clone());
-            }
-            Picture::hstack(&parts)
-        })
-        .collect();
+    // Composite: rows of three panels, each titled, colour bars under the colour-mapped ones.
+    let labelled: Vec<Panel> = panels.iter().map(|(_, p)| p.clone()).collect();
     let path = out.join("composite.png");
-    Picture::vstack(&rows).save(&path)?;
+    composite(&labelled, 3).save(&path)?;
     let legend: String = panels
         .chunks(3)
         .enumerate()

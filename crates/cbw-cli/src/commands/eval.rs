@@ -582,7 +582,7 @@ fn pose(a: PoseArgs) -> Result<()> {
         };
         let first_inv = gt[0].inverse();
         let p: Vec<[f64; 3]> = aligned.iter().map(|q| first_inv.compose(q).t).collect();
-        trajectory_plot(&g, &p, 512).save(path)?;
+        trajectory_plot(&g, &p, 512)?.save(path)?;
     }
     if let Some(path) = &a.json {
         write_json(

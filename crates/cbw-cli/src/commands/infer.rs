@@ -16,7 +16,7 @@ use cbwloss::{
     infer::{camera_height_scale, point_cloud, predict_depth, read_image, write_ply},
     io::NpyArray,
     train::checkpoint::load_run,
-    viz::{trajectory_plot, Picture},
+    viz::{trajectory_figure, Picture},
 };
 
 use crate::progress;
@@ -276,7 +276,10 @@ fn pose(a: PoseArgs) -> Result<()> {
         a.frame_period,
     )?;
     let positions: Vec<[f64; 3]> = trajectory.poses.iter().map(|p| p.t).collect();
-    trajectory_plot(&[], &positions, 512).save(&a.out.join("trajectory.png"))?;
+    // Monocular: the scale (and so the unit) is the model's own.
+    trajectory_figure(&[], &positions, 512, "model units")
+        .render()?
+        .save(&a.out.join("trajectory.png"))?;
     tracing::info!(
         "{} poses in {:.1} s -> {}",
         trajectory.poses.len(),

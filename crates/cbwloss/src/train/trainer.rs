@@ -741,26 +741,55 @@ impl<B: AutodiffBackend> Trainer<B> {
         Ok(())
     }
 
-    /// Writes `RUN/pictures/loss.png` from the metrics log (plus a validation point not yet
-    /// logged).
-    fn write_loss_curve(&self, pending: Option<(usize, f32)>) -> Result<()> {
+    /// Writes `RUN/pictures/loss.png` (and `loss.svg`) from the metrics log, plus a validation
+    /// point not yet logged: the training loss, the validation loss, the validation depth
+    /// metrics when the run has ground truth, and the learning rate's schedule so far.
+    fn write_loss_curve(&self, pending: Option<(usize, f32, Option<DepthMetrics>)>) -> Result<()> {
         let path = self.run_dir.join(super::metrics_log::METRICS_FILE);
         if !path.exists() {
             return Ok(());
         }
-        let mut train = Vec::new();
-        let mut val = Vec::new();
+        let mut data = crate::viz::LossCurveData {
+            run: self
+                .run_dir
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| self.run_dir.display().to_string()),
+            ..Default::default()
+        };
+        let add_val = |data: &mut crate::viz::LossCurveData,
+                       step: usize,
+                       loss: f32,
+                       depth: Option<DepthMetrics>| {
+            data.val.push((step, loss));
+            if let Some(d) = depth {
+                data.val_depth.push((step, d.abs_rel, d.a1));
+            }
+        };
         for r in MetricsLog::read(&path)? {
             match r {
-                LogRecord::Train { step, total, .. } => train.push((step, total)),
-                LogRecord::Validation { step, loss, .. } => val.push((step, loss)),
+                LogRecord::Train { step, total, .. } => data.train.push((step, total)),
+                LogRecord::Validation {
+                    step, loss, depth, ..
+                } => add_val(&mut data, step, loss, depth),
                 LogRecord::Test { .. } => {}
             }
         }
-        val.extend(pending);
+        if let Some((step, loss, depth)) = pending {
+            add_val(&mut data, step, loss, depth);
+        }
+        // The schedule up to the last step logged (about 400 points).
+        if let Some(last) = data.train.last().map(|p| p.0) {
+            let total = self.total_steps();
+            let every = (last / 400).max(1);
+            data.learning_rate = (0..=last)
+                .filter(|s| s % every == 0 || *s == last)
+                .map(|s| (s, self.config.train.learning_rate_at(s, total)))
+                .collect();
+        }
         let dir = self.run_dir.join("pictures");
         std::fs::create_dir_all(&dir).map_err(|e| CbwError::io(&dir, e))?;
-        crate::viz::loss_curve(&train, &val, 640, 320).save(&dir.join("loss.png"))
+        crate::viz::loss_figure(&data).save(&dir.join("loss.png"))
     }
 
     /// Validation loss (and depth metrics when ground truth exists) over the validation split.
@@ -818,14 +847,24 @@ impl<B: AutodiffBackend> Trainer<B> {
                 let (h, w) = (host.height, host.width);
                 let tgt = &host.frames[host.target_slot()];
                 for b in 0..host.batch.min(VAL_PANEL_ROWS - panel_rows.len()) {
+                    use crate::viz::{disparity_top, ColourBar, Panel};
+                    let d = &pred[b * h * w..(b + 1) * h * w];
                     let mut row = vec![
-                        Picture::from_planar(h, w, &tgt[b * 3 * h * w..(b + 1) * 3 * h * w]),
-                        Picture::from_depth(h, w, &pred[b * h * w..(b + 1) * h * w]),
+                        Panel::new(
+                            format!("input: validation snippet {}", chunk[b]),
+                            Picture::from_planar(h, w, &tgt[b * 3 * h * w..(b + 1) * 3 * h * w]),
+                        ),
+                        Panel::new("predicted depth", Picture::from_depth(h, w, d))
+                            .with_bar(ColourBar::depth(disparity_top(d), "model units")),
                     ];
                     if let Some(gt) = &host.gt_depth {
-                        row.push(Picture::from_depth(h, w, &gt[b * h * w..(b + 1) * h * w]));
+                        let g = &gt[b * h * w..(b + 1) * h * w];
+                        row.push(
+                            Panel::new("ground truth", Picture::from_depth(h, w, g))
+                                .with_bar(ColourBar::depth(disparity_top(g), "m")),
+                        );
                     }
-                    panel_rows.push(Picture::hstack(&row));
+                    panel_rows.push(row);
                 }
             }
             if let Some(gt) = &host.gt_depth {
@@ -844,15 +883,22 @@ impl<B: AutodiffBackend> Trainer<B> {
         }
         let dir = self.run_dir.join("pictures");
         std::fs::create_dir_all(&dir).map_err(|e| CbwError::io(&dir, e))?;
-        let panel = Picture::vstack(&panel_rows);
+        // Input | predicted depth (| ground truth) per row, titled, with colour bars.
+        let columns = panel_rows.first().map_or(1, Vec::len);
+        let panel = crate::viz::composite(&panel_rows.concat(), columns);
         panel.save(&dir.join(format!("val_epoch_{epoch:03}.png")))?;
         pictures.insert(0, ("val/depth".to_string(), panel));
-        self.write_loss_curve(Some((step, (loss_sum / batches.max(1) as f64) as f32)))?;
+        let depth = metrics.mean();
+        self.write_loss_curve(Some((
+            step,
+            (loss_sum / batches.max(1) as f64) as f32,
+            depth,
+        )))?;
         Ok(Some(ValidationReport {
             epoch,
             step,
             loss: (loss_sum / batches.max(1) as f64) as f32,
-            depth: metrics.mean(),
+            depth,
             pictures,
         }))
     }

@@ -17,3 +17,4 @@ mod models;
 mod presets;
 mod readers;
 mod train;
+mod viz;
