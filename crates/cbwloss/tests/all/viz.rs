@@ -115,6 +115,23 @@ fn loss_figure_data_for_a_small_run() {
         ..small_loss_data()
     });
     assert_eq!(bare.rows.len(), 1);
+    // Loss terms on demand: a panel of their own under the loss, one line per term.
+    let terms = loss_figure(&LossCurveData {
+        terms: vec![
+            ("photo_tgt".into(), vec![(0, 0.2), (3, 0.1)]),
+            ("dsc_tgt".into(), vec![(0, 0.05), (3, 0.04)]),
+        ],
+        ..small_loss_data()
+    });
+    let panel = &terms.rows[1].charts[0];
+    assert!(panel.title.starts_with("loss terms"), "{}", panel.title);
+    let names: Vec<&str> = panel
+        .series
+        .iter()
+        .filter_map(|s| s.label.as_deref())
+        .collect();
+    assert_eq!(names, ["photo_tgt", "dsc_tgt"]);
+    assert_ne!(panel.series[0].colour, panel.series[1].colour);
 }
 
 #[test]
