@@ -244,6 +244,8 @@ fn bad_inputs_fail_clearly_before_anything_is_written() {
     let seq = world.join("train/seq_000");
     std::fs::write(seq.join("image/000002.png"), b"not a png").expect("write");
     expect_failure_naming(&train(&world, &run, &[]), "000002.png", &run);
+    // Restored, so that the data check's first problem below is the intrinsics file.
+    std::fs::copy(seq.join("image/000001.png"), seq.join("image/000002.png")).expect("restore");
 
     // A malformed intrinsics file names the file and line.
     std::fs::write(seq.join("cam.txt"), "100 0 50\n0 100 x\n0 0 1\n").expect("write");
