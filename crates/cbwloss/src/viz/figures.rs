@@ -94,6 +94,32 @@ pub fn clipped_range(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64,
     Some((v[0], hi, above))
 }
 
+/// Points drawn per series at most (about): longer series keep each bucket's lowest and
+/// highest point, so spikes stay visible and the PNG and SVG stay small.
+pub const MAX_DRAWN_POINTS: usize = 2000;
+
+/// `points` thinned to about [`MAX_DRAWN_POINTS`]: per bucket of consecutive points its lowest
+/// and highest (in x order); shorter series unchanged.
+pub fn thin(points: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    if points.len() <= MAX_DRAWN_POINTS {
+        return points;
+    }
+    let bucket = points.len().div_ceil(MAX_DRAWN_POINTS / 2);
+    let mut out = Vec::with_capacity(MAX_DRAWN_POINTS + 2);
+    for c in points.chunks(bucket) {
+        let finite = || c.iter().enumerate().filter(|(_, p)| p.1.is_finite());
+        let lo = finite().min_by(|a, b| a.1 .1.total_cmp(&b.1 .1));
+        let hi = finite().max_by(|a, b| a.1 .1.total_cmp(&b.1 .1));
+        match (lo, hi) {
+            (Some(lo), Some(hi)) if lo.0 == hi.0 => out.push(*lo.1),
+            (Some(lo), Some(hi)) if lo.0 < hi.0 => out.extend([*lo.1, *hi.1]),
+            (Some(lo), Some(hi)) => out.extend([*hi.1, *lo.1]),
+            _ => {}
+        }
+    }
+    out
+}
+
 fn pts(v: &[(usize, f32)]) -> Vec<(f64, f64)> {
     v.iter().map(|p| (p.0 as f64, p.1 as f64)).collect()
 }
@@ -161,7 +187,7 @@ pub fn loss_figure(d: &LossCurveData) -> Figure {
             series: vec![
                 Series::new(
                     "train, each step",
-                    raw,
+                    thin(raw),
                     BLUE,
                     Stroke::Line {
                         width: 1,
@@ -170,7 +196,7 @@ pub fn loss_figure(d: &LossCurveData) -> Figure {
                 ),
                 Series::new(
                     &format!("train, mean of {SMOOTHING_STEPS} steps"),
-                    smooth,
+                    thin(smooth),
                     BLUE,
                     Stroke::Line {
                         width: 2,
@@ -193,7 +219,7 @@ pub fn loss_figure(d: &LossCurveData) -> Figure {
             .map(|(i, (name, v))| {
                 Series::new(
                     name,
-                    moving_average(v, SMOOTHING_STEPS),
+                    thin(moving_average(v, SMOOTHING_STEPS)),
                     TAB10[i % TAB10.len()],
                     Stroke::Line {
                         width: 2,

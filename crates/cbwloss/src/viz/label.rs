@@ -151,7 +151,6 @@ impl ColourBar {
     /// (`label_lines` lines tall at least).
     fn strip(&self, width: usize, label_lines: usize) -> Picture {
         let lines = self.label_lines(width);
-        let mut strip = text_strip(width, &lines, label_lines);
         let bar_h = LINE_PX + PAD;
         let mut rgb = vec![255u8; width * bar_h * 3];
         if width > 0 {
@@ -185,8 +184,7 @@ impl ColourBar {
             width,
             rgb,
         };
-        strip = concat_vertical(&[bar, strip]);
-        strip
+        concat_vertical(&[bar, text_strip(width, &lines, label_lines)])
     }
 }
 

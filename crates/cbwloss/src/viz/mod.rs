@@ -14,9 +14,9 @@ mod plot;
 mod text;
 
 pub use figures::{
-    clipped_range, colours, learning_curve_figure, loss_figure, moving_average, trajectory_figure,
-    trajectory_plot, LearningCurveData, LossCurveData, CLIP_MIN_VALUES, FIGURE_WIDTH,
-    SMOOTHING_STEPS,
+    clipped_range, colours, learning_curve_figure, loss_figure, moving_average, thin,
+    trajectory_figure, trajectory_plot, LearningCurveData, LossCurveData, CLIP_MIN_VALUES,
+    FIGURE_WIDTH, MAX_DRAWN_POINTS, SMOOTHING_STEPS,
 };
 pub use label::{
     composite, panel_scale, text_width, wrap, ColourBar, Panel, LABEL_PX, LINE_PX, MIN_PANEL_WIDTH,

@@ -301,9 +301,11 @@ fn samples(spec: &ChartSpec) -> Vec<(f64, f64)> {
             .collect();
         out.extend(&p);
         if !matches!(s.stroke, Stroke::Markers(_)) {
+            // Up to 31 samples inside each segment, about 20 000 in all.
+            let per = (20_000 / p.len().max(1)).clamp(1, 32);
             for w in p.windows(2) {
-                for k in 1..32 {
-                    let t = k as f64 / 32.0;
+                for k in 1..per {
+                    let t = k as f64 / per as f64;
                     out.push((
                         w[0].0 + (w[1].0 - w[0].0) * t,
                         w[0].1 + (w[1].1 - w[0].1) * t,

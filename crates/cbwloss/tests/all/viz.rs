@@ -152,6 +152,35 @@ fn the_loss_chart_clips_rare_spikes_at_the_98th_percentile() {
     });
     let loss = &fig.rows[0].charts[0];
     assert!(loss.y.hi < 2.0, "{:?}", loss.y);
+    // Long runs: each series drawn with about 2000 points, its spikes kept.
+    let long: Vec<(f64, f64)> = (0..100_000)
+        .map(|i| (i as f64, if i == 5_000 { 9.0 } else { 1.0 }))
+        .collect();
+    let thinned = cbwloss::viz::thin(long);
+    assert!(
+        thinned.len() <= cbwloss::viz::MAX_DRAWN_POINTS + 2,
+        "{}",
+        thinned.len()
+    );
+    assert!(thinned.contains(&(5_000.0, 9.0)));
+    assert!(thinned.windows(2).all(|w| w[0].0 < w[1].0));
+    let started = std::time::Instant::now();
+    let big = loss_figure(&LossCurveData {
+        run: "long".into(),
+        train: (0..100_000)
+            .map(|i| (i, 1.0 + (i % 7) as f32 * 0.1))
+            .collect(),
+        learning_rate: (0..=400).map(|i| (i * 250, 1e-4)).collect(),
+        ..Default::default()
+    });
+    let svg = big.to_svg().expect("svg");
+    big.render().expect("png");
+    assert!(svg.len() < 600_000, "{} bytes", svg.len());
+    assert!(
+        started.elapsed().as_secs_f64() < 10.0,
+        "{:?}",
+        started.elapsed()
+    );
     assert!(loss.title.contains("98th percentile"), "{}", loss.title);
 }
 
