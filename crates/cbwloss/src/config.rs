@@ -144,6 +144,9 @@ pub struct LossConfig {
     /// The depth structure difference's ε in units of each image's mean depth
     /// ([`LossOptions::relative_dsc_epsilon`]) instead of the paper's absolute units.
     pub relative_dsc_epsilon: bool,
+    /// Beyond the paper: divide every depth of a snippet by the target's mean depth before the
+    /// loss ([`LossOptions::normalize_depth`]).
+    pub normalize_depth: bool,
 }
 
 impl Default for LossConfig {
@@ -156,6 +159,7 @@ impl Default for LossConfig {
             min_reprojection: options.min_reprojection,
             smoothness_on: options.smoothness_on,
             relative_dsc_epsilon: options.relative_dsc_epsilon,
+            normalize_depth: options.normalize_depth,
         }
     }
 }
@@ -173,6 +177,7 @@ impl LossConfig {
             min_reprojection: self.min_reprojection,
             smoothness_on: self.smoothness_on,
             relative_dsc_epsilon: self.relative_dsc_epsilon,
+            normalize_depth: self.normalize_depth,
         }
     }
 

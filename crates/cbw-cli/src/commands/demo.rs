@@ -82,6 +82,14 @@ pub struct WorldAndBudget {
     /// depth (scale-invariant DSC and adaptive weights).
     #[arg(long)]
     pub relative_dsc_epsilon: bool,
+    /// Beyond the paper: divide every depth of a snippet by the target's mean depth before the
+    /// loss (fixes the depth's overall scale, which the loss otherwise lets drift).
+    #[arg(long)]
+    pub normalize_depth: bool,
+    /// Weight of the edge-aware depth smoothness (λd of both directions, where the preset
+    /// uses the term; the paper: 0.01).
+    #[arg(long)]
+    pub depth_smoothness: Option<f64>,
     /// Step decay of the learning rate: x0.1 after this fraction of the steps (0: constant).
     #[arg(long, default_value_t = 0.0)]
     pub lr_decay_at: f64,
@@ -125,6 +133,15 @@ impl WorldAndBudget {
         };
         let mut config = Config::default();
         config.loss.preset = preset;
+        if let Some(v) = self.depth_smoothness {
+            let mut w = preset.weights();
+            for x in [&mut w.smooth_depth_tgt, &mut w.smooth_depth_ref] {
+                if *x > 0.0 {
+                    *x = v;
+                }
+            }
+            config.loss.weights = Some(w);
+        }
         config.model.backbone = self.backbone;
         config.model.pose_net = self.pose_net;
         config.model.pose_init = self.pose_init;
@@ -132,6 +149,7 @@ impl WorldAndBudget {
         config.loss.min_reprojection = self.min_reprojection;
         config.loss.smoothness_on = self.smoothness_on;
         config.loss.relative_dsc_epsilon = self.relative_dsc_epsilon;
+        config.loss.normalize_depth = self.normalize_depth;
         config.train.lr_decay_at = (self.lr_decay_at > 0.0).then_some(self.lr_decay_at);
         config.train.max_steps = Some(self.steps);
         config.train.epochs = 10_000;

@@ -86,6 +86,10 @@ pub struct TrainArgs {
     /// depth (scale-invariant DSC and adaptive weights).
     #[arg(long)]
     relative_dsc_epsilon: bool,
+    /// Beyond the paper: divide every depth of a snippet by the target's mean depth before the
+    /// loss (fixes the depth's overall scale, which the loss otherwise lets drift).
+    #[arg(long)]
+    normalize_depth: bool,
     /// Frames per snippet, target in the middle: 3 or 5.
     #[arg(long)]
     snippet_length: Option<usize>,
@@ -132,6 +136,7 @@ impl TrainArgs {
             || self.min_reprojection
             || self.smoothness_on.is_some()
             || self.relative_dsc_epsilon
+            || self.normalize_depth
             || self.snippet_length.is_some()
             || self.size.is_some()
             || self.batch_size.is_some()
@@ -191,6 +196,9 @@ impl TrainArgs {
         }
         if self.relative_dsc_epsilon {
             c.loss.relative_dsc_epsilon = true;
+        }
+        if self.normalize_depth {
+            c.loss.normalize_depth = true;
         }
         if let Some(v) = self.snippet_length {
             c.data.snippet_length = v;

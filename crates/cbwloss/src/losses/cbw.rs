@@ -252,6 +252,13 @@ pub struct LossOptions {
     /// scale-invariant, like the photometric ones ([`depth_structure::depth_diff_relative`]).
     #[serde(default)]
     pub relative_dsc_epsilon: bool,
+    /// Every depth of a snippet divided by the target's mean depth before the loss (applied in
+    /// [`crate::train::forward_loss`]): the loss stops depending on the depth's overall scale, a
+    /// direction it is otherwise flat along but for the ε terms, so the scale can neither run
+    /// away nor collapse onto the sigmoid's ends (Wang et al. 2018, "Learning depth from
+    /// monocular videos using direct methods", normalise depth for the same reason).
+    #[serde(default)]
+    pub normalize_depth: bool,
 }
 
 /// The CbwLoss with its weights.

@@ -162,8 +162,17 @@ pub fn forward_loss_given_poses<B: Backend>(
         net_tgt.clone()
     };
     let out = model.depth.forward(input);
-    let depths = out.depths_at(h, w); // S × [(1+N)·B, 1, H, W]
+    let mut depths = out.depths_at(h, w); // S × [(1+N)·B, 1, H, W]
     let frame = |t: &Tensor<B, 4>, f: usize| t.clone().narrow(0, f * b, b);
+    if loss.options.normalize_depth {
+        // Every depth of a snippet divided by the target's mean finest depth: one factor per
+        // snippet keeps target and references consistent, and the loss no longer sees the
+        // depth's overall scale (which CameraNet's translations otherwise have to follow).
+        let frames = depths[0].dims()[0] / b;
+        let mean = frame(&depths[0], 0).mean_dims(&[1, 2, 3]).clamp_min(1e-6); // [B, 1, 1, 1]
+        let mean = mean.repeat_dim(0, frames);
+        depths = depths.into_iter().map(|d| d / mean.clone()).collect();
+    }
     let tgt_depth: Vec<_> = depths.iter().map(|d| frame(d, 0)).collect();
     let (ref_depth, ref_features) = if with_refs {
         (

@@ -124,8 +124,10 @@ fn kitti_odometry_trains_on_00_to_08_and_tests_on_09_10() {
               1.831104e+02 1.178601e-01 0.000000e+00 0.000000e+00 1.000000e+00 6.203223e-03";
     for (seq, n) in [("00", 4), ("09", 3)] {
         let d = root.join("sequences").join(seq);
+        // KITTI's own frame size: its calibration must fit the frames (a principal point at
+        // x = 602 is refused for a small image).
         for i in 0..n {
-            write_frame(&d.join(format!("image_2/{i:06}.png")), 40, 130, i);
+            write_frame(&d.join(format!("image_2/{i:06}.png")), 376, 1241, i);
         }
         let zeros = "1 0 0 0 0 1 0 0 0 0 1 0";
         std::fs::write(
