@@ -36,6 +36,18 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// An n-dimensional float array read from or written to `.npy`.
+///
+/// Ours rather than the `npyz` crate (checked for issue 18 against npyz 0.9.1, the newest): npyz
+/// computes the element count of a header's shape with an unchecked `shape.iter().product()`
+/// while it parses the header (`NpyHeader::from_parts`), before a caller sees the shape. A
+/// file whose shape overflows u64 — `(4611686018427387904, 4, 4)`, 12 bytes of header text —
+/// panics there ("attempt to multiply with overflow") in any build with overflow checks (a
+/// debug build, `cargo run` without `--release`), and in a release build wraps to a wrong count
+/// (`(2^64-1, 2^64-1)` reads as one element). Arbitrary bytes must never panic a reader
+/// (`tests/all/readers.rs`), and no caller-side check can run first, so the ~100 lines below
+/// stay: every size is computed with checked arithmetic. For `.npz` (an archive of `.npy`
+/// members), read the members with the `zip` crate already in the tree (burn-store's) and
+/// decode each here; npyz's `npz` feature would also add zip 0.6 with bzip2 and zstd C builds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NpyArray {
     /// The shape, outermost first.

@@ -1,6 +1,10 @@
 //! An exclusive advisory lock on a run directory (`RUN/.lock`, holding the owner's pid), so two
 //! processes never train, resume or demo into the same run at once. The operating system
 //! releases it when the process ends, however it ends.
+//!
+//! The lock is std's `File::try_lock` (stable since Rust 1.89, within our `rust-version`), not
+//! the `fs4` crate: the same advisory lock (`flock(LOCK_EX | LOCK_NB)` on Unix, `LockFileEx`
+//! on Windows), released by the OS when the descriptor closes, with no dependency to keep up.
 
 use std::{
     fs::{File, OpenOptions, TryLockError},

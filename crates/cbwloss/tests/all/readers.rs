@@ -137,6 +137,30 @@ fn npy_shapes_that_used_to_panic_are_errors() {
     assert!(cbwloss::eval::protocol::prediction_at_gt_size(&pred, 4, 4, 0).is_err());
 }
 
+/// The headers that panic the `npyz` crate (an element count overflowing u64; see `NpyArray`'s
+/// comment for why we keep our reader) and deeply nested shapes: errors here.
+#[test]
+fn npy_shapes_that_overflow_or_nest_are_errors() {
+    let with_shape = |shape: &str| {
+        let header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(header.as_bytes());
+        bytes.extend_from_slice(&[0u8; 4]);
+        NpyArray::from_npy_bytes(&bytes)
+    };
+    let deep = format!("{}1{}", "(".repeat(5000), ")".repeat(5000));
+    for shape in [
+        "(4611686018427387904, 4, 4)",
+        "(18446744073709551615, 18446744073709551615)",
+        "(18446744073709551616,)",
+        deep.as_str(),
+    ] {
+        let r = with_shape(shape);
+        assert!(r.is_err(), "{}: {r:?}", &shape[..shape.len().min(40)]);
+    }
+}
+
 #[test]
 fn an_impossible_training_position_is_refused() {
     let state = |step, epoch, batch_in_epoch| TrainState {
