@@ -396,19 +396,12 @@ fn write_pictures<BK: burn::tensor::backend::Backend>(
                     Panel::new("ground truth", Picture::from_depth_scaled(h, w, &gt, top))
                         .with_bar(ColourBar::depth(top, "m")),
                 );
-                panels.push(
-                    Panel::new(
-                        format!("AbsRel error (mean {mean:.3})"),
-                        Picture::from_scalar(h, w, &err, 0.0, 0.5, hot),
-                    )
-                    .with_bar(ColourBar::linear(
-                        hot,
-                        0.0,
-                        0.5,
-                        true,
-                        "AbsRel |gt − d| / gt",
-                    )),
-                );
+                panels.push(Panel::abs_rel_error(
+                    format!("AbsRel error (mean {mean:.3})"),
+                    h,
+                    w,
+                    &err,
+                ));
             }
             None => {
                 let black = Picture::from_scalar(h, w, &vec![0.0; h * w], 0.0, 1.0, gray);

@@ -325,17 +325,12 @@ pub fn explain<B: Backend>(
             ));
             panels.push((
                 "abs_rel_error",
-                Panel::new(
+                Panel::abs_rel_error(
                     format!("AbsRel error, median-scaled (mean {mean:.3})"),
-                    Picture::from_scalar(h, w, &err, 0.0, 0.5, hot),
-                )
-                .with_bar(ColourBar::linear(
-                    hot,
-                    0.0,
-                    0.5,
-                    true,
-                    "AbsRel |gt − d| / gt",
-                )),
+                    h,
+                    w,
+                    &err,
+                ),
             ));
         }
     }

@@ -300,6 +300,14 @@ impl Panel {
         self.bar = Some(bar);
         self
     }
+
+    /// The per-pixel AbsRel error map (`h·w`, black 0, white >= 0.5) with its colour bar,
+    /// titled `title`.
+    pub fn abs_rel_error(title: impl Into<String>, h: usize, w: usize, err: &[f32]) -> Self {
+        Panel::new(title, Picture::from_scalar(h, w, err, 0.0, 0.5, super::hot)).with_bar(
+            ColourBar::linear(super::hot, 0.0, 0.5, true, "AbsRel |gt − d| / gt"),
+        )
+    }
 }
 
 /// The whole factor that brings `width` to [`MIN_PANEL_WIDTH`] (1 to 4).
