@@ -35,7 +35,7 @@ use crate::{
         metrics_log::{LogRecord, MetricsLog, METRICS_FILE},
         Probe, TrainObserver, Trainer,
     },
-    viz::{composite, gray, hot, ColourBar, Panel, Picture},
+    viz::{composite, gray, ColourBar, Panel, Picture},
 };
 
 /// What the demo does.
