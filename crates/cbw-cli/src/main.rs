@@ -51,6 +51,10 @@ enum Command {
     Explain(commands::infer::ExplainArgs),
     /// Time one training step (forward, backward, optimiser) on rendered frames.
     Bench(commands::bench::BenchArgs),
+    /// Turn monodepth2's or SC-SfMLearner's published depth network into a cbw run directory.
+    Import(commands::interop::ImportArgs),
+    /// Write a run's DepthNet with monodepth2's key names (.safetensors) for PyTorch.
+    Export(commands::interop::ExportArgs),
 }
 
 fn main() -> ExitCode {
@@ -73,6 +77,8 @@ fn main() -> ExitCode {
         Command::Eval(a) => commands::eval::run(a),
         Command::Infer(a) => commands::infer::run(a),
         Command::Explain(a) => commands::infer::explain(a),
+        Command::Import(a) => commands::interop::import(a),
+        Command::Export(a) => commands::interop::export(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

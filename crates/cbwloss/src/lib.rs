@@ -18,6 +18,7 @@ pub mod eval;
 pub mod explain;
 pub mod geometry;
 pub mod infer;
+pub mod interop;
 pub mod io;
 pub mod kernels;
 pub mod losses;

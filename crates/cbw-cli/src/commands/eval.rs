@@ -489,6 +489,9 @@ fn pose(a: PoseArgs) -> Result<()> {
                  --checkpoint RUN --frames DIR --gt FILE"
             );
         };
+        if let Some(why) = cbwloss::interop::untrained_camera(run)? {
+            bail!("{why}");
+        }
         let device = Default::default();
         let (config, model) = load_run::<cbwloss::CpuBackend>(run, &device)
             .with_context(|| format!("loading {}", run.display()))?;

@@ -240,6 +240,9 @@ fn tempfile_dir(out: &Path) -> Result<PathBuf> {
 }
 
 fn pose(a: PoseArgs) -> Result<()> {
+    if let Some(why) = cbwloss::interop::untrained_camera(&a.checkpoint)? {
+        bail!("{why}");
+    }
     let device = Default::default();
     let (config, model) = load_run::<cbwloss::CpuBackend>(&a.checkpoint, &device)
         .with_context(|| format!("loading {}", a.checkpoint.display()))?;
@@ -328,6 +331,12 @@ pub struct ExplainArgs {
 }
 
 pub fn explain(a: ExplainArgs) -> Result<()> {
+    if let Some(why) = cbwloss::interop::untrained_camera(&a.checkpoint)? {
+        tracing::warn!(
+            "{why}: the depth, feature and structure panels are the imported network's, the \
+             flows, occlusion masks and projected depth follow the untrained poses"
+        );
+    }
     let device = Default::default();
     let (config, model) = load_run::<cbwloss::CpuBackend>(&a.checkpoint, &device)
         .with_context(|| format!("loading {}", a.checkpoint.display()))?;

@@ -6,6 +6,7 @@ pub mod data;
 pub mod demo;
 pub mod eval;
 pub mod infer;
+pub mod interop;
 pub mod presets;
 pub mod synth;
 pub mod train;

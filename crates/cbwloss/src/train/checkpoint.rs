@@ -6,6 +6,7 @@
 //! checkpoints/step-00000123/{model.mpk, optimizer.mpk, state.json, config.toml, manifest.json}
 //! checkpoints/latest            the name of the newest complete checkpoint
 //! ```
+//! (A checkpoint written by `cbw import`, [`save_model_only`], has no `optimizer.mpk`.)
 //! The guarantees:
 //! - A checkpoint is written into `checkpoints/.tmp-step-…`, every file fsync'ed, the folder
 //!   fsync'ed, renamed into place (the parent fsync'ed), and only then named in `latest`
@@ -224,6 +225,42 @@ where
     M: AutodiffModule<B>,
     O: Optimizer<M, B>,
 {
+    commit(run_dir, state, keep, |tmp| {
+        let optim_bytes = Recorder::<B>::record(&recorder(), optim.to_record(), ())
+            .map_err(|e| ckpt_err(&tmp.join(OPTIMIZER_FILE), e))?;
+        write_folder(tmp, model, Some(optim_bytes), state, config_toml)
+    })
+}
+
+/// Writes a checkpoint that holds a model and no optimizer state — weights that come from
+/// elsewhere (`cbw import`), not from a training run — with every guarantee of [`save`]: the
+/// temporary folder, the fsyncs, the rename, then `latest`, and the manifest with checksums and
+/// parameter shapes. [`load_model`] and [`load_run`] (inference, evaluation, explain) read it
+/// like any other; [`load`] (resuming training) refuses it, naming what is missing.
+pub fn save_model_only<B, M>(
+    run_dir: &Path,
+    model: &M,
+    state: TrainState,
+    config_toml: &str,
+) -> Result<PathBuf>
+where
+    B: Backend,
+    M: Module<B>,
+{
+    commit(run_dir, state, 1, |tmp| {
+        write_folder(tmp, model, None, state, config_toml)
+    })
+}
+
+/// The protocol of every checkpoint write: `fill` writes the files into a fresh temporary
+/// folder, which is renamed into place and then named in `latest`; older checkpoints beyond
+/// `keep` are pruned last.
+fn commit(
+    run_dir: &Path,
+    state: TrainState,
+    keep: usize,
+    fill: impl FnOnce(&Path) -> Result<()>,
+) -> Result<PathBuf> {
     let root = run_dir.join(CHECKPOINT_DIR);
     std::fs::create_dir_all(&root).map_err(|e| CbwError::io(&root, e))?;
     let name = format!("step-{:08}", state.step);
@@ -238,7 +275,7 @@ where
     std::fs::create_dir_all(&tmp).map_err(|e| CbwError::io(&tmp, e))?;
     // A failed write (a full disk) removes the partial folder at once: it would only hold
     // the space the next attempt needs.
-    write_folder(&tmp, model, optim, state, config_toml).inspect_err(|_| {
+    fill(&tmp).inspect_err(|_| {
         let _ = std::fs::remove_dir_all(&tmp);
     })?;
     if dest.exists() {
@@ -260,31 +297,28 @@ where
     Ok(dest)
 }
 
-/// Writes every file of a checkpoint and its manifest into `tmp`, each fsync'ed, then the
-/// folder.
-fn write_folder<B, M, O>(
+/// Writes every file of a checkpoint (the optimizer's record when there is one) and its
+/// manifest into `tmp`, each fsync'ed, then the folder.
+fn write_folder<B, M>(
     tmp: &Path,
     model: &M,
-    optim: &O,
+    optim_bytes: Option<Vec<u8>>,
     state: TrainState,
     config_toml: &str,
 ) -> Result<()>
 where
-    B: AutodiffBackend,
-    M: AutodiffModule<B>,
-    O: Optimizer<M, B>,
+    B: Backend,
+    M: Module<B>,
 {
     let model_bytes = Recorder::<B>::record(&recorder(), model.clone().into_record(), ())
         .map_err(|e| ckpt_err(&tmp.join(MODEL_FILE), e))?;
-    let optim_bytes = Recorder::<B>::record(&recorder(), optim.to_record(), ())
-        .map_err(|e| ckpt_err(&tmp.join(OPTIMIZER_FILE), e))?;
     let state_text = serde_json::to_string_pretty(&state).map_err(|e| ckpt_err(tmp, e))?;
-    let files: [(&str, &[u8]); 4] = [
-        (MODEL_FILE, &model_bytes),
-        (OPTIMIZER_FILE, &optim_bytes),
-        (STATE_FILE, state_text.as_bytes()),
-        (crate::config::RESOLVED_CONFIG_FILE, config_toml.as_bytes()),
-    ];
+    let mut files: Vec<(&str, &[u8])> = vec![(MODEL_FILE, &model_bytes)];
+    if let Some(bytes) = &optim_bytes {
+        files.push((OPTIMIZER_FILE, bytes));
+    }
+    files.push((STATE_FILE, state_text.as_bytes()));
+    files.push((crate::config::RESOLVED_CONFIG_FILE, config_toml.as_bytes()));
     let mut manifest = Manifest {
         version: 1,
         files: BTreeMap::new(),
@@ -484,6 +518,17 @@ where
     O: Optimizer<M, B>,
 {
     let manifest = read_manifest(dir)?;
+    if manifest
+        .as_ref()
+        .is_some_and(|m| !m.files.contains_key(OPTIMIZER_FILE))
+    {
+        return Err(ckpt_err(
+            dir,
+            "holds a model and no optimizer state (weights brought in by `cbw import`, not \
+             trained here): `cbw infer`, `cbw eval` and `cbw explain` run it, but training \
+             cannot resume from it",
+        ));
+    }
     let state_path = dir.join(STATE_FILE);
     let state_bytes = read_verified(dir, STATE_FILE, manifest.as_ref())?;
     let state: TrainState =

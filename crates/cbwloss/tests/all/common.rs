@@ -42,6 +42,8 @@ pub mod tol {
     /// A whole training step's parameter gradients with the fused kernels vs without (f32
     /// rounding differences grow through the networks' backward).
     pub const FUSED_MODEL_REL: f64 = 1e-3;
+    /// A PyTorch checkpoint's disparity in cbw vs in PyTorch (relative; f32 both sides).
+    pub const PEER_DISPARITY_REL: f64 = 1e-4;
 }
 
 pub fn tensor<const D: usize>(data: Vec<f32>, shape: [usize; D]) -> Tensor<B, D> {

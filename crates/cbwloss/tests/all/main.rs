@@ -11,6 +11,7 @@ mod data;
 mod datasets;
 mod eval;
 mod geometry;
+mod interop;
 mod kernels;
 mod losses;
 mod models;

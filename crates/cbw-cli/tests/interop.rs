@@ -1,0 +1,256 @@
+//! `cbw import` and `cbw export` through the binary, on the PyTorch-written fixture of
+//! `crates/cbwloss/tests/fixtures/monodepth2/` (see `bench/peer/monodepth2_layout.py`): the
+//! imported run gives PyTorch's disparity through `cbw infer`, works with `cbw eval depth` and
+//! `cbw explain`, is refused by the pose commands; its export imports back to the same depth;
+//! bad inputs fail naming the file.
+
+use std::{
+    io::Read,
+    path::{Path, PathBuf},
+    process::{Command, Output},
+};
+
+fn cbw(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cbw"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("runs cbw")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../cbwloss/tests/fixtures/monodepth2")
+        .join(name)
+}
+
+fn unpack(dir: &Path, name: &str) -> PathBuf {
+    let gz = std::fs::File::open(fixture(&format!("{name}.gz"))).expect("fixture");
+    let mut bytes = Vec::new();
+    flate2::read::GzDecoder::new(gz)
+        .read_to_end(&mut bytes)
+        .expect("gunzip");
+    let out = dir.join(name);
+    std::fs::write(&out, bytes).expect("writes");
+    out
+}
+
+/// The values of a little-endian float32 `.npy` (what `cbw infer --outputs npy` writes).
+fn read_f32_npy(path: &Path) -> Vec<f32> {
+    let bytes = std::fs::read(path).expect("npy");
+    let header = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    bytes[10 + header..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// `cbw infer depth --outputs npy` of the fixture image: the depth map.
+fn infer_depth(run: &Path, out: &Path) -> Vec<f32> {
+    let o = cbw(&[
+        "infer",
+        "depth",
+        "--checkpoint",
+        s(run),
+        s(&fixture("image.png")),
+        "--out",
+        s(out),
+        "--outputs",
+        "npy",
+    ]);
+    assert!(o.status.success(), "infer failed: {}", stderr(&o));
+    read_f32_npy(&out.join("image.npy"))
+}
+
+#[test]
+fn import_infer_export_and_back_against_pytorch() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let t = tmp.path();
+    let (enc, dep) = (unpack(t, "encoder.pth"), unpack(t, "depth.pth"));
+    let run = t.join("run");
+    let o = cbw(&[
+        "import",
+        "monodepth2",
+        "--encoder",
+        s(&enc),
+        "--depth",
+        s(&dep),
+        "--out",
+        s(&run),
+    ]);
+    assert!(o.status.success(), "import failed: {}", stderr(&o));
+    for f in ["config.toml", "import.json", "checkpoints/latest"] {
+        assert!(run.join(f).exists(), "{f}");
+    }
+    // cbw's depth 1 / (10 s + 0.01) back to the sigmoid disparity s, against PyTorch's.
+    let depth = infer_depth(&run, &t.join("infer"));
+    let torch = read_f32_npy(&fixture("disp_0.npy"));
+    assert_eq!(depth.len(), torch.len());
+    let rel = depth
+        .iter()
+        .zip(&torch)
+        .map(|(d, p)| (((1.0 / d - 0.01) / 10.0 - p) / p).abs())
+        .fold(0.0f32, f32::max);
+    assert!(rel < 1e-4, "relative difference {rel:e} to PyTorch");
+
+    // Export, then import the export: the same depth, bit for bit.
+    let export = t.join("export");
+    let o = cbw(&[
+        "export",
+        "--checkpoint",
+        s(&run),
+        "--out",
+        s(&export),
+        "--format",
+        "safetensors",
+    ]);
+    assert!(o.status.success(), "export failed: {}", stderr(&o));
+    let back = t.join("back");
+    let o = cbw(&[
+        "import",
+        "monodepth2",
+        "--encoder",
+        s(&export.join("encoder.safetensors")),
+        "--depth",
+        s(&export.join("depth.safetensors")),
+        "--out",
+        s(&back),
+    ]);
+    assert!(o.status.success(), "re-import failed: {}", stderr(&o));
+    assert_eq!(infer_depth(&back, &t.join("infer_back")), depth);
+
+    // The other commands that take a run: depth evaluation and explain run; the pose
+    // commands refuse the untrained CameraNet, saying why.
+    let world = t.join("world");
+    let o = cbw(&[
+        "synth",
+        "--out",
+        s(&world),
+        "--sequences",
+        "1",
+        "--frames",
+        "4",
+        "--size",
+        "64x128",
+    ]);
+    assert!(o.status.success(), "synth failed: {}", stderr(&o));
+    let o = cbw(&[
+        "eval",
+        "depth",
+        "--checkpoint",
+        s(&run),
+        "--data",
+        s(&world),
+        "--protocol",
+        "synthetic",
+    ]);
+    assert!(o.status.success(), "eval depth failed: {}", stderr(&o));
+    let seq = world.join("test/seq_000");
+    let o = cbw(&[
+        "explain",
+        "--checkpoint",
+        s(&run),
+        "--data",
+        s(&seq),
+        "--frame",
+        "1",
+        "--out",
+        s(&t.join("explain")),
+    ]);
+    assert!(o.status.success(), "explain failed: {}", stderr(&o));
+    assert!(stderr(&o).contains("untrained"), "{}", stderr(&o));
+    assert!(t.join("explain/composite.png").exists());
+    let o = cbw(&[
+        "infer",
+        "pose",
+        "--checkpoint",
+        s(&run),
+        "--frames",
+        s(&seq.join("image")),
+        "--out",
+        s(&t.join("pose")),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("CameraNet is untrained"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!t.join("pose").exists());
+    let o = cbw(&["eval", "pose", "--checkpoint", s(&run), "--data", s(&seq)]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("CameraNet is untrained"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn import_refuses_missing_foreign_and_unmappable_files() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let t = tmp.path();
+    let (enc, dep) = (unpack(t, "encoder.pth"), unpack(t, "depth.pth"));
+    let (penc, pose) = (unpack(t, "pose_encoder.pth"), unpack(t, "pose.pth"));
+    let out = t.join("run");
+    let import = |extra: &[&str]| {
+        let mut args = vec!["import", "monodepth2", "--out", s(&out)];
+        args.extend_from_slice(extra);
+        let o = cbw(&args);
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        assert!(!out.exists(), "nothing written");
+        stderr(&o)
+    };
+    let missing = t.join("missing.pth");
+    let e = import(&["--encoder", s(&missing), "--depth", s(&dep)]);
+    assert!(
+        e.contains("missing.pth") && e.contains("no such file"),
+        "{e}"
+    );
+    let e = import(&["--encoder", s(&dep), "--depth", s(&enc)]);
+    assert!(
+        e.contains("depth.pth")
+            && e.contains("not a monodepth2 encoder")
+            && e.contains("encoder.conv1.weight"),
+        "{e}"
+    );
+    let e = import(&[
+        "--encoder",
+        s(&enc),
+        "--depth",
+        s(&dep),
+        "--pose-encoder",
+        s(&penc),
+        "--pose",
+        s(&pose),
+    ]);
+    assert!(
+        e.contains("not imported") && e.contains("frame pair") && e.contains("Euler"),
+        "{e}"
+    );
+    // --pose-encoder alone is a usage error.
+    let o = cbw(&[
+        "import",
+        "monodepth2",
+        "--encoder",
+        s(&enc),
+        "--depth",
+        s(&dep),
+        "--pose-encoder",
+        s(&penc),
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    // A size DepthNet cannot take.
+    let e = import(&["--encoder", s(&enc), "--depth", s(&dep), "--size", "60x100"]);
+    assert!(e.contains("multiples of 32"), "{e}");
+}
