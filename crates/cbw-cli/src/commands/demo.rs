@@ -65,9 +65,10 @@ pub struct WorldAndBudget {
     /// encoder, about 20 % more training time) or pn7-gn (PN7 with GroupNorm, "PN7*").
     #[arg(long, default_value = "pn7")]
     pub pose_net: PoseNetKind,
-    /// PN7's initialisation: uniform (burn's and PyTorch's default) or xavier (Xavier-uniform
-    /// weights, zero biases, as SfMLearner and SC-SfMLearner).
-    #[arg(long, default_value = "uniform")]
+    /// PN7's initialisation: xavier (Xavier-uniform weights, zero biases, as SfMLearner and
+    /// SC-SfMLearner; the paper does not say) or uniform (burn's and PyTorch's default, with
+    /// which PN7 starts as a near-constant and the depth can collapse).
+    #[arg(long, default_value = "xavier")]
     pub pose_init: PoseInit,
     /// Beyond the paper: monodepth2's auto-masking of pixels the unwarped reference explains.
     #[arg(long)]

@@ -67,8 +67,9 @@ pub struct TrainArgs {
     /// Inverse pose: computed (closed form, "Cinv") or predicted (second pass, "Pinv").
     #[arg(long)]
     inverse_pose: Option<InversePose>,
-    /// PN7's initialisation: uniform (burn's and PyTorch's default) or xavier (Xavier-uniform
-    /// weights, zero biases, as SfMLearner and SC-SfMLearner).
+    /// PN7's initialisation: xavier (the default: Xavier-uniform weights, zero biases, as
+    /// SfMLearner and SC-SfMLearner; the paper does not say) or uniform (burn's and PyTorch's
+    /// default, with which PN7 starts as a near-constant and the depth can collapse).
     #[arg(long)]
     pose_init: Option<PoseInit>,
     /// Beyond the paper: monodepth2's auto-masking (pixels the unwarped reference explains at

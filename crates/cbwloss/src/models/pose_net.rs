@@ -64,15 +64,21 @@ impl std::str::FromStr for PoseNetKind {
     }
 }
 
-/// How PN7's (and PN7*'s) convolutions are initialised. The paper does not say.
+/// How PN7's (and PN7*'s) convolutions are initialised. The paper does not say; the default
+/// is SfMLearner's (whose PN7 the paper uses), measured in issue 15: with burn's default the
+/// pose net starts as a near-constant, its translations tiny and input-independent, and the
+/// photometric loss then shrinks the depth to match them until the depth sigmoid saturates
+/// (the collapse of the Baseline preset and of every monodepth2-like recipe); with Xavier none
+/// of those collapse, and the full preset keeps improving with steps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PoseInit {
     /// burn's (= PyTorch's) default: weights and biases U(±1/sqrt(fan_in)). Through seven
     /// ReLU convolutions the input-dependent part of the output starts far below the biases'.
-    #[default]
     Uniform,
-    /// Xavier-uniform weights and zero biases, as SfMLearner and SC-SfMLearner initialise PN7.
+    /// Xavier-uniform weights and zero biases, as SfMLearner and SC-SfMLearner initialise PN7
+    /// (the default).
+    #[default]
     Xavier,
 }
 
