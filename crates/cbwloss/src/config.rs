@@ -45,7 +45,8 @@ impl std::str::FromStr for InversePose {
 pub struct DataConfig {
     /// The dataset root (layouts in [`crate::data::datasets`]).
     pub path: PathBuf,
-    /// Which reader: `synthetic` (the sequence layout), `kitti-raw`, `kitti-odom`, `folder`.
+    /// Which reader: `synthetic` (the sequence layout), `kitti-raw`, `kitti-odom`, `ddad`,
+    /// `folder`.
     pub dataset: DatasetKind,
     /// Input height (a multiple of 32); frames of another size are resized to it.
     pub height: usize,
@@ -62,6 +63,8 @@ pub struct DataConfig {
     pub val_every: usize,
     /// Folder from a video: decode at this frame rate (unset: every frame).
     pub fps: Option<f64>,
+    /// DDAD: the camera to read (`CAMERA_01`, the front camera; `CAMERA_05` ... `CAMERA_09`).
+    pub camera: String,
     /// Training augmentation (SPEC §7).
     pub augment: AugmentConfig,
 }
@@ -79,6 +82,7 @@ impl Default for DataConfig {
             static_threshold: open.static_threshold,
             val_every: open.val_every,
             fps: None,
+            camera: open.camera,
             augment: AugmentConfig::default(),
         }
     }
@@ -92,6 +96,7 @@ impl DataConfig {
             split_file: self.split_file.clone(),
             val_every: self.val_every,
             fps: self.fps,
+            camera: self.camera.clone(),
         }
     }
 }
@@ -325,6 +330,11 @@ impl Config {
                 e.to_string().replace("invalid input: ", "")
             ))
         })?;
+        if d.camera.trim().is_empty() {
+            return Err(invalid(
+                "data.camera is empty: name a camera (DDAD: CAMERA_01 ... CAMERA_09)".into(),
+            ));
+        }
         if d.snippet_length != 3 && d.snippet_length != 5 {
             return Err(invalid(format!(
                 "data.snippet_length = {}: must be 3 or 5",

@@ -102,10 +102,167 @@ impl NpyArray {
 
     /// Decodes `.npy` bytes; the error says what is wrong with them.
     pub fn from_npy_bytes(bytes: &[u8]) -> std::result::Result<Self, String> {
+        let header = NpyHeader::parse(bytes)?;
+        let body = &bytes[header.data_start..];
+        if body.len() != header.data_len {
+            return Err(format!(
+                "shape {:?} needs {} bytes of data, the file has {}",
+                header.shape,
+                header.data_len,
+                body.len()
+            ));
+        }
+        let data = if header.width == 4 {
+            body.chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        } else {
+            body.chunks_exact(8)
+                .map(|c| {
+                    f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32
+                })
+                .collect()
+        };
+        Ok(Self {
+            shape: header.shape,
+            data,
+        })
+    }
+
+    /// Reads the array `name` of a `.npz` archive (NumPy's `savez`, members stored, or
+    /// `savez_compressed`, members deflated): the archive's member `NAME.npy`, decoded as
+    /// [`Self::from_npy_bytes`]. Errors name the file: not a zip archive, no such array (the
+    /// ones it holds are listed), a member that does not decompress or is not a valid `.npy`.
+    pub fn read_npz(path: &Path, name: &str) -> Result<Self> {
+        let mut archive = open_npz(path)?;
+        let member = format!("{name}.npy");
+        let mut file = npz_member(&mut archive, path, &member)?;
+        let size = file.size();
+        if size > NPZ_MEMBER_MAX {
+            return Err(npz_err(
+                path,
+                format!("{member} claims {size} bytes, more than the {NPZ_MEMBER_MAX} we read"),
+            ));
+        }
+        let mut bytes = Vec::with_capacity(size as usize);
+        std::io::Read::read_to_end(
+            &mut std::io::Read::take(&mut file, NPZ_MEMBER_MAX),
+            &mut bytes,
+        )
+        .map_err(|e| npz_err(path, format!("cannot decompress {member}: {e}")))?;
+        Self::from_npy_bytes(&bytes).map_err(|m| npz_err(path, format!("{member}: {m}")))
+    }
+
+    /// The shape of the array `name` of a `.npz` archive, from its `.npy` header alone (only
+    /// the member's first bytes are decompressed), checked against the member's size: a cheap
+    /// check of a large archive. Errors as [`Self::read_npz`].
+    pub fn npz_shape(path: &Path, name: &str) -> Result<Vec<usize>> {
+        use std::io::Read;
+        let mut archive = open_npz(path)?;
+        let member = format!("{name}.npy");
+        let mut file = npz_member(&mut archive, path, &member)?;
+        let size = file.size();
+        let read_err =
+            |e: std::io::Error| npz_err(path, format!("cannot decompress {member}: {e}"));
+        // magic (6) + version (2) + header length (2, or 4 from version 2 on).
+        let mut head = Vec::with_capacity(12);
+        (&mut file)
+            .take(12)
+            .read_to_end(&mut head)
+            .map_err(read_err)?;
+        let header_len = match (head.get(6), head.len()) {
+            (Some(1), n) if n >= 10 => u16::from_le_bytes([head[8], head[9]]) as u64 + 10,
+            (Some(2 | 3), 12) => {
+                u32::from_le_bytes([head[8], head[9], head[10], head[11]]) as u64 + 12
+            }
+            _ => head.len() as u64,
+        };
+        let rest = header_len
+            .saturating_sub(head.len() as u64)
+            .min(NPY_HEADER_MAX);
+        (&mut file)
+            .take(rest)
+            .read_to_end(&mut head)
+            .map_err(read_err)?;
+        let header =
+            NpyHeader::parse(&head).map_err(|m| npz_err(path, format!("{member}: {m}")))?;
+        let want = (header.data_start as u64).saturating_add(header.data_len as u64);
+        if size != want {
+            return Err(npz_err(
+                path,
+                format!(
+                    "{member}: shape {:?} needs {want} bytes with its header, the member has {size}",
+                    header.shape
+                ),
+            ));
+        }
+        Ok(header.shape)
+    }
+}
+
+/// Largest `.npz` member decompressed (4 GiB): a damaged size field cannot make us allocate more.
+const NPZ_MEMBER_MAX: u64 = 1 << 32;
+
+/// Largest `.npy` header read by [`NpyArray::npz_shape`] (NumPy writes a few hundred bytes).
+const NPY_HEADER_MAX: u64 = 1 << 20;
+
+fn npz_err(path: &Path, message: String) -> CbwError {
+    CbwError::Parse {
+        path: path.to_path_buf(),
+        line: 0,
+        message,
+    }
+}
+
+fn open_npz(path: &Path) -> Result<zip::ZipArchive<std::io::BufReader<std::fs::File>>> {
+    let file = std::fs::File::open(path).map_err(|e| CbwError::io(path, e))?;
+    zip::ZipArchive::new(std::io::BufReader::new(file))
+        .map_err(|e| npz_err(path, format!("not a .npz (zip) archive: {e}")))
+}
+
+fn npz_member<'a>(
+    archive: &'a mut zip::ZipArchive<std::io::BufReader<std::fs::File>>,
+    path: &Path,
+    member: &str,
+) -> Result<zip::read::ZipFile<'a, std::io::BufReader<std::fs::File>>> {
+    let names: Vec<String> = archive.file_names().map(str::to_string).collect();
+    archive.by_name(member).map_err(|e| match e {
+        zip::result::ZipError::FileNotFound => {
+            let mut names = names;
+            names.sort();
+            npz_err(
+                path,
+                format!(
+                    "no `{}` array in the archive (it holds: {})",
+                    member.trim_end_matches(".npy"),
+                    if names.is_empty() {
+                        "nothing".to_string()
+                    } else {
+                        names.join(", ")
+                    }
+                ),
+            )
+        }
+        e => npz_err(path, format!("cannot open {member}: {e}")),
+    })
+}
+
+/// What a `.npy` header says: the value width (4 or 8 bytes), the shape, where the values
+/// start and how many bytes they take.
+struct NpyHeader {
+    width: usize,
+    shape: Vec<usize>,
+    data_start: usize,
+    data_len: usize,
+}
+
+impl NpyHeader {
+    /// Parses the header at the start of `bytes` (which need hold no more than the header).
+    fn parse(bytes: &[u8]) -> std::result::Result<Self, String> {
         if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
             return Err("not a .npy file (no \\x93NUMPY magic)".into());
         }
-        let (header_len, start) = match bytes[6] {
+        let (header_len, start): (usize, usize) = match bytes[6] {
             1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
             2 | 3 if bytes.len() >= 12 => (
                 u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
@@ -113,8 +270,9 @@ impl NpyArray {
             ),
             v => return Err(format!("unsupported .npy format version {v}")),
         };
-        let header = bytes
-            .get(start..start + header_len)
+        let header = start
+            .checked_add(header_len)
+            .and_then(|end| bytes.get(start..end))
             .ok_or("truncated .npy header")?;
         let header = std::str::from_utf8(header).map_err(|_| "the .npy header is not text")?;
         let field = |key: &str| -> std::result::Result<&str, String> {
@@ -155,28 +313,15 @@ impl NpyArray {
             })
             .collect::<std::result::Result<Vec<usize>, String>>()?;
         // The byte count, without wrapping: a shape like (2^62, 1, 1) is refused here.
-        let needed = shape
+        let data_len = shape
             .iter()
             .try_fold(width as usize, |acc: usize, d| acc.checked_mul(*d))
             .ok_or_else(|| format!("shape {shape:?} is too large"))?;
-        let body = &bytes[start + header_len..];
-        if body.len() != needed {
-            return Err(format!(
-                "shape {shape:?} needs {needed} bytes of data, the file has {}",
-                body.len()
-            ));
-        }
-        let data = if width == 4 {
-            body.chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect()
-        } else {
-            body.chunks_exact(8)
-                .map(|c| {
-                    f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32
-                })
-                .collect()
-        };
-        Ok(Self { shape, data })
+        Ok(Self {
+            width,
+            shape,
+            data_start: start + header_len,
+            data_len,
+        })
     }
 }

@@ -8,6 +8,7 @@ use cbwloss::{
     data::{
         check::{check, count_frames, CheckOptions},
         datasets::DatasetKind,
+        ddad,
     },
     train::trainer::open_splits,
 };
@@ -26,7 +27,8 @@ pub struct DataArgs {
 enum DataCommand {
     /// Validate a dataset up front: missing frames, unreadable images, malformed calibration
     /// and pose files, frames of the wrong size, split entries whose snippet crosses a drive
-    /// boundary. Every problem is listed with its file (and line), then a summary; the exit
+    /// boundary; for DDAD also scenes the index lists that are not on disk, missing datums,
+    /// calibration without the camera, point clouds of the wrong shape. Every problem is listed with its file (and line), then a summary; the exit
     /// status is non-zero when anything is wrong.
     Check(CheckArgs),
     /// Time the training data loader (decode, resize, augment) on a dataset: frames per
@@ -39,16 +41,20 @@ struct CheckArgs {
     /// The dataset root.
     #[arg(long)]
     data: PathBuf,
-    /// Its layout: synthetic, kitti-raw, kitti-odom or folder (see `cbw train --help`).
+    /// Its layout: synthetic, kitti-raw, kitti-odom, ddad or folder (see `cbw train --help`).
     #[arg(long)]
     dataset: DatasetKind,
+    /// DDAD: the camera to check (CAMERA_01, the front camera, or CAMERA_05 ... CAMERA_09).
+    #[arg(long, default_value = ddad::DEFAULT_CAMERA)]
+    camera: String,
     /// KITTI raw: a split file to check against the drives (e.g. the Eigen test list).
     #[arg(long)]
     split_file: Option<PathBuf>,
     /// Frames per snippet (3 or 5), for the drive-boundary check.
     #[arg(long, default_value_t = 3)]
     snippet_length: usize,
-    /// Read only the image headers instead of decoding every image (faster, finds less).
+    /// Read only the image headers instead of decoding every image (faster, finds less; for
+    /// DDAD the point clouds' headers instead of all their points).
     #[arg(long)]
     headers_only: bool,
     /// Print the report as JSON instead of text.
@@ -61,9 +67,12 @@ struct BenchArgs {
     /// The dataset root.
     #[arg(long)]
     data: PathBuf,
-    /// Its layout: synthetic, kitti-raw, kitti-odom or folder.
+    /// Its layout: synthetic, kitti-raw, kitti-odom, ddad or folder.
     #[arg(long, default_value = "synthetic")]
     dataset: DatasetKind,
+    /// DDAD: the camera to read.
+    #[arg(long, default_value = ddad::DEFAULT_CAMERA)]
+    camera: String,
     /// Training size HxW the frames are resized to.
     #[arg(long, default_value = "256x832", value_parser = parse_size)]
     size: (usize, usize),
@@ -101,6 +110,7 @@ fn run_check(a: CheckArgs) -> Result<()> {
         snippet_length: a.snippet_length,
         split_file: a.split_file.clone(),
         decode: !a.headers_only,
+        camera: a.camera.clone(),
     };
     let report = check(a.dataset, &a.data, &opts, &|n| bar.inc(n as u64));
     bar.finish_and_clear();
@@ -147,6 +157,7 @@ fn run_bench(a: BenchArgs) -> Result<()> {
     let mut config = Config::default();
     config.data.path = a.data.clone();
     config.data.dataset = a.dataset;
+    config.data.camera = a.camera.clone();
     config.data.height = a.size.0;
     config.data.width = a.size.1;
     config.data.snippet_length = a.snippet_length;

@@ -1,15 +1,20 @@
-//! `cbw eval`: depth protocols, pose metrics and the KITTI ground-truth export.
+//! `cbw eval`: depth protocols, pose metrics and the KITTI and DDAD ground-truth exports.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use cbwloss::{
-    data::{image_io, kitti, sequence::Sequence},
+    data::{
+        datasets::DatasetKind,
+        ddad::{self, DdadSplit},
+        image_io, kitti,
+        sequence::Sequence,
+    },
     eval::{
         pose::{positions_relative_to_first, steps_of},
         protocol::{
             score_predictions, GroundTruthMap, PredictionMap, Protocol, ProtocolOptions,
-            ProtocolScores,
+            ProtocolScorer, ProtocolScores,
         },
         split::{ate_scores, evaluate_depth, predict_frame_steps, window_ates, AteScores},
         trajectory::{score_trajectory, Trajectory, TrajectoryFormat, TrajectoryScores},
@@ -39,7 +44,8 @@ enum EvalCommand {
     /// Pose metrics: 5-frame snippet ATE, KITTI t_err / r_err, Sim(3)-aligned ATE and RPE, and
     /// a top-view plot, for trajectory files or a checkpoint over a sequence.
     Pose(PoseArgs),
-    /// Export velodyne ground-truth depth for a KITTI raw split (monodepth2's export).
+    /// Export ground-truth depth: velodyne for a KITTI raw split (monodepth2's export), or
+    /// lidar projected into a DDAD camera (DGP's projection).
     ExportGt(ExportGtArgs),
 }
 
@@ -47,7 +53,9 @@ enum EvalCommand {
 ///
 /// Either `--pred FILE.npy --gt GT` (N predictions, N x H x W or N x 1 x H x W, depth or, with
 /// `--disparity`, disparity, in split order) or `--checkpoint RUN --data DIR` (our model on the
-/// sequences of DIR/SPLIT that have depth/ ground truth, in the layout `cbw synth` writes).
+/// sequences of DIR/SPLIT that have depth/ ground truth, in the layout `cbw synth` writes; with
+/// `--dataset ddad`, on the DDAD split's frames of one camera against the lidar projected at
+/// full resolution, `ddad` protocol).
 /// GT is a folder of per-frame `.npy` (metres) or 16-bit `.png` (metres x 256) files sorted by
 /// name, as `cbw eval export-gt` writes, or one N x H x W `.npy`.
 #[derive(clap::Args)]
@@ -67,9 +75,17 @@ pub struct DepthArgs {
     /// Dataset root for --checkpoint.
     #[arg(long)]
     data: Option<PathBuf>,
-    /// Split of --data to score (sequence-folder layout).
-    #[arg(long, default_value = "test")]
-    split: String,
+    /// The layout of --data for --checkpoint: synthetic (the sequence-folder layout, the
+    /// default) or ddad (KITTI raw is read through --split-file).
+    #[arg(long, requires = "checkpoint")]
+    dataset: Option<DatasetKind>,
+    /// DDAD: the camera (default: the run's data.camera, CAMERA_01 unless trained otherwise).
+    #[arg(long, requires = "checkpoint")]
+    camera: Option<String>,
+    /// Split of --data to score: a folder of the sequence layout (default test), or DDAD's
+    /// train, val (the default: the split the paper evaluates on) or test.
+    #[arg(long)]
+    split: Option<String>,
     /// With --checkpoint and a KITTI protocol: the split file (`DATE/DRIVE FRAME [l|r]` per
     /// line); --data is then the KITTI raw root. Ground truth comes from --gt (in split order)
     /// or, for `eigen`, is projected from the velodyne scans on the fly.
@@ -121,15 +137,28 @@ pub struct PoseArgs {
 }
 
 /// Ground-truth export.
+///
+/// KITTI raw: `--raw ROOT --split FILE`, one map per split line. DDAD: `--dataset ddad --data
+/// ROOT [--split val] [--camera CAMERA_01]`, one map per sample of the split (scenes in the
+/// index's order, samples in time order) at the image's full size, plus `files.txt` naming
+/// each map's image.
 #[derive(clap::Args)]
 pub struct ExportGtArgs {
-    /// KITTI raw root (holding DATE/calib_*.txt and DATE/DATE_drive_NNNN_sync/).
-    #[arg(long)]
+    /// The dataset: kitti-raw (default) or ddad.
+    #[arg(long, default_value = "kitti-raw")]
+    dataset: DatasetKind,
+    /// KITTI raw root (holding DATE/calib_*.txt and DATE/DATE_drive_NNNN_sync/), or the DDAD
+    /// root (holding ddad.json).
+    #[arg(long, visible_alias = "data")]
     raw: PathBuf,
-    /// Split file: `DATE/DRIVE FRAME [l|r]` per line (e.g. the Eigen test files).
+    /// KITTI: the split file, `DATE/DRIVE FRAME [l|r]` per line (e.g. the Eigen test files).
+    /// DDAD: train, val (default) or test.
     #[arg(long)]
-    split: PathBuf,
-    /// Output folder: one float32 .npy depth map (metres, 0 = none) per split line.
+    split: Option<String>,
+    /// DDAD: the camera.
+    #[arg(long, default_value = ddad::DEFAULT_CAMERA)]
+    camera: String,
+    /// Output folder: one float32 .npy depth map (metres, 0 = none) per split line / sample.
     #[arg(long)]
     out: PathBuf,
 }
@@ -282,6 +311,19 @@ fn depth(a: DepthArgs) -> Result<()> {
         let (Some(run), Some(data)) = (&a.checkpoint, &a.data) else {
             bail!("give either --pred FILE --gt GT, or --checkpoint RUN --data DIR");
         };
+        if a.dataset == Some(DatasetKind::Ddad) {
+            let report = ddad_checkpoint_depth(&a, run, data, median_scaling)?;
+            return print_depth_report(&report, a.json.as_deref());
+        }
+        if let Some(kind) = a.dataset.filter(|k| *k != DatasetKind::Synthetic) {
+            bail!(
+                "--checkpoint reads --dataset synthetic (the sequence-folder layout) or ddad; for \
+                 {kind} give --split-file with --data = the KITTI raw root"
+            );
+        }
+        if a.camera.is_some() {
+            bail!("--camera is for --dataset ddad");
+        }
         let protocol = a.protocol.unwrap_or(Protocol::Synthetic);
         if let Some(split_file) = &a.split_file {
             let report = kitti_checkpoint_depth(
@@ -306,7 +348,7 @@ fn depth(a: DepthArgs) -> Result<()> {
         let device = Default::default();
         let (_config, model) = load_run::<cbwloss::CpuBackend>(run, &device)
             .with_context(|| format!("loading {}", run.display()))?;
-        let split_dir = data.join(&a.split);
+        let split_dir = data.join(a.split.as_deref().unwrap_or("test"));
         let sequences = Sequence::open_split(&split_dir)
             .with_context(|| format!("reading {}", split_dir.display()))?;
         let opts = DepthEvalOptions {
@@ -462,6 +504,92 @@ fn kitti_checkpoint_depth(
     })
 }
 
+/// Our model on one camera of a DDAD split, scored with the `ddad` protocol against the lidar
+/// projected at each image's full size (one image at a time: the maps are large).
+fn ddad_checkpoint_depth(
+    a: &DepthArgs,
+    run: &Path,
+    data: &Path,
+    median_scaling: bool,
+) -> Result<DepthReport> {
+    let protocol = a.protocol.unwrap_or(Protocol::Ddad);
+    if protocol != Protocol::Ddad {
+        bail!(
+            "--dataset ddad is scored with the ddad protocol, not `{}`",
+            protocol.name()
+        );
+    }
+    if a.split_file.is_some() || a.gt.is_some() {
+        bail!("--dataset ddad projects its own ground truth; drop --split-file / --gt");
+    }
+    let split: DdadSplit = a
+        .split
+        .as_deref()
+        .unwrap_or("val")
+        .parse()
+        .map_err(anyhow::Error::msg)?;
+    let device = Default::default();
+    let (config, model) = load_run::<cbwloss::CpuBackend>(run, &device)
+        .with_context(|| format!("loading {}", run.display()))?;
+    let camera = a.camera.clone().unwrap_or(config.data.camera.clone());
+    let index = ddad::DatasetIndex::open(data)?;
+    let samples = ddad::ground_truth_samples(&index, split, &camera)?;
+    if samples.is_empty() {
+        bail!(
+            "{}: the {split} split lists no scenes with samples",
+            index.path.display()
+        );
+    }
+    let (h, w) = (config.data.height, config.data.width);
+    let cap = a.cap.unwrap_or(protocol.default_cap());
+    let mut scorer = ProtocolScorer::new(ProtocolOptions {
+        protocol,
+        cap,
+        median_scaling,
+    });
+    let bar = progress::bar(samples.len() as u64, "depth");
+    for s in &samples {
+        let img = image_io::read_rgb_resized(&s.sample.image, h, w)?;
+        let x = burn::tensor::Tensor::<cbwloss::CpuBackend, 4>::from_data(
+            burn::tensor::TensorData::new(img.data, [1, 3, h, w]),
+            &device,
+        );
+        let pred = cbwloss::host_values(model.depth.forward(x).depth())?;
+        let gt = s.depth_map()?;
+        scorer
+            .add(
+                &PredictionMap {
+                    height: h,
+                    width: w,
+                    values: &pred,
+                    disparity: false,
+                },
+                &GroundTruthMap {
+                    height: s.projection.height,
+                    width: s.projection.width,
+                    values: &gt,
+                },
+            )
+            .with_context(|| {
+                format!(
+                    "{} against the lidar {}",
+                    s.sample.image.display(),
+                    s.point_cloud.display()
+                )
+            })?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(DepthReport {
+        protocol,
+        cap,
+        median_scaling,
+        scores: scorer.finish()?,
+        moving_objects: None,
+        moving_objects_image_scaled: None,
+    })
+}
+
 #[derive(Serialize)]
 struct PoseReport {
     snippet_ate: AteScores,
@@ -599,10 +727,105 @@ fn pose(a: PoseArgs) -> Result<()> {
     Ok(())
 }
 
+/// Writes `count` maps (`map(i)` gives the i-th, saved as `{i:06}.npy`) and the `extra` text
+/// files into `out` through a temporary sibling folder, renamed into place when everything is
+/// written (nothing half-written under `out`; an existing `out` is replaced).
+fn write_map_folder(
+    out: &Path,
+    count: usize,
+    mut map: impl FnMut(usize) -> Result<NpyArray>,
+    extra: &[(&str, String)],
+) -> Result<()> {
+    let tmp = out.with_extension("partial");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).with_context(|| format!("removing {}", tmp.display()))?;
+    }
+    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    let bar = progress::bar(count as u64, "export");
+    for i in 0..count {
+        map(i)?.write(&tmp.join(format!("{i:06}.npy")))?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    for (name, text) in extra {
+        write_atomic(&tmp.join(name), text.as_bytes())?;
+    }
+    if out.exists() {
+        std::fs::remove_dir_all(out).with_context(|| format!("replacing {}", out.display()))?;
+    }
+    std::fs::rename(&tmp, out).with_context(|| format!("writing {}", out.display()))?;
+    tracing::info!("{count} ground-truth maps in {}", out.display());
+    Ok(())
+}
+
 fn export_gt(a: ExportGtArgs) -> Result<()> {
-    let entries = kitti::read_split(&a.split)?;
+    match a.dataset {
+        DatasetKind::KittiRaw => export_gt_kitti(a),
+        DatasetKind::Ddad => export_gt_ddad(a),
+        other => bail!("export-gt reads kitti-raw or ddad, not {other}"),
+    }
+}
+
+/// DDAD: the lidar projected into `--camera` for every sample of the split.
+fn export_gt_ddad(a: ExportGtArgs) -> Result<()> {
+    let split: DdadSplit = a
+        .split
+        .as_deref()
+        .unwrap_or("val")
+        .parse()
+        .map_err(anyhow::Error::msg)?;
+    let index = ddad::DatasetIndex::open(&a.raw)?;
+    // Every input is resolved first (scenes, calibration, image sizes) so that a bad one
+    // stops the export before anything is written.
+    let samples = ddad::ground_truth_samples(&index, split, &a.camera)?;
+    if samples.is_empty() {
+        bail!(
+            "{}: the {split} split lists no scenes with samples",
+            index.path.display()
+        );
+    }
+    for s in &samples {
+        if !s.point_cloud.is_file() {
+            bail!(
+                "{}: sample {}: missing point cloud {}",
+                s.scene.display(),
+                s.sample.index,
+                s.point_cloud.display()
+            );
+        }
+    }
+    let base = index.path.parent().unwrap_or(Path::new("."));
+    let files: String = samples
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let image = s.sample.image.strip_prefix(base).unwrap_or(&s.sample.image);
+            format!("{i:06} {}\n", image.display())
+        })
+        .collect();
+    write_map_folder(
+        &a.out,
+        samples.len(),
+        |i| {
+            let s = &samples[i];
+            Ok(NpyArray {
+                shape: vec![s.projection.height, s.projection.width],
+                data: s.depth_map()?,
+            })
+        },
+        &[("files.txt", files)],
+    )
+}
+
+fn export_gt_kitti(a: ExportGtArgs) -> Result<()> {
+    let split = PathBuf::from(
+        a.split
+            .as_deref()
+            .context("--split FILE is required for kitti-raw (e.g. the Eigen test files)")?,
+    );
+    let entries = kitti::read_split(&split)?;
     if entries.is_empty() {
-        bail!("{}: no frames listed", a.split.display());
+        bail!("{}: no frames listed", split.display());
     }
     // Check every input first so nothing is half-written.
     let mut jobs = Vec::new();
@@ -615,39 +838,28 @@ fn export_gt(a: ExportGtArgs) -> Result<()> {
         if !velo.is_file() {
             bail!(
                 "{} line {}: missing velodyne scan {}",
-                a.split.display(),
+                split.display(),
                 i + 1,
                 velo.display()
             );
         }
         jobs.push((a.raw.join(e.date()), velo));
     }
-    let tmp = a.out.with_extension("partial");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).with_context(|| format!("removing {}", tmp.display()))?;
-    }
-    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    let bar = progress::bar(jobs.len() as u64, "export");
     let mut projections = std::collections::HashMap::new();
-    for (i, (calib, velo)) in jobs.iter().enumerate() {
-        if !projections.contains_key(calib) {
-            projections.insert(calib.clone(), kitti::VeloProjection::from_calib_dir(calib)?);
-        }
-        let proj = &projections[calib];
-        let depth = proj.depth_map(&kitti::read_velodyne(velo)?);
-        NpyArray {
-            shape: vec![proj.height, proj.width],
-            data: depth,
-        }
-        .write(&tmp.join(format!("{i:06}.npy")))?;
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    if a.out.exists() {
-        std::fs::remove_dir_all(&a.out)
-            .with_context(|| format!("replacing {}", a.out.display()))?;
-    }
-    std::fs::rename(&tmp, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
-    tracing::info!("{} ground-truth maps in {}", jobs.len(), a.out.display());
-    Ok(())
+    write_map_folder(
+        &a.out,
+        jobs.len(),
+        |i| {
+            let (calib, velo) = &jobs[i];
+            if !projections.contains_key(calib) {
+                projections.insert(calib.clone(), kitti::VeloProjection::from_calib_dir(calib)?);
+            }
+            let proj: &kitti::VeloProjection = &projections[calib];
+            Ok(NpyArray {
+                shape: vec![proj.height, proj.width],
+                data: proj.depth_map(&kitti::read_velodyne(velo)?),
+            })
+        },
+        &[],
+    )
 }

@@ -31,9 +31,15 @@ pub struct TrainArgs {
     /// The layout of --data: synthetic (train/ val/ of sequence folders, as `cbw synth`
     /// writes), kitti-raw (DATE/DATE_drive_NNNN_sync/image_02/data + calib), kitti-odom
     /// (sequences/NN/image_2 + calib.txt, poses/NN.txt; trains on 00-08), folder (frames or
-    /// sub-folders of frames, or a video, with cam.txt or intrinsics.json).
+    /// sub-folders of frames, or a video, with cam.txt or intrinsics.json), ddad (ddad.json +
+    /// scene_*.json, calibration/, rgb/, point_cloud/ as released; trains on its train scenes,
+    /// validates on its val scenes).
     #[arg(long)]
     dataset: Option<DatasetKind>,
+    /// DDAD: the camera to train on (default CAMERA_01, the front camera; CAMERA_05 ...
+    /// CAMERA_09 for the others).
+    #[arg(long)]
+    camera: Option<String>,
     /// KITTI raw: a split file (e.g. the Eigen test list); its drives are never trained on.
     #[arg(long)]
     split_file: Option<PathBuf>,
@@ -124,6 +130,7 @@ impl TrainArgs {
     fn has_overrides(&self) -> bool {
         self.data.is_some()
             || self.dataset.is_some()
+            || self.camera.is_some()
             || self.split_file.is_some()
             || self.no_augment
             || self.fps.is_some()
@@ -160,6 +167,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.dataset {
             c.data.dataset = v;
+        }
+        if let Some(v) = &self.camera {
+            c.data.camera = v.clone();
         }
         if let Some(v) = &self.split_file {
             c.data.split_file = Some(v.clone());

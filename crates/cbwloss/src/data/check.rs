@@ -2,7 +2,9 @@
 //! line where there is one), instead of stopping at the first: missing frames (gaps in the
 //! numbering), unreadable images, malformed calibration, frames whose size differs from their
 //! sequence's (or from the calibration's), pose files that do not match the frames, and split
-//! entries whose snippet would cross a drive boundary.
+//! entries whose snippet would cross a drive boundary. For DDAD: scenes the index lists that are
+//! not on disk, samples with missing datums, calibration without the chosen camera (or the
+//! lidar), point clouds that are not `N x C` (C >= 3) float arrays, images of the wrong size.
 
 use std::path::{Path, PathBuf};
 
@@ -15,6 +17,7 @@ use super::{
         kitti_raw_drive_name, kitti_raw_drives, sub_dirs, DatasetKind, KITTI_ODOM_TEST,
         KITTI_ODOM_TRAIN,
     },
+    ddad::{self, DdadSplit},
     image_io,
     kitti::{read_split, read_velodyne, CalibFile},
     sequence::{list_images, read_kitti_poses, Sequence},
@@ -28,8 +31,11 @@ pub struct CheckOptions {
     pub snippet_length: usize,
     /// KITTI raw: a split file to check against the drives.
     pub split_file: Option<PathBuf>,
-    /// Decode every image fully (slower; otherwise only the headers are read).
+    /// Decode every image fully (slower; otherwise only the headers are read). For DDAD it
+    /// also decides whether point clouds are decompressed or only their headers read.
     pub decode: bool,
+    /// DDAD: the camera to check (`CAMERA_01` by default).
+    pub camera: String,
 }
 
 impl Default for CheckOptions {
@@ -38,6 +44,7 @@ impl Default for CheckOptions {
             snippet_length: 3,
             split_file: None,
             decode: true,
+            camera: ddad::DEFAULT_CAMERA.to_string(),
         }
     }
 }
@@ -272,6 +279,7 @@ pub fn count_frames(kind: DatasetKind, root: &Path) -> usize {
             .flat_map(|s| sub_dirs(&root.join(s)).unwrap_or_default())
             .map(|d| count(&d.join("image")))
             .sum(),
+        DatasetKind::Ddad => ddad::count_samples(root),
     }
 }
 
@@ -292,6 +300,7 @@ pub fn check(
     let l = opts.snippet_length.max(1);
     match kind {
         DatasetKind::KittiRaw => check_kitti_raw(root, opts, &mut report, progress),
+        DatasetKind::Ddad => check_ddad(root, opts, &mut report, progress),
         DatasetKind::KittiOdom => {
             let seq_root = root.join("sequences");
             let dirs = match sub_dirs(&seq_root) {
@@ -495,4 +504,195 @@ fn check_kitti_raw(
             }
         }
     }
+}
+
+fn check_ddad(
+    root: &Path,
+    opts: &CheckOptions,
+    report: &mut CheckReport,
+    progress: &(dyn Fn(usize) + Sync),
+) {
+    let index = match ddad::DatasetIndex::open(root) {
+        Ok(i) => i,
+        Err(e) => {
+            report.push_err(root, &e);
+            return;
+        }
+    };
+    if index.splits.values().all(Vec::is_empty) {
+        report
+            .problems
+            .push(Problem::new(&index.path, "the index lists no scenes"));
+    }
+    let camera = opts.camera.as_str();
+    let l = opts.snippet_length.max(1);
+    for split in DdadSplit::ALL {
+        for scene_path in index.scenes(split) {
+            let scene = match ddad::open_listed_scene(&index, split, scene_path) {
+                Ok(s) => s,
+                Err(e) => {
+                    report.push_err(scene_path, &e);
+                    continue;
+                }
+            };
+            check_ddad_scene(&scene, split, camera, l, opts.decode, report, progress);
+        }
+    }
+}
+
+fn check_ddad_scene(
+    scene: &ddad::Scene,
+    split: DdadSplit,
+    camera: &str,
+    snippet_length: usize,
+    decode: bool,
+    report: &mut CheckReport,
+    progress: &(dyn Fn(usize) + Sync),
+) {
+    let mut samples = Vec::new();
+    for s in scene.camera_samples(camera, ddad::LIDAR) {
+        match s {
+            Ok(s) => samples.push(s),
+            Err(m) => report.problems.push(Problem::new(&scene.path, m)),
+        }
+    }
+    if scene.samples.is_empty() {
+        report
+            .problems
+            .push(Problem::new(&scene.path, "no samples"));
+    }
+    // The val split is what depth is evaluated on: its ground truth needs the lidar.
+    if split == DdadSplit::Val {
+        for s in samples.iter().filter(|s| s.point_cloud.is_none()) {
+            report.problems.push(Problem::new(
+                &scene.path,
+                format!(
+                    "sample {} ({}): no {} point cloud (the val split's ground truth needs it)",
+                    s.index,
+                    s.timestamp,
+                    ddad::LIDAR
+                ),
+            ));
+        }
+    }
+    // Each calibration once: the camera (and the lidar, where a sample has a point cloud).
+    let mut calibrations: Vec<(PathBuf, Option<ddad::Calibration>)> = Vec::new();
+    for s in &samples {
+        if calibrations.iter().any(|(p, _)| *p == s.calibration) {
+            continue;
+        }
+        let calib = match ddad::Calibration::read(&s.calibration) {
+            Ok(c) => {
+                if let Err(e) = c.camera(camera) {
+                    report.push_err(&s.calibration, &e);
+                }
+                let needs_lidar = samples
+                    .iter()
+                    .any(|t| t.calibration == s.calibration && t.point_cloud.is_some());
+                if needs_lidar {
+                    if let Err(e) = c.sensor(ddad::LIDAR) {
+                        report.push_err(&s.calibration, &e);
+                    }
+                }
+                Some(c)
+            }
+            Err(e) => {
+                report.push_err(&s.calibration, &e);
+                None
+            }
+        };
+        calibrations.push((s.calibration.clone(), calib));
+    }
+    // Images: readable, the size the scene declares, one size per scene, plausible intrinsics.
+    let sizes: Vec<Result<(usize, usize), CbwError>> = samples
+        .par_iter()
+        .map(|s| {
+            let r = if !s.image.is_file() {
+                Err(CbwError::Image {
+                    path: s.image.clone(),
+                    message: format!(
+                        "missing image (sample {} of {})",
+                        s.index,
+                        scene.path.display()
+                    ),
+                })
+            } else if decode {
+                image_io::read_rgb(&s.image).map(|i| (i.height, i.width))
+            } else {
+                image_io::image_size(&s.image)
+            };
+            progress(1);
+            r
+        })
+        .collect();
+    let mut first: Option<(usize, usize)> = None;
+    let mut plausible_checked: Vec<PathBuf> = Vec::new();
+    for (s, r) in samples.iter().zip(sizes) {
+        let size = match r {
+            Ok(size) => size,
+            Err(e) => {
+                report.push_err(&s.image, &e);
+                continue;
+            }
+        };
+        if let Some(want) = s.declared_size.filter(|d| *d != size) {
+            report.problems.push(Problem::new(
+                &s.image,
+                format!(
+                    "image is {}x{}, the scene declares {}x{}",
+                    size.0, size.1, want.0, want.1
+                ),
+            ));
+        } else if let Some(want) = first.filter(|f| *f != size) {
+            report.problems.push(Problem::new(
+                &s.image,
+                format!(
+                    "image is {}x{}, expected {}x{} (the scene's first frame's size)",
+                    size.0, size.1, want.0, want.1
+                ),
+            ));
+        }
+        first.get_or_insert(size);
+        if !plausible_checked.contains(&s.calibration) {
+            plausible_checked.push(s.calibration.clone());
+            let calib = calibrations
+                .iter()
+                .find(|(p, _)| *p == s.calibration)
+                .and_then(|(_, c)| c.as_ref());
+            if let Some(Ok((k, _))) = calib.map(|c| c.camera(camera)) {
+                if let Err(m) = k.check_plausible(size) {
+                    report.problems.push(Problem::new(
+                        &s.calibration,
+                        format!("{camera} for a {}x{} image: {m}", size.0, size.1),
+                    ));
+                }
+            }
+        }
+    }
+    // Point clouds: an `N x C` float array named `data` (decompressed when decoding).
+    type CloudShape<'a> = (&'a PathBuf, Result<(usize, usize), CbwError>);
+    let clouds: Vec<CloudShape> = samples
+        .par_iter()
+        .filter_map(|s| s.point_cloud.as_ref())
+        .map(|p| {
+            let r = if !p.is_file() {
+                Err(CbwError::Dataset("missing point cloud".into()))
+            } else if decode {
+                ddad::read_point_cloud(p).map(|pts| (pts.len(), 3))
+            } else {
+                ddad::point_cloud_shape(p)
+            };
+            (p, r)
+        })
+        .collect();
+    for (p, r) in clouds {
+        match r {
+            Ok(_) => {}
+            Err(CbwError::Dataset(m)) => report.problems.push(Problem::new(p, m)),
+            Err(e) => report.push_err(p, &e),
+        }
+    }
+    report.sequences += 1;
+    report.frames += samples.len();
+    report.snippets += samples.len().saturating_sub(snippet_length - 1);
 }

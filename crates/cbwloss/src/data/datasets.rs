@@ -1,5 +1,5 @@
-//! Dataset readers: the built-in world's sequence layout, KITTI raw, KITTI odometry, and a
-//! folder (or video) of your own frames. Each reads the official layout directly, with no
+//! Dataset readers: the built-in world's sequence layout, KITTI raw, KITTI odometry, DDAD, and
+//! a folder (or video) of your own frames. Each reads the official layout directly, with no
 //! preprocessing step, and yields [`Sequence`]s split into train / val / test.
 //!
 //! # KITTI raw (`kitti-raw`)
@@ -22,6 +22,18 @@
 //! Sequences 00-08 train, 09-10 test (the paper's protocol); poses are attached where the file
 //! exists.
 //!
+//! # DDAD (`ddad`)
+//! ```text
+//! ROOT/ddad.json                                 scene_splits: "0" train, "1" val, "2" test
+//! ROOT/000000/scene_<sha1>.json                  samples in time order, their datums
+//! ROOT/000000/calibration/<sha1>.json            intrinsics, extrinsics per sensor
+//! ROOT/000000/rgb/CAMERA_01/<timestamp>.png      ROOT/000000/point_cloud/LIDAR/<timestamp>.npz
+//! ```
+//! One camera (`camera`, `CAMERA_01` by default) is read; each scene is a sequence (cut where
+//! the calibration changes), with the camera's ego-poses attached. The index's train scenes
+//! train, its val scenes validate (and are what the paper evaluates on), its test scenes
+//! test. The format and the ground truth: [`super::ddad`].
+//!
 //! # Folder (`folder`)
 //! `ROOT` holds frames (`*.png`, `*.jpg`) directly, or one sub-folder of frames per sequence,
 //! or `ROOT` is a video file (decoded by `ffmpeg`, optionally at `fps`). Intrinsics come from,
@@ -41,7 +53,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    image_io,
+    ddad, image_io,
     kitti::{read_split, CalibFile},
     sequence::{list_images, read_cam_txt, read_kitti_poses, Sequence},
     video,
@@ -64,6 +76,9 @@ pub enum DatasetKind {
     KittiOdom,
     /// A folder of frames (or sub-folders, or a video) with `cam.txt` or `intrinsics.json`.
     Folder,
+    /// DDAD in its DGP layout (`ddad.json`, `scene_*.json`, `calibration/`, `rgb/`,
+    /// `point_cloud/`).
+    Ddad,
 }
 
 impl std::str::FromStr for DatasetKind {
@@ -74,8 +89,9 @@ impl std::str::FromStr for DatasetKind {
             "kitti-raw" => Ok(Self::KittiRaw),
             "kitti-odom" => Ok(Self::KittiOdom),
             "folder" => Ok(Self::Folder),
+            "ddad" => Ok(Self::Ddad),
             _ => Err(format!(
-                "unknown dataset `{s}`; expected synthetic, kitti-raw, kitti-odom or folder"
+                "unknown dataset `{s}`; expected synthetic, kitti-raw, kitti-odom, ddad or folder"
             )),
         }
     }
@@ -88,6 +104,7 @@ impl std::fmt::Display for DatasetKind {
             Self::KittiRaw => "kitti-raw",
             Self::KittiOdom => "kitti-odom",
             Self::Folder => "folder",
+            Self::Ddad => "ddad",
         })
     }
 }
@@ -103,6 +120,8 @@ pub struct OpenOptions {
     pub val_every: usize,
     /// Folder from a video: decode at this frame rate (`None`: every frame).
     pub fps: Option<f64>,
+    /// DDAD: the camera read (`CAMERA_01`, the front camera, by default).
+    pub camera: String,
 }
 
 impl Default for OpenOptions {
@@ -112,6 +131,7 @@ impl Default for OpenOptions {
             split_file: None,
             val_every: 10,
             fps: None,
+            camera: ddad::DEFAULT_CAMERA.to_string(),
         }
     }
 }
@@ -511,6 +531,15 @@ pub fn open(kind: DatasetKind, root: &Path, opts: &OpenOptions) -> Result<Splits
             val: Vec::new(),
             test: Vec::new(),
         }),
+        DatasetKind::Ddad => {
+            let index = ddad::DatasetIndex::open(root)?;
+            let split = |s| ddad::split_sequences(&index, s, &opts.camera);
+            Ok(Splits {
+                train: drop_static(split(ddad::DdadSplit::Train)?, opts.static_threshold)?,
+                val: drop_static(split(ddad::DdadSplit::Val)?, opts.static_threshold)?,
+                test: split(ddad::DdadSplit::Test)?,
+            })
+        }
     }
 }
 

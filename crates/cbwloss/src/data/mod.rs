@@ -1,7 +1,7 @@
 //! Data: images on disk, sequences of frames with intrinsics (and, where known, ground-truth
 //! depth, poses and moving-object masks), snippets and batches, and the built-in synthetic world.
-//! [`datasets`] reads KITTI raw, KITTI odometry and folders or videos of your own frames into
-//! the same [`Sequence`]s; [`augment`] is the training augmentation; [`check`] validates a
+//! [`datasets`] reads KITTI raw, KITTI odometry, DDAD ([`ddad`]) and folders or videos of your
+//! own frames into the same [`Sequence`]s; [`augment`] is the training augmentation; [`check`] validates a
 //! dataset and lists every problem.
 //!
 //! # The sequence-folder layout (written by `cbw synth`, read by `cbw train`)
@@ -19,6 +19,7 @@ pub mod augment;
 pub mod batch;
 pub mod check;
 pub mod datasets;
+pub mod ddad;
 pub mod image_io;
 pub mod kitti;
 pub mod sequence;

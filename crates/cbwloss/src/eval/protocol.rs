@@ -229,6 +229,74 @@ pub fn prediction_at_gt_size(
     Ok(disp.iter().map(|d| 1.0 / d).collect())
 }
 
+/// Scores predictions one image at a time, with the rules of [`score_predictions`], so that a
+/// large split (DDAD's 3 950 full-size maps) need not be held in memory at once.
+#[derive(Debug, Clone)]
+pub struct ProtocolScorer {
+    opts: ProtocolOptions,
+    acc: DepthMetricsAccumulator,
+    next: usize,
+}
+
+impl ProtocolScorer {
+    /// A scorer with nothing added.
+    pub fn new(opts: ProtocolOptions) -> Self {
+        Self {
+            opts,
+            acc: DepthMetricsAccumulator::default(),
+            next: 0,
+        }
+    }
+
+    /// Scores the next image. Errors name its index (0-based, in the order added): a
+    /// mismatched map, an invalid prediction, no valid pixel under the protocol.
+    pub fn add(&mut self, pred: &PredictionMap, gt: &GroundTruthMap) -> Result<()> {
+        let (i, opts) = (self.next, self.opts);
+        self.next += 1;
+        if gt.values.len() != gt.height * gt.width {
+            return Err(CbwError::Invalid(format!(
+                "ground truth {i}: {} values for a {}x{} map",
+                gt.values.len(),
+                gt.height,
+                gt.width
+            )));
+        }
+        let depth = prediction_at_gt_size(pred, gt.height, gt.width, i)?;
+        let mask = opts.protocol.mask(gt.values, gt.height, gt.width, opts.cap);
+        let scored = self.acc.add_masked(
+            gt.values,
+            &depth,
+            &mask,
+            (MIN_DEPTH, opts.cap),
+            opts.median_scaling,
+            i,
+        )?;
+        if !scored {
+            return Err(CbwError::Invalid(format!(
+                "ground truth {i}: no valid pixel under the `{}` protocol (cap {} m)",
+                opts.protocol.name(),
+                opts.cap
+            )));
+        }
+        Ok(())
+    }
+
+    /// The scores of the images added so far (an error when there are none).
+    pub fn finish(&self) -> Result<ProtocolScores> {
+        let metrics = self
+            .acc
+            .mean()
+            .ok_or_else(|| CbwError::Invalid("no images to score".into()))?;
+        let ratios = self.acc.scale_ratio_stats();
+        Ok(ProtocolScores {
+            metrics,
+            images: self.acc.images(),
+            ratio_median: ratios.map(|r| r.0),
+            ratio_std: ratios.map(|r| r.1),
+        })
+    }
+}
+
 /// Scores predictions against ground truth (same count, in split order) with a protocol.
 /// Errors name the index of a mismatched or invalid pair, and of an image whose mask is empty.
 pub fn score_predictions(
@@ -243,42 +311,9 @@ pub fn score_predictions(
             gts.len()
         )));
     }
-    let mut acc = DepthMetricsAccumulator::default();
-    for (i, (p, g)) in preds.iter().zip(gts).enumerate() {
-        if g.values.len() != g.height * g.width {
-            return Err(CbwError::Invalid(format!(
-                "ground truth {i}: {} values for a {}x{} map",
-                g.values.len(),
-                g.height,
-                g.width
-            )));
-        }
-        let depth = prediction_at_gt_size(p, g.height, g.width, i)?;
-        let mask = opts.protocol.mask(g.values, g.height, g.width, opts.cap);
-        let scored = acc.add_masked(
-            g.values,
-            &depth,
-            &mask,
-            (MIN_DEPTH, opts.cap),
-            opts.median_scaling,
-            i,
-        )?;
-        if !scored {
-            return Err(CbwError::Invalid(format!(
-                "ground truth {i}: no valid pixel under the `{}` protocol (cap {} m)",
-                opts.protocol.name(),
-                opts.cap
-            )));
-        }
+    let mut scorer = ProtocolScorer::new(*opts);
+    for (p, g) in preds.iter().zip(gts) {
+        scorer.add(p, g)?;
     }
-    let metrics = acc
-        .mean()
-        .ok_or_else(|| CbwError::Invalid("no images to score".into()))?;
-    let ratios = acc.scale_ratio_stats();
-    Ok(ProtocolScores {
-        metrics,
-        images: acc.images(),
-        ratio_median: ratios.map(|r| r.0),
-        ratio_std: ratios.map(|r| r.1),
-    })
+    scorer.finish()
 }

@@ -76,6 +76,36 @@ impl Se3 {
         }
     }
 
+    /// From a rotation quaternion `(qw, qx, qy, qz)` (Hamilton convention, as DGP's
+    /// `geometry.proto` and pyquaternion use it: `X' = q·X·q⁻¹`) and a translation. The
+    /// quaternion is normalised first (as pyquaternion does before building a matrix); `None`
+    /// when it is zero or not finite.
+    pub fn from_quaternion(q: [f64; 4], t: [f64; 3]) -> Option<Self> {
+        let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !(n.is_finite() && n > 1e-12 && t.iter().all(|v| v.is_finite())) {
+            return None;
+        }
+        let [w, x, y, z] = q.map(|v| v / n);
+        let r = [
+            [
+                1.0 - 2.0 * (y * y + z * z),
+                2.0 * (x * y - z * w),
+                2.0 * (x * z + y * w),
+            ],
+            [
+                2.0 * (x * y + z * w),
+                1.0 - 2.0 * (x * x + z * z),
+                2.0 * (y * z - x * w),
+            ],
+            [
+                2.0 * (x * z - y * w),
+                2.0 * (y * z + x * w),
+                1.0 - 2.0 * (x * x + y * y),
+            ],
+        ];
+        Some(Self { r, t })
+    }
+
     /// Back to a pose vector `(tx, ty, tz, rx, ry, rz)` with `R = Rx·Ry·Rz`
     /// (`ry` in `[-π/2, π/2]`).
     pub fn to_vec(&self) -> [f64; 6] {

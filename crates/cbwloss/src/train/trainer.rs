@@ -269,7 +269,8 @@ pub fn optimizer<B: AutodiffBackend>(config: &Config) -> Optim<B> {
 fn precheck_data(config: &Config) -> Result<()> {
     use crate::data::{check, datasets::DatasetKind};
     let d = &config.data;
-    if d.path.is_file() {
+    // A video file is decoded (and so checked) when opened; DDAD's root may be its index file.
+    if d.path.is_file() && d.dataset != DatasetKind::Ddad {
         return Ok(());
     }
     let decodes_anyway = d.dataset != DatasetKind::Synthetic && d.static_threshold > 0.0;
@@ -289,6 +290,7 @@ fn precheck_data(config: &Config) -> Result<()> {
             snippet_length: d.snippet_length,
             split_file: d.split_file.clone(),
             decode: !decodes_anyway,
+            camera: d.camera.clone(),
         },
         &|_| {},
     );

@@ -246,6 +246,7 @@ fn a_corrupt_png_a_missing_frame_and_a_bad_calibration_line_are_all_reported_by_
         snippet_length: 3,
         split_file: Some(split),
         decode: true,
+        ..CheckOptions::default()
     };
     let report = check(DatasetKind::KittiRaw, root, &opts, &|_| {});
     let lines: Vec<String> = report.problems.iter().map(|p| p.to_string()).collect();

@@ -9,6 +9,7 @@ mod common;
 mod config;
 mod data;
 mod datasets;
+mod ddad;
 mod eval;
 mod geometry;
 mod interop;

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use cbwloss::{
     config::Config,
-    data::{datasets, image_io, kitti, sequence},
+    data::{datasets, ddad, image_io, kitti, sequence},
     eval::trajectory::Trajectory,
     io::NpyArray,
     train::{checkpoint, checkpoint::TrainState, metrics_log::MetricsLog},
@@ -23,6 +23,16 @@ fn read_everything(dir: &Path, bytes: &[u8]) {
     let _ = kitti::CalibFile::read(&path);
     let _ = kitti::read_split(&path);
     let _ = kitti::read_velodyne(&path);
+    let _ = ddad::DatasetIndex::read(&path);
+    if let Ok(scene) = ddad::Scene::read(&path) {
+        let _ = scene.camera_samples("CAMERA_01", ddad::LIDAR);
+    }
+    if let Ok(c) = ddad::Calibration::read(&path) {
+        let _ = c.camera("CAMERA_01");
+    }
+    let _ = ddad::read_point_cloud(&path);
+    let _ = ddad::point_cloud_shape(&path);
+    let _ = NpyArray::read_npz(&path, "data");
     let _ = datasets::read_intrinsics_json(&path, (64, 128));
     let _ = MetricsLog::read(&path);
     let _ = image_io::read_rgb(&path);
@@ -54,7 +64,30 @@ fn valid_inputs() -> Vec<Vec<u8>> {
     image::RgbImage::from_pixel(8, 8, image::Rgb([10, 200, 30]))
         .write_to(&mut jpeg, image::ImageFormat::Jpeg)
         .expect("jpeg");
+    let npz = {
+        use std::io::Write;
+        let mut z = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+        let opts = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Deflated);
+        z.start_file("data.npy", opts).expect("member");
+        z.write_all(&npy).expect("write");
+        z.finish().expect("zip").into_inner()
+    };
+    let calibration = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/ddad/c0e1a6f1c439b282be0066d8dfcad9dd54782030.json"),
+    )
+    .expect("calibration fixture");
+    let scene = br#"{"samples": [{"datum_keys": ["a", "b"], "calibration_key": "c"}],
+        "data": [{"key": "a", "id": {"name": "CAMERA_01"}, "datum": {"image":
+        {"filename": "rgb/CAMERA_01/1.png", "height": 4, "width": "6", "pose": {"rotation":
+        {"qw": 1}}}}}, {"key": "b", "id": {"name": "LIDAR"}, "datum": {"point_cloud":
+        {"filename": "point_cloud/LIDAR/1.npz", "point_format": ["X", "Y", "Z"]}}}]}"#
+        .to_vec();
     vec![
+        npz,
+        calibration,
+        scene,
         npy,
         png.into_inner(),
         jpeg.into_inner(),
@@ -83,7 +116,7 @@ proptest! {
 
     #[test]
     fn damaged_valid_files_never_panic_a_reader(
-        which in 0usize..12,
+        which in 0usize..15,
         cut in 0.0f64..1.0,
         flips in proptest::collection::vec((0.0f64..1.0, any::<u8>()), 0..6),
     ) {
