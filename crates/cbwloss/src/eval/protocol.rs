@@ -10,6 +10,16 @@
 //! | `eigen-improved` | KITTI depth annotations, value/256 (652 frames) | `gt > 0` |
 //! | `ddad` | projected lidar | `0 < gt < cap` (cap 200 m) |
 //! | `synthetic` | the built-in world | `1e-3 < gt < cap` |
+//!
+//! `ddad` follows PackNet-SfM's `compute_depth_metrics` (the evaluation behind the DDAD numbers
+//! of PackNet-SfM and of the paper, which compares with them) where it differs from
+//! monodepth2: the predicted *depth* is resized to the ground truth's size bilinearly with
+//! corners aligned (its `scale_depth(..., 'resize')`: `interpolate(mode='bilinear',
+//! align_corners=True)`), not the disparity with half-pixel centres; no crop; valid pixels
+//! `0 < gt < 200` (its `min_depth: 0.0, max_depth: 200.0`); per-image median scaling. Kept
+//! from the common path: the clamp's lower bound 1e-3 (PackNet-SfM's is 0; a positive
+//! prediction below 1 mm does not occur in practice), and an image without a valid pixel is an
+//! error (PackNet-SfM skips it but still divides by the batch size).
 
 use serde::{Deserialize, Serialize};
 
@@ -185,14 +195,46 @@ pub struct ProtocolScores {
     pub ratio_std: Option<f64>,
 }
 
-/// Converts one prediction to depth at the ground truth's size; an error (naming the image
-/// index) when a value is NaN, infinite or not positive.
-pub fn prediction_at_gt_size(
-    pred: &PredictionMap,
-    gt_h: usize,
-    gt_w: usize,
-    index: usize,
-) -> Result<Vec<f32>> {
+/// Bilinear resize with the corner pixels aligned (PyTorch's `interpolate(mode='bilinear',
+/// align_corners=True)`, which PackNet-SfM applies to the predicted depth): output pixel `i`
+/// samples the source at `i·(s-1)/(d-1)` (at 0 when `d = 1`). `src`: `sh·sw`, row-major;
+/// returns `dh·dw`.
+pub fn resize_bilinear_align_corners(
+    src: &[f32],
+    sh: usize,
+    sw: usize,
+    dh: usize,
+    dw: usize,
+) -> Vec<f32> {
+    if sh == dh && sw == dw {
+        return src.to_vec();
+    }
+    let axis = |d: usize, s: usize, out: usize| -> (usize, usize, f32) {
+        let f = if out > 1 {
+            d as f64 * (s - 1) as f64 / (out - 1) as f64
+        } else {
+            0.0
+        };
+        let i0 = (f.floor() as usize).min(s - 1);
+        let i1 = (i0 + 1).min(s - 1);
+        (i0, i1, (f - i0 as f64) as f32)
+    };
+    let cols: Vec<(usize, usize, f32)> = (0..dw).map(|x| axis(x, sw, dw)).collect();
+    let mut out = Vec::with_capacity(dh * dw);
+    for y in 0..dh {
+        let (y0, y1, fy) = axis(y, sh, dh);
+        for &(x0, x1, fx) in &cols {
+            let top = src[y0 * sw + x0] * (1.0 - fx) + src[y0 * sw + x1] * fx;
+            let bottom = src[y1 * sw + x0] * (1.0 - fx) + src[y1 * sw + x1] * fx;
+            out.push(top * (1.0 - fy) + bottom * fy);
+        }
+    }
+    out
+}
+
+/// Checks that a prediction is a non-empty map of positive finite values (errors name the
+/// image index and the pixel).
+fn check_prediction(pred: &PredictionMap, gt_h: usize, gt_w: usize, index: usize) -> Result<()> {
     if pred.height == 0 || pred.width == 0 || gt_h == 0 || gt_w == 0 {
         return Err(CbwError::Invalid(format!(
             "prediction {index}: an empty map ({}x{} predicted, {gt_h}x{gt_w} ground truth)",
@@ -220,6 +262,19 @@ pub fn prediction_at_gt_size(
             if pred.disparity { "disparity" } else { "depth" }
         )));
     }
+    Ok(())
+}
+
+/// Converts one prediction to depth at the ground truth's size (monodepth2: the disparity
+/// resized with half-pixel centres); an error (naming the image index) when a value is NaN,
+/// infinite or not positive.
+pub fn prediction_at_gt_size(
+    pred: &PredictionMap,
+    gt_h: usize,
+    gt_w: usize,
+    index: usize,
+) -> Result<Vec<f32>> {
+    check_prediction(pred, gt_h, gt_w, index)?;
     let disp: Vec<f32> = if pred.disparity {
         pred.values.to_vec()
     } else {
@@ -227,6 +282,29 @@ pub fn prediction_at_gt_size(
     };
     let disp = resize_bilinear_half_pixel(&disp, pred.height, pred.width, gt_h, gt_w);
     Ok(disp.iter().map(|d| 1.0 / d).collect())
+}
+
+/// Converts one prediction to depth at the ground truth's size as PackNet-SfM does (the
+/// depth resized with corners aligned); errors as [`prediction_at_gt_size`].
+pub fn prediction_at_gt_size_packnet(
+    pred: &PredictionMap,
+    gt_h: usize,
+    gt_w: usize,
+    index: usize,
+) -> Result<Vec<f32>> {
+    check_prediction(pred, gt_h, gt_w, index)?;
+    let depth: Vec<f32> = if pred.disparity {
+        pred.values.iter().map(|d| 1.0 / d).collect()
+    } else {
+        pred.values.to_vec()
+    };
+    Ok(resize_bilinear_align_corners(
+        &depth,
+        pred.height,
+        pred.width,
+        gt_h,
+        gt_w,
+    ))
 }
 
 /// Scores predictions one image at a time, with the rules of [`score_predictions`], so that a
@@ -261,7 +339,10 @@ impl ProtocolScorer {
                 gt.width
             )));
         }
-        let depth = prediction_at_gt_size(pred, gt.height, gt.width, i)?;
+        let depth = match opts.protocol {
+            Protocol::Ddad => prediction_at_gt_size_packnet(pred, gt.height, gt.width, i)?,
+            _ => prediction_at_gt_size(pred, gt.height, gt.width, i)?,
+        };
         let mask = opts.protocol.mask(gt.values, gt.height, gt.width, opts.cap);
         let scored = self.acc.add_masked(
             gt.values,

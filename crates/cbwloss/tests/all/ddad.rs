@@ -1003,3 +1003,46 @@ fn real_calibration_round_trip() {
         assert!((got - want).abs() < 1e-9, "{got} vs {want}");
     }
 }
+
+/// The `ddad` protocol resizes the predicted depth as PackNet-SfM does (bilinear, corners
+/// aligned), not the disparity with half-pixel centres as monodepth2.
+#[test]
+fn the_ddad_protocol_resizes_depth_with_corners_aligned_as_packnet_sfm() {
+    use cbwloss::eval::protocol::{
+        resize_bilinear_align_corners, score_predictions, GroundTruthMap, PredictionMap, Protocol,
+        ProtocolOptions,
+    };
+    // PyTorch: interpolate([[1, 3]], size=(1, 4), mode='bilinear', align_corners=True).
+    let out = resize_bilinear_align_corners(&[1.0, 3.0], 1, 2, 1, 4);
+    for (got, want) in out.iter().zip([1.0, 5.0 / 3.0, 7.0 / 3.0, 3.0]) {
+        assert!((got - want).abs() < 1e-6, "{out:?}");
+    }
+    let out = resize_bilinear_align_corners(&[0.0, 1.0, 2.0, 3.0], 2, 2, 3, 3);
+    assert_eq!(out, vec![0.0, 0.5, 1.0, 1.0, 1.5, 2.0, 2.0, 2.5, 3.0]);
+    assert_eq!(
+        resize_bilinear_align_corners(&[4.0, 6.0], 1, 2, 1, 1),
+        vec![4.0]
+    );
+    // Depth 1 and 3 resized to three pixels is 1, 2, 3: exact against that ground truth;
+    // through the disparity (monodepth2's resize) the middle would be 1.5.
+    let pred = [PredictionMap {
+        height: 1,
+        width: 2,
+        values: &[1.0, 3.0],
+        disparity: false,
+    }];
+    let gt = [GroundTruthMap {
+        height: 1,
+        width: 3,
+        values: &[1.0, 2.0, 3.0],
+    }];
+    let opts = |protocol| ProtocolOptions {
+        protocol,
+        cap: 200.0,
+        median_scaling: false,
+    };
+    let ddad = score_predictions(&pred, &gt, &opts(Protocol::Ddad)).expect("scores");
+    assert!(ddad.metrics.abs_rel < 1e-7, "{:?}", ddad.metrics);
+    let synthetic = score_predictions(&pred, &gt, &opts(Protocol::Synthetic)).expect("scores");
+    assert!(synthetic.metrics.abs_rel > 0.05, "{:?}", synthetic.metrics);
+}
