@@ -544,6 +544,13 @@ impl Calibration {
                     None => non_pinhole.push((field.to_string(), f64::NAN)),
                 }
             }
+            if k.skew != 0.0 && k.fx > 0.0 && k.fy > 0.0 {
+                tracing::warn!(
+                    "{}: {name} has skew {}, which is ignored (as DGP ignores it)",
+                    path.display(),
+                    k.skew
+                );
+            }
             sensors.push(SensorCalibration {
                 name: name.clone(),
                 // DGP: a camera only "if intrinsic.fx > 0 and intrinsic.fy > 0".
@@ -608,13 +615,6 @@ impl Calibration {
                     fields.join(", ")
                 ),
             ));
-        }
-        if s.skew != 0.0 {
-            tracing::warn!(
-                "{}: {name} has skew {}, which is ignored (as DGP ignores it)",
-                self.path.display(),
-                s.skew
-            );
         }
         Ok((k, s.sensor_to_vehicle))
     }
