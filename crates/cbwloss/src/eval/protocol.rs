@@ -123,13 +123,27 @@ pub fn resize_bilinear_half_pixel(
     dh: usize,
     dw: usize,
 ) -> Vec<f32> {
+    resize_bilinear_with(src, sh, sw, dh, dw, |d, s, out| {
+        (d as f64 + 0.5) * s as f64 / out as f64 - 0.5
+    })
+}
+
+/// Bilinear resize of a `sh·sw` map to `dh·dw`: output pixel `d` of an axis of `out` pixels
+/// samples source coordinate `coord(d, s, out)`, clamped to `[0, s - 1]` (edge replication).
+fn resize_bilinear_with(
+    src: &[f32],
+    sh: usize,
+    sw: usize,
+    dh: usize,
+    dw: usize,
+    coord: impl Fn(usize, usize, usize) -> f64,
+) -> Vec<f32> {
     if sh == dh && sw == dw {
         return src.to_vec();
     }
     let axis = |d: usize, s: usize, out: usize| -> (usize, usize, f32) {
-        let f = (d as f64 + 0.5) * s as f64 / out as f64 - 0.5;
-        let f = f.clamp(0.0, (s - 1) as f64);
-        let i0 = f.floor() as usize;
+        let f = coord(d, s, out).clamp(0.0, (s - 1) as f64);
+        let i0 = (f.floor() as usize).min(s - 1);
         let i1 = (i0 + 1).min(s - 1);
         (i0, i1, (f - i0 as f64) as f32)
     };
@@ -206,30 +220,13 @@ pub fn resize_bilinear_align_corners(
     dh: usize,
     dw: usize,
 ) -> Vec<f32> {
-    if sh == dh && sw == dw {
-        return src.to_vec();
-    }
-    let axis = |d: usize, s: usize, out: usize| -> (usize, usize, f32) {
-        let f = if out > 1 {
+    resize_bilinear_with(src, sh, sw, dh, dw, |d, s, out| {
+        if out > 1 {
             d as f64 * (s - 1) as f64 / (out - 1) as f64
         } else {
             0.0
-        };
-        let i0 = (f.floor() as usize).min(s - 1);
-        let i1 = (i0 + 1).min(s - 1);
-        (i0, i1, (f - i0 as f64) as f32)
-    };
-    let cols: Vec<(usize, usize, f32)> = (0..dw).map(|x| axis(x, sw, dw)).collect();
-    let mut out = Vec::with_capacity(dh * dw);
-    for y in 0..dh {
-        let (y0, y1, fy) = axis(y, sh, dh);
-        for &(x0, x1, fx) in &cols {
-            let top = src[y0 * sw + x0] * (1.0 - fx) + src[y0 * sw + x1] * fx;
-            let bottom = src[y1 * sw + x0] * (1.0 - fx) + src[y1 * sw + x1] * fx;
-            out.push(top * (1.0 - fy) + bottom * fy);
         }
-    }
-    out
+    })
 }
 
 /// Checks that a prediction is a non-empty map of positive finite values (errors name the
