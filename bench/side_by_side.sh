@@ -8,6 +8,11 @@
 #
 #   bash bench/side_by_side.sh                # sizes 128x416 256x832, all cores
 #   SIZES=128x416 ITER=5 bash bench/side_by_side.sh
+#   PROFILE=1 SIZES=128x416 bash bench/side_by_side.sh   # also both op profiles, side by side
+#
+# With PROFILE=1, after the timing, each size is profiled op by op on both sides (`cbw bench
+# --profile-ops`, torch.profiler): $OUT/cbw-ops-SIZE.md and $OUT/torch-ops-SIZE.md list every op
+# by shape, and $OUT/ops_side_by_side.md puts the kinds of work next to each other.
 #
 # The reference's requirements go into a virtual environment (VENV, default
 # bench/reference/.venv) installed from PyPI on the first run.
@@ -58,3 +63,48 @@ print(f"\nPyTorch {t['torch']}, {t['threads']} threads, batch {t['batch']}, {t['
 print("cbw Cinv / Pinv training-step time (paper: Cinv saves the second CameraNet pass): "
       + ", ".join(f"{s} {r:.3f}" for s, r in ratios))
 PY
+if [ "${PROFILE:-0}" = 1 ]; then
+  for size in $SIZES; do
+    echo "== $size: op profiles" >&2
+    RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --inverse-pose computed \
+      --warmup "$WARMUP" --iterations "$ITER" --profile-ops "$OUT/cbw-ops-$size.md" >&2
+    "$VENV/bin/python" bench/reference/cbw_reference.py --size "$size" --threads "$THREADS" \
+      --warmup "$WARMUP" --iterations "$ITER" --profile "$OUT/torch-ops-$size.md" > /dev/null
+  done
+  python3 - "$OUT" $SIZES <<'PY' | tee "$OUT/ops_side_by_side.md"
+import json, sys
+out, sizes = sys.argv[1], sys.argv[2:]
+# Coarse groups both profilers can be mapped onto (PyTorch computes both convolution gradients
+# in one op, and its batch norm is one op where cbw's is element-wise arithmetic).
+def cbw_group(cat):
+    return {"convolution forward": "convolution forward",
+            "convolution input gradient": "convolution gradients",
+            "convolution weight gradient": "convolution gradients"}.get(cat, "every other op")
+def torch_group(cat):
+    return {"convolution forward": "convolution forward",
+            "convolution gradients (input + weight)": "convolution gradients"}.get(cat, "every other op")
+print("| size | training step, ms per step | PyTorch | cbw | cbw / PyTorch |")
+print("|---|---|---|---|---|")
+for s in sizes:
+    c = json.load(open(f"{out}/cbw-ops-{s}.json"))
+    t = json.load(open(f"{out}/torch-ops-{s}.json"))
+    cg, tg = {}, {}
+    for r in c["rows"]:
+        if r["phase"] != "inference":
+            g = cbw_group({"conv2d": "convolution forward", "conv2d_x_backward": "convolution input gradient",
+                           "conv2d_weight_backward": "convolution weight gradient"}.get(r["op"], "other"))
+            cg[g] = cg.get(g, 0.0) + r["ms"]
+    wall = sum(ms for p, ms in c["phase_ms"] if p != "inference")
+    cg["outside backend ops (fused kernels, autodiff, glue)"] = wall - sum(cg.values())
+    for cat, ms in t["categories"]["training step"].items():
+        tg[torch_group(cat)] = tg.get(torch_group(cat), 0.0) + ms
+    twall = sum(t["phase_ms"].values())
+    for g in ["convolution forward", "convolution gradients", "every other op",
+              "outside backend ops (fused kernels, autodiff, glue)"]:
+        tm, cm = tg.get(g), cg.get(g, 0.0)
+        ratio = f"{cm / tm:.2f}" if tm else "-"
+        print(f"| {s} | {g} | {tm:.1f} | {cm:.1f} | {ratio} |" if tm is not None else f"| {s} | {g} | - | {cm:.1f} | - |")
+    print(f"| {s} | whole step (profiled, so a little slower than the timing) | {twall:.1f} | {wall:.1f} | {wall / twall:.2f} |")
+print("\nOp by op: cbw-ops-SIZE.md and torch-ops-SIZE.md in this folder.")
+PY
+fi

@@ -13,6 +13,7 @@ Prints one JSON object (median ms of the training step and its parts, DepthNet i
 """
 
 import argparse
+import os
 import json
 import statistics
 import time
@@ -271,6 +272,10 @@ def main():
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--iterations", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--profile", metavar="FILE.md",
+                    help="after the timing, profile --iterations more steps and inferences with torch.profiler "
+                         "and write the ops by self time (and by kind of work) here as Markdown")
+    ap.add_argument("--profile-rows", type=int, default=60)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
@@ -283,13 +288,18 @@ def main():
     k = torch.tensor([[0.58 * w, 0, 0.5 * w], [0, 1.92 * h, 0.5 * h], [0, 0, 1.0]]).expand(a.batch, 3, 3)
     k_inv = torch.linalg.inv(k)
     times = {"forward": [], "backward": [], "optimizer": [], "total": []}
-    for it in range(a.warmup + a.iterations):
-        t0 = time.perf_counter()
+
+    def train_step():
         depths, feats = depth(torch.cat([tgt] + refs, 0))
         p = pose(tgt, refs)
         t_tr = [euler_to_mat(p[:, i]) for i in range(n)]
         t_rt = [inverse(t) for t in t_tr]
         loss = cbw_loss(tgt, refs, depths, feats, k, k_inv, t_tr, t_rt)
+        return loss
+
+    for it in range(a.warmup + a.iterations):
+        t0 = time.perf_counter()
+        loss = train_step()
         t1 = time.perf_counter()
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -312,6 +322,92 @@ def main():
     out["depth_inference_ms"] = statistics.median(inf)
     out.update(size=a.size, batch=a.batch, snippet=a.snippet, threads=a.threads, torch=torch.__version__)
     print(json.dumps(out))
+    if a.profile:
+        depth.train()
+        write_profile(a, depth, train_step, opt, h, w)
+
+
+# The kind of layer work an aten op is (the categories of `cbw bench --profile-ops`, as far as
+# PyTorch's ops map onto them: PyTorch's convolution backward computes both gradients in one op).
+CATEGORIES = [
+    ("convolution_backward", "convolution gradients (input + weight)"),
+    ("convolution", "convolution forward"), ("conv2d", "convolution forward"),
+    ("batch_norm", "batch norm"),
+    ("elu", "activations"), ("relu", "activations"), ("threshold", "activations"),
+    ("sigmoid", "activations"),
+    ("reflection_pad", "reflection padding"),
+    ("upsample", "upsampling"),
+    ("max_pool", "pooling"),
+    ("grid_sampler", "bilinear sampling"),
+    ("cat", "concatenation"),
+    ("_foreach", "optimizer"), ("addcdiv", "optimizer"), ("addcmul", "optimizer"), ("lerp", "optimizer"),
+    ("slice", "slicing and gathering"), ("index", "slicing and gathering"), ("select", "slicing and gathering"),
+    ("sum", "reductions"), ("mean", "reductions"), ("max", "reductions"), ("min", "reductions"),
+    ("copy_", "creation and copies"), ("clone", "creation and copies"), ("zeros", "creation and copies"),
+    ("empty", "creation and copies"), ("fill_", "creation and copies"),
+]
+
+
+def category(name):
+    n = name.replace("aten::", "")
+    for key, cat in CATEGORIES:
+        if key in n:
+            return cat
+    return "element-wise and other"
+
+
+def write_profile(a, depth, train_step, opt, h, w):
+    from torch.profiler import ProfilerActivity, profile, record_function
+    steps = a.iterations
+    with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+        for _ in range(steps):
+            with record_function("forward"):
+                loss = train_step()
+            opt.zero_grad(set_to_none=True)
+            with record_function("backward"):
+                loss.backward()
+            with record_function("optimizer"):
+                opt.step()
+    depth.eval()
+    with torch.no_grad(), profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof_inf:
+        x = torch.rand(1, 3, h, w)
+        for _ in range(steps):
+            depth(x)
+    lines = [f"PyTorch {torch.__version__} op profile ({a.threads} threads): {a.size}, batch {a.batch}, "
+             f"{a.snippet}-frame snippets; self CPU time per step, mean of {steps} steps (inference: 1 frame).", ""]
+    summary = {"phase_ms": {}, "categories": {}, "rows": []}
+    phase_ms = summary["phase_ms"]
+    for ev in prof.key_averages():
+        if ev.key in ("forward", "backward", "optimizer"):
+            phase_ms[ev.key] = ev.cpu_time_total / 1e3 / steps
+    step_ms = sum(phase_ms.values())
+    lines += ["| phase | wall ms (record_function) |", "|---|---|"]
+    lines += [f"| {k} | {v:.1f} |" for k, v in phase_ms.items()]
+    for label, pr in (("training step", prof), ("inference", prof_inf)):
+        cats = {}
+        rows = []
+        for ev in pr.key_averages(group_by_input_shape=True):
+            if ev.key in ("forward", "backward", "optimizer") or ev.self_cpu_time_total <= 0:
+                continue
+            ms = ev.self_cpu_time_total / 1e3 / steps
+            cats[category(ev.key)] = cats.get(category(ev.key), 0.0) + ms
+            rows.append((ms, ev.key, str(ev.input_shapes), ev.count / steps))
+            summary["rows"].append({"of": label, "op": ev.key, "shapes": str(ev.input_shapes),
+                                    "calls": ev.count / steps, "self_ms": ms, "category": category(ev.key)})
+        summary["categories"][label] = cats
+        lines += ["", f"| of | kind of work | self ms | % of the training step |", "|---|---|---|---|"]
+        for cat, ms in sorted(cats.items(), key=lambda kv: -kv[1]):
+            pct = f"{100 * ms / step_ms:.1f}" if label == "training step" and step_ms > 0 else "-"
+            lines.append(f"| {label} | {cat} | {ms:.1f} | {pct} |")
+        lines += ["", f"| of | op | input shapes | calls | self ms |", "|---|---|---|---|---|"]
+        for ms, key, shapes, calls in sorted(rows, reverse=True)[: a.profile_rows]:
+            lines.append(f"| {label} | {key} | {shapes} | {calls:.0f} | {ms:.2f} |")
+    with open(a.profile, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    # The rows as JSON next to the Markdown (bench/side_by_side.sh PROFILE=1 reads it).
+    with open(os.path.splitext(a.profile)[0] + ".json", "w") as f:
+        json.dump(summary, f, indent=1)
+
 
 
 if __name__ == "__main__":

@@ -998,3 +998,57 @@ fn train_reads_a_folder_of_frames_with_normalised_intrinsics() {
     let log = std::fs::read_to_string(run.join("metrics.jsonl")).expect("log");
     assert!(log.contains("\"data_ms\""), "{log}");
 }
+
+#[test]
+fn bench_profiles_the_step_op_by_op() {
+    let tmp = tempfile::tempdir().unwrap();
+    let md = tmp.path().join("ops.md");
+    let json = tmp.path().join("bench.json");
+    let out = cbw(&[
+        "bench",
+        "--size",
+        "64x160",
+        "--batch-size",
+        "1",
+        "--inverse-pose",
+        "computed",
+        "--warmup",
+        "0",
+        "--iterations",
+        "1",
+        "--json",
+        json.to_str().unwrap(),
+        "--profile-ops",
+        md.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "bench failed: {}", stderr(&out));
+    let text = std::fs::read_to_string(&md).unwrap();
+    // Every phase, the kinds of work, and the convolutions by shape (the encoder's first layer).
+    for needle in [
+        "| forward |",
+        "| backward |",
+        "| optimizer |",
+        "| inference |",
+        "convolution weight gradient",
+        "| conv2d | [3, 3, 64, 160] w[64, 3, 7, 7] |",
+    ] {
+        assert!(text.contains(needle), "missing {needle:?} in\n{text}");
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("op profile written to"), "{stdout}");
+    // The rows as JSON next to it, and the timing JSON.
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("ops.json")).unwrap())
+            .unwrap();
+    assert!(rows["rows"].as_array().is_some_and(|r| !r.is_empty()));
+    assert!(json.exists());
+    // CUDA is refused up front.
+    let out = cbw(&[
+        "bench",
+        "--device",
+        "cuda",
+        "--profile-ops",
+        md.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+}

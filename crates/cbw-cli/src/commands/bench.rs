@@ -1,6 +1,6 @@
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use burn::tensor::backend::AutodiffBackend;
 use cbwloss::{
     bench::{bench_train_steps, StepBench},
@@ -52,9 +52,24 @@ pub struct BenchArgs {
     /// sampling, AdamW; see `cbwloss::kernels`), to measure what the kernels buy.
     #[arg(long)]
     no_fused: bool,
+    /// After the timing, profile the first configuration op by op (CPU only): every backend
+    /// operation's time per step by phase (forward, backward, optimizer, DepthNet inference),
+    /// input shape and kind of work, written here as Markdown (the summary is printed), and
+    /// every row as JSON next to it (the same name with `.json`). The recording slows each op
+    /// a little: take step times from the timing, not from this.
+    #[arg(long, value_name = "FILE.md")]
+    profile_ops: Option<PathBuf>,
+    /// Rows of the op profile's detailed table.
+    #[arg(long, default_value_t = 60)]
+    profile_rows: usize,
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
+    if args.profile_ops.is_some() && args.device != DeviceKind::Cpu {
+        anyhow::bail!(
+            "--profile-ops profiles the CPU backend's ops; it cannot be used with --device cuda"
+        );
+    }
     if args.no_fused {
         cbwloss::kernels::set_enabled(false);
     }
@@ -120,6 +135,37 @@ pub fn run(args: BenchArgs) -> Result<()> {
     }
     if let Some(path) = &args.json {
         cbwloss::io::write_atomic(path, serde_json::to_string_pretty(&results)?.as_bytes())?;
+    }
+    if let Some(path) = &args.profile_ops {
+        let profile = cbwloss::bench::profile_train_step::<cbwloss::CpuTrainBackend>(
+            &configs[0],
+            args.warmup,
+            args.iterations.max(1),
+            &Default::default(),
+        )?;
+        let md = profile.to_markdown(args.profile_rows);
+        let json_path = path.with_extension("json");
+        if json_path == *path {
+            anyhow::bail!(
+                "--profile-ops {}: the file for the Markdown table cannot end in .json (its rows go to a .json file next to it)",
+                path.display()
+            );
+        }
+        cbwloss::io::write_atomic(path, md.as_bytes())
+            .with_context(|| format!("cannot write the op profile {}", path.display()))?;
+        cbwloss::io::write_atomic(
+            &json_path,
+            serde_json::to_string_pretty(&profile)?.as_bytes(),
+        )
+        .with_context(|| format!("cannot write the op profile {}", json_path.display()))?;
+        // The phase and kind-of-work tables (everything before the detailed one).
+        let summary: Vec<&str> = md.split("\n\n| phase | op |").collect();
+        println!("{}", summary[0]);
+        println!(
+            "op profile written to {} and {}",
+            path.display(),
+            json_path.display()
+        );
     }
     Ok(())
 }

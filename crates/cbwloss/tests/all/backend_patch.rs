@@ -187,3 +187,48 @@ fn strided_elementwise_ops_match_index_arithmetic() {
     assert!(max_abs_diff(&got_pow, &want_pow) < 1e-5);
     assert!(max_abs_diff(&got_sum, &want_sum) < 1e-5);
 }
+
+#[test]
+fn the_op_profile_counts_each_outermost_op_once_by_shape_and_phase() {
+    use burn_flex::profile;
+    // Shapes no other test uses, so ops of tests running alongside are told apart.
+    let x = Tensor::<B, 4>::from_data(
+        TensorData::new(pseudo_random(3 * 7 * 11, 3), [1, 3, 7, 11]),
+        &dev(),
+    );
+    let w = Tensor::<B, 4>::from_data(
+        TensorData::new(pseudo_random(5 * 3 * 3 * 3, 4), [5, 3, 3, 3]),
+        &dev(),
+    );
+    // Off: nothing is recorded.
+    profile::set_enabled(false);
+    let _ = to_vec(x.clone() + x.clone());
+    assert!(!profile::take()
+        .iter()
+        .any(|r| r.shape == "[1, 3, 7, 11]" && r.op == "float_add"));
+    profile::set_enabled(true);
+    profile::set_phase("unit-test");
+    let y = x.clone() + x.clone();
+    let y = y.clone() * y;
+    let _ = x.clone() + x.clone();
+    let _ = conv2d(
+        x.clone(),
+        w.clone(),
+        None,
+        ConvOptions::new([1, 1], [1, 1], [1, 1], 1),
+    );
+    profile::set_enabled(false);
+    profile::set_phase("");
+    let rows: Vec<_> = profile::take()
+        .into_iter()
+        .filter(|r| r.phase == "unit-test" && r.shape.starts_with("[1, 3, 7, 11]"))
+        .collect();
+    let find = |op: &str| rows.iter().find(|r| r.op == op);
+    assert_eq!(find("float_add").map(|r| r.calls), Some(2), "{rows:?}");
+    assert_eq!(find("float_mul").map(|r| r.calls), Some(1), "{rows:?}");
+    let conv = find("conv2d").expect("conv2d recorded");
+    assert_eq!(conv.calls, 1);
+    assert_eq!(conv.shape, "[1, 3, 7, 11] w[5, 3, 3, 3]");
+    assert!(conv.nanos > 0);
+    drop(y);
+}
