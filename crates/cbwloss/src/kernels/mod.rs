@@ -7,7 +7,9 @@
 //! scatter-add and its zero buffers in the backward), and on the CPU their bookkeeping costs more
 //! than their arithmetic. Here each is one node whose forward and backward are direct loops over
 //! the f32 buffers, parallel over the batch (rayon). [`adamw::FusedAdamW`] does the same for the
-//! optimiser step (one pass per parameter, in place).
+//! optimiser step (one pass per parameter, in place), and [`pad::reflection_pad1`] for the depth
+//! decoder's reflection padding (one pass each way instead of a zero buffer and five slice
+//! assignments forward and back).
 //!
 //! **Dispatch.** The callers stay generic over `B: Backend`
 //! ([`crate::geometry::bilinear_sample`], [`crate::losses::photometric::photometric_error`]).
@@ -22,6 +24,7 @@
 //! buy, and `tests/all/kernels.rs` compares values and gradients of both paths.
 
 pub mod adamw;
+pub mod pad;
 pub mod photometric;
 pub mod sample;
 
@@ -215,4 +218,66 @@ pub(crate) fn run_binary<B: Backend, K: BinaryKernel>(
         return Ok(conv(from_primitive::<CpuBackend, 4>(K::forward(&x, &y))));
     }
     Err((x, y))
+}
+
+/// A fused op of one rank-4 input on Flex f32 tensors whose backward needs only the input's
+/// shape: its forward and its backward.
+pub(crate) trait UnaryKernel: std::fmt::Debug + Send + 'static {
+    /// The output of `x`.
+    fn forward(x: &FlexTensor) -> FlexTensor;
+    /// The input's gradient from the output's gradient (`input_dims`: the input's shape).
+    fn backward(input_dims: [usize; 4], grad: &FlexTensor) -> FlexTensor;
+}
+
+/// The autodiff node of a [`UnaryKernel`]: keeps the input's shape for the backward.
+#[derive(Debug)]
+struct UnaryKernelBackward<K>(std::marker::PhantomData<K>);
+
+impl<K: UnaryKernel> Backward<Flex, 1> for UnaryKernelBackward<K> {
+    type State = [usize; 4];
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        if let Some(node) = node_x {
+            grads.register::<Flex>(node.id, K::backward(ops.state, &grad));
+        }
+    }
+}
+
+/// Runs kernel `K` when `usable` (the caller's shape and dtype checks) and `B` is the CPU
+/// training backend (as one autodiff node) or plain Flex; otherwise hands the input back.
+pub(crate) fn run_unary<B: Backend, K: UnaryKernel>(
+    usable: bool,
+    x: Tensor<B, 4>,
+) -> Result<Tensor<B, 4>, Tensor<B, 4>> {
+    let usable = usable && enabled();
+    if usable && same::<B, CpuTrainBackend>() {
+        count_call();
+        let x = primitive(conv::<_, Tensor<CpuTrainBackend, 4>>(x));
+        let dims = dims4(&x.primitive).unwrap_or_else(|| unreachable!("a rank-4 tensor"));
+        let out = match UnaryKernelBackward::<K>(std::marker::PhantomData)
+            .prepare::<NoCheckpointing>([x.node.clone()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let out = K::forward(&x.primitive);
+                prep.finish(dims, out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(K::forward(&x.primitive)),
+        };
+        return Ok(conv(from_primitive::<CpuTrainBackend, 4>(out)));
+    }
+    if usable && same::<B, CpuBackend>() {
+        count_call();
+        let x = primitive(conv::<_, Tensor<CpuBackend, 4>>(x));
+        return Ok(conv(from_primitive::<CpuBackend, 4>(K::forward(&x))));
+    }
+    Err(x)
 }

@@ -9,7 +9,7 @@ use burn::{
         activation::sigmoid,
         backend::Backend,
         module::interpolate,
-        ops::{InterpolateMode, InterpolateOptions, PadMode},
+        ops::{InterpolateMode, InterpolateOptions},
         Device, Tensor,
     },
 };
@@ -35,7 +35,7 @@ impl<B: Backend> ReflectConv<B> {
     }
 
     fn forward(&self, x: Tensor<B, 4>) -> Tensor<B, 4> {
-        self.conv.forward(x.pad((1, 1, 1, 1), PadMode::Reflect))
+        self.conv.forward(crate::kernels::pad::reflection_pad1(x))
     }
 }
 

@@ -293,3 +293,46 @@ fn fused_adamw_matches_burns_adamw_over_several_steps() {
         "the fused path was not taken"
     );
 }
+
+#[test]
+fn fused_reflection_padding_matches_the_composed_reference_in_value_and_gradient() {
+    use cbwloss::kernels::pad::{reflection_pad1, reflection_pad1_reference};
+    // The smallest side the reflection allows (2), odd sizes, one and many channels.
+    for (shape, seed) in [
+        ([2, 3, 2, 2], 41u64),
+        ([1, 1, 5, 7], 42),
+        ([2, 16, 6, 9], 43),
+        ([1, 2, 3, 2], 44),
+    ] {
+        let run = |f: &dyn Fn(Tensor<B, 4>) -> Tensor<B, 4>| {
+            let x = random(shape, seed, -1.0, 1.0).require_grad();
+            let out = f(x.clone());
+            let weights = random(out.dims(), seed + 1, -1.0, 1.0);
+            let grads = (out.clone() * weights).sum().backward();
+            (to_vec(out), to_vec(x.grad(&grads).expect("input gradient")))
+        };
+        let calls = cbwloss::kernels::fused_calls();
+        let fused = run(&reflection_pad1);
+        assert!(
+            cbwloss::kernels::fused_calls() > calls,
+            "the fused path was not taken"
+        );
+        let reference = run(&reflection_pad1_reference);
+        for (what, f, r) in [
+            ("value", &fused.0, &reference.0),
+            ("gradient", &fused.1, &reference.1),
+        ] {
+            let d = rel_diff(f, r);
+            assert!(d < tol::FUSED_F32_REL, "{shape:?} {what}: {d:e}");
+        }
+    }
+    // Plain Flex (validation, inference).
+    let dev = Default::default();
+    let x = random([1, 3, 4, 5], 45, 0.0, 1.0);
+    let inner = Tensor::<Inner, 4>::from_data(x.clone().into_data(), &dev);
+    let d = rel_diff(
+        &to_vec(reflection_pad1(inner.clone())),
+        &to_vec(reflection_pad1_reference(inner)),
+    );
+    assert!(d < tol::FUSED_F32_REL, "padding on Flex: {d:e}");
+}
