@@ -7,9 +7,11 @@
 //! scatter-add and its zero buffers in the backward), and on the CPU their bookkeeping costs more
 //! than their arithmetic. Here each is one node whose forward and backward are direct loops over
 //! the f32 buffers, parallel over the batch (rayon). [`adamw::FusedAdamW`] does the same for the
-//! optimiser step (one pass per parameter, in place), and [`pad::reflection_pad1`] for the depth
-//! decoder's reflection padding (one pass each way instead of a zero buffer and five slice
-//! assignments forward and back).
+//! optimiser step (one pass per parameter, in place). [`pad::reflection_pad1`] (the depth
+//! decoder's reflection padding: one pass each way instead of a zero buffer and five slice
+//! assignments forward and back) and [`batch_norm::batch_norm`] (the encoders' batch
+//! normalisation: two passes each way instead of a dozen) are tested against burn's ops but not
+//! used by the networks yet (issue 17).
 //!
 //! **Dispatch.** The callers stay generic over `B: Backend`
 //! ([`crate::geometry::bilinear_sample`], [`crate::losses::photometric::photometric_error`]).
@@ -24,6 +26,7 @@
 //! buy, and `tests/all/kernels.rs` compares values and gradients of both paths.
 
 pub mod adamw;
+pub mod batch_norm;
 pub mod pad;
 pub mod photometric;
 pub mod sample;

@@ -336,3 +336,76 @@ fn fused_reflection_padding_matches_the_composed_reference_in_value_and_gradient
     );
     assert!(d < tol::FUSED_F32_REL, "padding on Flex: {d:e}");
 }
+
+#[test]
+fn fused_batch_norm_matches_burns_module_in_value_gradients_and_running_statistics() {
+    use burn::module::Param;
+    use burn::nn::{BatchNorm, BatchNormConfig};
+    use cbwloss::kernels::{batch_norm::batch_norm, with_fused};
+    let dev = Default::default();
+    for (shape, seed) in [
+        ([2, 3, 4, 5], 51u64),
+        ([1, 8, 3, 3], 52),
+        ([3, 2, 1, 1], 53),
+    ] {
+        let c = shape[1];
+        let init = || -> BatchNorm<B> {
+            let mut bn = BatchNormConfig::new(c).init(&dev);
+            // γ, β and running statistics away from their 1 / 0 defaults.
+            let vec1 = |seed: u64, lo: f64, hi: f64| {
+                let v: Vec<f32> = pseudo_random(c, seed)
+                    .into_iter()
+                    .map(|x| (lo + (hi - lo) * x) as f32)
+                    .collect();
+                Tensor::<B, 1>::from_data(burn::tensor::TensorData::new(v, [c]), &dev)
+            };
+            bn.gamma = Param::from_tensor(vec1(seed + 1, 0.5, 1.5));
+            bn.beta = Param::from_tensor(vec1(seed + 2, -0.5, 0.5));
+            bn.running_mean = burn::module::RunningState::new(vec1(seed + 3, -0.2, 0.2));
+            bn.running_var = burn::module::RunningState::new(vec1(seed + 4, 0.5, 2.0));
+            bn
+        };
+        let run = |fused: bool| {
+            with_fused(fused, || {
+                let bn = init();
+                let x = (random(shape, seed, -2.0, 3.0) * 1.5).require_grad();
+                let out = batch_norm(&bn, x.clone());
+                let weights = random(out.dims(), seed + 5, -1.0, 1.0);
+                let grads = (out.clone() * weights).sum().backward();
+                (
+                    to_vec(out),
+                    to_vec(x.grad(&grads).expect("dx")),
+                    to_vec(bn.gamma.grad(&grads).expect("dgamma")),
+                    to_vec(bn.beta.grad(&grads).expect("dbeta")),
+                    to_vec(bn.running_mean.value()),
+                    to_vec(bn.running_var.value()),
+                )
+            })
+        };
+        let calls = cbwloss::kernels::fused_calls();
+        let fused = run(true);
+        assert!(
+            cbwloss::kernels::fused_calls() > calls,
+            "the fused path was not taken"
+        );
+        let reference = run(false);
+        for (what, f, r) in [
+            ("value", &fused.0, &reference.0),
+            ("d/dx", &fused.1, &reference.1),
+            ("d/dgamma", &fused.2, &reference.2),
+            ("d/dbeta", &fused.3, &reference.3),
+            ("running mean", &fused.4, &reference.4),
+            ("running var", &fused.5, &reference.5),
+        ] {
+            let d = rel_diff(f, r);
+            assert!(d < tol::FUSED_F32_REL, "{shape:?} {what}: {d:e}");
+        }
+        // Inference on plain Flex: the running statistics, one affine pass.
+        let bn = burn::module::AutodiffModule::valid(&init());
+        let x = Tensor::<Inner, 4>::from_data(random(shape, seed + 6, -1.0, 1.0).into_data(), &dev);
+        let fused = with_fused(true, || to_vec(batch_norm(&bn, x.clone())));
+        let reference = with_fused(false, || to_vec(batch_norm(&bn, x.clone())));
+        let d = rel_diff(&fused, &reference);
+        assert!(d < tol::FUSED_F32_REL, "{shape:?} inference: {d:e}");
+    }
+}
