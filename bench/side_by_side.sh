@@ -76,10 +76,8 @@ import json, sys
 out, sizes = sys.argv[1], sys.argv[2:]
 # Coarse groups both profilers can be mapped onto (PyTorch computes both convolution gradients
 # in one op, and its batch norm is one op where cbw's is element-wise arithmetic).
-def cbw_group(cat):
-    return {"convolution forward": "convolution forward",
-            "convolution input gradient": "convolution gradients",
-            "convolution weight gradient": "convolution gradients"}.get(cat, "every other op")
+CBW_GROUP = {"conv2d": "convolution forward", "conv2d_x_backward": "convolution gradients",
+             "conv2d_weight_backward": "convolution gradients"}
 def torch_group(cat):
     return {"convolution forward": "convolution forward",
             "convolution gradients (input + weight)": "convolution gradients"}.get(cat, "every other op")
@@ -91,8 +89,7 @@ for s in sizes:
     cg, tg = {}, {}
     for r in c["rows"]:
         if r["phase"] != "inference":
-            g = cbw_group({"conv2d": "convolution forward", "conv2d_x_backward": "convolution input gradient",
-                           "conv2d_weight_backward": "convolution weight gradient"}.get(r["op"], "other"))
+            g = CBW_GROUP.get(r["op"], "every other op")
             cg[g] = cg.get(g, 0.0) + r["ms"]
     wall = sum(ms for p, ms in c["phase_ms"] if p != "inference")
     cg["outside backend ops (fused kernels, autodiff, glue)"] = wall - sum(cg.values())

@@ -389,19 +389,19 @@ def write_profile(a, depth, train_step, opt, h, w):
         for ev in pr.key_averages(group_by_input_shape=True):
             if ev.key in ("forward", "backward", "optimizer") or ev.self_cpu_time_total <= 0:
                 continue
-            ms = ev.self_cpu_time_total / 1e3 / steps
-            cats[category(ev.key)] = cats.get(category(ev.key), 0.0) + ms
-            rows.append((ms, ev.key, str(ev.input_shapes), ev.count / steps))
-            summary["rows"].append({"of": label, "op": ev.key, "shapes": str(ev.input_shapes),
-                                    "calls": ev.count / steps, "self_ms": ms, "category": category(ev.key)})
+            row = {"of": label, "op": ev.key, "shapes": str(ev.input_shapes), "calls": ev.count / steps,
+                   "self_ms": ev.self_cpu_time_total / 1e3 / steps, "category": category(ev.key)}
+            cats[row["category"]] = cats.get(row["category"], 0.0) + row["self_ms"]
+            rows.append(row)
+        summary["rows"] += rows
         summary["categories"][label] = cats
         lines += ["", f"| of | kind of work | self ms | % of the training step |", "|---|---|---|---|"]
         for cat, ms in sorted(cats.items(), key=lambda kv: -kv[1]):
             pct = f"{100 * ms / step_ms:.1f}" if label == "training step" and step_ms > 0 else "-"
             lines.append(f"| {label} | {cat} | {ms:.1f} | {pct} |")
         lines += ["", f"| of | op | input shapes | calls | self ms |", "|---|---|---|---|---|"]
-        for ms, key, shapes, calls in sorted(rows, reverse=True)[: a.profile_rows]:
-            lines.append(f"| {label} | {key} | {shapes} | {calls:.0f} | {ms:.2f} |")
+        for r in sorted(rows, key=lambda r: -r["self_ms"])[: a.profile_rows]:
+            lines.append(f"| {label} | {r['op']} | {r['shapes']} | {r['calls']:.0f} | {r['self_ms']:.2f} |")
     with open(a.profile, "w") as f:
         f.write("\n".join(lines) + "\n")
     # The rows as JSON next to the Markdown (bench/side_by_side.sh PROFILE=1 reads it).

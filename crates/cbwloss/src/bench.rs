@@ -78,6 +78,21 @@ pub struct StepBench {
     pub iterations: usize,
 }
 
+/// The benchmarked configuration in words: networks, size, batch, snippet length, preset
+/// (`resnet18 + pn7, 128x416, batch 2, 3-frame, preset full`).
+pub fn describe(c: &Config) -> String {
+    format!(
+        "{} + {}, {}x{}, batch {}, {}-frame, preset {}",
+        c.model.backbone.name(),
+        c.model.pose_net.name(),
+        c.data.height,
+        c.data.width,
+        c.train.batch_size,
+        c.data.snippet_length,
+        c.loss.preset
+    )
+}
+
 /// A batch rendered from the built-in world at the configuration's size and snippet length.
 pub fn synthetic_batch(config: &Config, seed: u64) -> HostBatch {
     let (h, w, l, b) = (
@@ -337,19 +352,11 @@ impl OpProfile {
     pub fn to_markdown(&self, top: usize) -> String {
         use std::collections::BTreeMap;
         use std::fmt::Write;
-        let c = &self.config;
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "Op profile: {} + {}, {}x{}, batch {}, {}-frame snippets, preset {}; mean of {} steps \
-             (inference: 1 frame, {} runs).\n",
-            c.model.backbone.name(),
-            c.model.pose_net.name(),
-            c.data.height,
-            c.data.width,
-            c.train.batch_size,
-            c.data.snippet_length,
-            c.loss.preset,
+            "Op profile: {}; mean of {} steps (inference: 1 frame, {} runs).\n",
+            describe(&self.config),
             self.steps,
             self.steps
         );
@@ -377,6 +384,14 @@ impl OpProfile {
             .filter(|(p, _)| p != "inference")
             .map(|(_, w)| w)
             .sum();
+        // Share of the training step; inference rows are not part of it.
+        let pct = |phase: &str, ms: f64| {
+            if phase == "inference" {
+                String::from("-")
+            } else {
+                format!("{:.1}", 100.0 * ms / step_ms)
+            }
+        };
         let mut by_cat: BTreeMap<(&str, &str), f64> = BTreeMap::new();
         for r in &self.rows {
             let phase = if r.phase == "inference" {
@@ -391,11 +406,7 @@ impl OpProfile {
         let _ = writeln!(s, "\n| of | kind of work | ms | % of the training step |");
         let _ = writeln!(s, "|---|---|---|---|");
         for ((phase, cat), ms) in cats {
-            let pct = if phase == "inference" {
-                String::from("-")
-            } else {
-                format!("{:.1}", 100.0 * ms / step_ms)
-            };
+            let pct = pct(phase, ms);
             let _ = writeln!(s, "| {phase} | {cat} | {ms:.1} | {pct} |");
         }
         let _ = writeln!(
@@ -404,11 +415,7 @@ impl OpProfile {
         );
         let _ = writeln!(s, "|---|---|---|---|---|---|");
         for r in self.rows.iter().take(top) {
-            let pct = if r.phase == "inference" {
-                String::from("-")
-            } else {
-                format!("{:.1}", 100.0 * r.ms / step_ms)
-            };
+            let pct = pct(&r.phase, r.ms);
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {:.0} | {:.2} | {pct} |",

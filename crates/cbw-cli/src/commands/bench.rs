@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use burn::tensor::backend::AutodiffBackend;
 use cbwloss::{
-    bench::{bench_train_steps, StepBench},
+    bench::{bench_train_steps, describe, StepBench},
     config::{Config, InversePose},
     losses::Preset,
     models::{Backbone, PoseNetKind},
@@ -107,14 +107,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for r in &results {
         let c = &r.config;
         println!(
-            "{} + {}, {}x{}, batch {}, {}-frame, preset {}, inverse pose {:?}: step {:.1} ms (forward {:.1}, backward {:.1}, optimizer {:.1}; min {:.1}, max {:.1}; {} runs after {} warm-up); DepthNet inference {:.1} ms per frame",
-            c.model.backbone.name(),
-            c.model.pose_net.name(),
-            c.data.height,
-            c.data.width,
-            c.train.batch_size,
-            c.data.snippet_length,
-            c.loss.preset,
+            "{}, inverse pose {:?}: step {:.1} ms (forward {:.1}, backward {:.1}, optimizer {:.1}; min {:.1}, max {:.1}; {} runs after {} warm-up); DepthNet inference {:.1} ms per frame",
+            describe(c),
             c.model.inverse_pose,
             r.total.median_ms,
             r.forward.median_ms,

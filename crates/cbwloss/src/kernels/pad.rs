@@ -48,7 +48,7 @@ impl super::UnaryKernel for Pad1 {
     }
 }
 
-/// The input index output index `k` (0..n+2) of a side of length `n` reads.
+/// The input index that output index `k` (0..n+2) of a side of length `n` reads.
 #[inline]
 fn reflect(k: usize, n: usize) -> usize {
     if k == 0 {
