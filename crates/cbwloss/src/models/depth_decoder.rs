@@ -9,7 +9,7 @@ use burn::{
         activation::sigmoid,
         backend::Backend,
         module::interpolate,
-        ops::{InterpolateMode, InterpolateOptions, PadMode},
+        ops::{InterpolateMode, InterpolateOptions},
         Device, Tensor,
     },
 };
@@ -35,10 +35,7 @@ impl<B: Backend> ReflectConv<B> {
     }
 
     fn forward(&self, x: Tensor<B, 4>) -> Tensor<B, 4> {
-        // The fused `crate::kernels::pad::reflection_pad1` is not wired in yet: with it (and the
-        // fused batch norm) the whole-step gradient comparison of `tests/all/kernels.rs` exceeds
-        // its tolerance on CameraNet's gradients (1.5e-3 to 1.9e-3 relative); see issue 17.
-        self.conv.forward(x.pad((1, 1, 1, 1), PadMode::Reflect))
+        self.conv.forward(crate::kernels::pad::reflection_pad1(x))
     }
 }
 

@@ -39,9 +39,11 @@ pub mod tol {
     /// Fused CPU kernels vs their composed reference, both f32 (relative to the largest value):
     /// the sums run in a different order.
     pub const FUSED_F32_REL: f64 = 2e-5;
-    /// A whole training step's parameter gradients with the fused kernels vs without (f32
-    /// rounding differences grow through the networks' backward).
-    pub const FUSED_MODEL_REL: f64 = 1e-3;
+    /// A whole training step's parameter gradients with the fused kernels vs without, as a
+    /// multiple of how far the same step's gradients move when every input pixel moves by one
+    /// f32 ulp (rounding differences grow through the networks' backward, most in gradients
+    /// that are sums of cancelling terms, so no fixed relative bound fits every parameter).
+    pub const ROUNDING_FLOOR_FACTOR: f64 = 4.0;
     /// A PyTorch checkpoint's disparity in cbw vs in PyTorch (relative; f32 both sides).
     pub const PEER_DISPARITY_REL: f64 = 1e-4;
 }

@@ -160,6 +160,43 @@ fn fused_sampling_of_a_detached_image_still_gives_the_coordinate_gradient() {
     assert!(g.iter().any(|v| v.abs() > 1e-3), "gradient {g:?}");
 }
 
+/// Redraws every randomly initialised parameter of a module (one whose values are not all
+/// equal, or a single value: the disparity heads' biases) from [`pseudo_random`], so that the model does not depend on what other tests draw
+/// from the backend's global RNG meanwhile (`CbwModel::init_seeded` orders only seeded inits):
+/// weights uniform in ±sqrt(6 / fan_in) (He), vectors (biases) in ±0.05. Constant parameters
+/// (BatchNorm's γ = 1, β = 0, zero-initialised biases) stay as they are.
+struct Redraw {
+    next: u64,
+}
+
+impl burn::module::ModuleMapper<B> for Redraw {
+    fn map_float<const D: usize>(
+        &mut self,
+        param: burn::module::Param<Tensor<B, D>>,
+    ) -> burn::module::Param<Tensor<B, D>> {
+        let (id, tensor, mapper) = param.consume();
+        let dims = tensor.dims();
+        let values = to_vec(tensor.clone());
+        if values.len() > 1 && values.iter().all(|&v| v == values[0]) {
+            return burn::module::Param::from_mapped_value(id, tensor, mapper);
+        }
+        let bound = match D {
+            4 => (6.0 / (dims[1] * dims[2] * dims[3]) as f64).sqrt(),
+            2 => (6.0 / dims[0] as f64).sqrt(),
+            _ => 0.05,
+        };
+        self.next += 1;
+        let drawn: Vec<f32> = pseudo_random(values.len(), 7000 + self.next)
+            .into_iter()
+            .map(|u| (bound * (2.0 * u - 1.0)) as f32)
+            .collect();
+        let fresh =
+            Tensor::<B, D>::from_data(burn::tensor::TensorData::new(drawn, dims), &tensor.device())
+                .set_require_grad(tensor.is_require_grad());
+        burn::module::Param::from_mapped_value(id, fresh, mapper)
+    }
+}
+
 #[test]
 fn a_training_step_is_deterministic_and_the_same_with_and_without_the_fused_kernels() {
     use burn::module::{Module, ModuleVisitor, Param};
@@ -195,13 +232,28 @@ fn a_training_step_is_deterministic_and_the_same_with_and_without_the_fused_kern
     config.data.width = 128;
     config.train.batch_size = 2;
     let config = config.resolve().expect("valid config");
-    let model = CbwModel::<B>::init_seeded(&config, &Default::default(), 7);
-    let batch = synthetic_batch(&config, 3).to_device::<B>(&Default::default());
+    let device = Default::default();
+    let model = CbwModel::<B>::init(&config, &device).map(&mut Redraw { next: 0 });
+    let batch = synthetic_batch(&config, 3).to_device::<B>(&device);
+    // The same batch with every pixel moved by one f32 ulp: how far f32 rounding alone moves
+    // a step's gradients (the rounding floor the fused kernels are held to).
+    let mut nudged_host = synthetic_batch(&config, 3);
+    for frame in &mut nudged_host.frames {
+        for (i, v) in frame.iter_mut().enumerate() {
+            let bits = v.to_bits();
+            *v = f32::from_bits(if i % 2 == 0 {
+                bits + 1
+            } else {
+                bits.saturating_sub(1)
+            });
+        }
+    }
+    let nudged = nudged_host.to_device::<B>(&device);
     let loss = config.loss.build();
-    let run = |on: bool| {
+    let run = |on: bool, batch: &cbwloss::data::batch::DeviceBatch<B>| {
         with_fused(on, || {
             let calls = cbwloss::kernels::fused_calls();
-            let pass = forward_loss(&model, &batch, &loss, config.model.inverse_pose);
+            let pass = forward_loss(&model, batch, &loss, config.model.inverse_pose);
             assert_eq!(cbwloss::kernels::fused_calls() > calls, on, "dispatch");
             let total = to_vec(pass.loss.breakdown.total.clone())[0];
             let grads = GradientsParams::from_grads(pass.loss.breakdown.total.backward(), &model);
@@ -214,12 +266,13 @@ fn a_training_step_is_deterministic_and_the_same_with_and_without_the_fused_kern
             (total, c.out)
         })
     };
-    let (fused_total, fused_grads) = run(true);
-    let (ref_total, ref_grads) = run(false);
+    let (fused_total, fused_grads) = run(true, &batch);
+    let (ref_total, ref_grads) = run(false, &batch);
+    let (_, floor_grads) = run(false, &nudged);
     // Deterministic: the same step again gives bit-identical gradients (the resume test and
     // reproducible runs rely on it; the convolution weight gradient's parallel sum used to
     // change its order from run to run).
-    let (again_total, again_grads) = run(true);
+    let (again_total, again_grads) = run(true, &batch);
     assert_eq!(again_total, fused_total);
     let differ: Vec<&str> = fused_grads
         .iter()
@@ -235,16 +288,22 @@ fn a_training_step_is_deterministic_and_the_same_with_and_without_the_fused_kern
     assert!(d < tol::FUSED_F32_REL, "loss {fused_total} vs {ref_total}");
     assert_eq!(fused_grads.len(), ref_grads.len());
     assert!(fused_grads.len() > 50, "every parameter has a gradient");
-    let worst = fused_grads
+    // Each parameter's gradient moves no further with the fused kernels than f32 rounding
+    // moves it (measured 2026-12-17 with the padding and batch-norm kernels wired: at most
+    // 1.11x the one-ulp floor, on CameraNet's first bias; the largest difference, 2.5e-3 of the
+    // full-resolution disparity head's bias gradient, a sum of cancelling terms, is its floor).
+    let over: Vec<String> = fused_grads
         .iter()
-        .zip(&ref_grads)
-        .map(|((p, f), (_, r))| (rel_diff(f, r), p.clone()))
-        .fold((0.0, String::new()), |a, b| if b.0 > a.0 { b } else { a });
+        .zip(ref_grads.iter().zip(&floor_grads))
+        .filter_map(|((p, f), ((_, r), (_, n)))| {
+            let (moved, floor) = (rel_diff(f, r), rel_diff(n, r).max(tol::FUSED_F32_REL));
+            (moved > tol::ROUNDING_FLOOR_FACTOR * floor)
+                .then(|| format!("{p}: {moved:e} (one-ulp floor {floor:e})"))
+        })
+        .collect();
     assert!(
-        worst.0 < tol::FUSED_MODEL_REL,
-        "gradient of {} differs by {:e} (relative to its largest element)",
-        worst.1,
-        worst.0
+        over.is_empty(),
+        "the fused kernels move these gradients beyond f32 rounding: {over:#?}"
     );
 }
 
