@@ -152,6 +152,9 @@ pub struct LossConfig {
     /// Beyond the paper: divide every depth of a snippet by the target's mean depth before the
     /// loss ([`LossOptions::normalize_depth`]).
     pub normalize_depth: bool,
+    /// Beyond the paper: weight of the scale gauge on the mean log depth (0: off;
+    /// [`LossOptions::scale_gauge`]).
+    pub scale_gauge: f64,
 }
 
 impl Default for LossConfig {
@@ -165,6 +168,7 @@ impl Default for LossConfig {
             smoothness_on: options.smoothness_on,
             relative_dsc_epsilon: options.relative_dsc_epsilon,
             normalize_depth: options.normalize_depth,
+            scale_gauge: options.scale_gauge,
         }
     }
 }
@@ -183,6 +187,7 @@ impl LossConfig {
             smoothness_on: self.smoothness_on,
             relative_dsc_epsilon: self.relative_dsc_epsilon,
             normalize_depth: self.normalize_depth,
+            scale_gauge: self.scale_gauge,
         }
     }
 
@@ -321,6 +326,12 @@ impl Config {
             self.loss.weights = Some(self.loss.preset.weights());
         }
         self.loss.resolved_weights().validate().map_err(invalid)?;
+        let gauge = self.loss.scale_gauge;
+        if !(gauge.is_finite() && gauge >= 0.0) {
+            return Err(invalid(format!(
+                "loss.scale_gauge = {gauge}: must be a finite weight >= 0 (0: off)"
+            )));
+        }
         let d = &self.data;
         crate::models::depth_net::check_input_size(d.height, d.width).map_err(|e| {
             invalid(format!(

@@ -87,6 +87,10 @@ pub struct WorldAndBudget {
     /// loss (fixes the depth's overall scale, which the loss otherwise lets drift).
     #[arg(long)]
     pub normalize_depth: bool,
+    /// Beyond the paper: weight of a scale gauge, w·(mean ln depth)², that holds the batch's
+    /// geometric mean depth near 1 (0: off). Gives the auto-mask a scale it cannot move.
+    #[arg(long, default_value_t = 0.0)]
+    pub scale_gauge: f64,
     /// Weight of the edge-aware depth smoothness (λd of both directions, where the preset
     /// uses the term; the paper: 0.01).
     #[arg(long)]
@@ -151,6 +155,7 @@ impl WorldAndBudget {
         config.loss.smoothness_on = self.smoothness_on;
         config.loss.relative_dsc_epsilon = self.relative_dsc_epsilon;
         config.loss.normalize_depth = self.normalize_depth;
+        config.loss.scale_gauge = self.scale_gauge;
         config.train.lr_decay_at = (self.lr_decay_at > 0.0).then_some(self.lr_decay_at);
         config.train.max_steps = Some(self.steps);
         config.train.epochs = 10_000;

@@ -97,6 +97,10 @@ pub struct TrainArgs {
     /// loss (fixes the depth's overall scale, which the loss otherwise lets drift).
     #[arg(long)]
     normalize_depth: bool,
+    /// Beyond the paper: weight of a scale gauge, w·(mean ln depth)², that holds the batch's
+    /// geometric mean depth near 1 (0: off). Gives the auto-mask a scale it cannot move.
+    #[arg(long)]
+    scale_gauge: Option<f64>,
     /// Frames per snippet, target in the middle: 3 or 5.
     #[arg(long)]
     snippet_length: Option<usize>,
@@ -145,6 +149,7 @@ impl TrainArgs {
             || self.smoothness_on.is_some()
             || self.relative_dsc_epsilon
             || self.normalize_depth
+            || self.scale_gauge.is_some()
             || self.snippet_length.is_some()
             || self.size.is_some()
             || self.batch_size.is_some()
@@ -210,6 +215,9 @@ impl TrainArgs {
         }
         if self.normalize_depth {
             c.loss.normalize_depth = true;
+        }
+        if let Some(v) = self.scale_gauge {
+            c.loss.scale_gauge = v;
         }
         if let Some(v) = self.snippet_length {
             c.data.snippet_length = v;

@@ -48,11 +48,14 @@ pub enum TermName {
     SmoothFeatTgt,
     /// λf_ref · edge-aware feature smoothness of the references.
     SmoothFeatRef,
+    /// Beyond the paper: the scale gauge, `w · (mean ln ẑ)²` on the target's finest depth
+    /// ([`LossOptions::scale_gauge`]).
+    ScaleGauge,
 }
 
 impl TermName {
     /// Every term, in a fixed order (logs and tables use it).
-    pub const ALL: [TermName; 10] = [
+    pub const ALL: [TermName; 11] = [
         TermName::PhotoTgt,
         TermName::PhotoRef,
         TermName::DscTgt,
@@ -63,6 +66,7 @@ impl TermName {
         TermName::SmoothDepthRef,
         TermName::SmoothFeatTgt,
         TermName::SmoothFeatRef,
+        TermName::ScaleGauge,
     ];
 
     /// The term's name in logs (`photo_tgt`, ...).
@@ -78,6 +82,7 @@ impl TermName {
             TermName::SmoothDepthRef => "smooth_depth_ref",
             TermName::SmoothFeatTgt => "smooth_feat_tgt",
             TermName::SmoothFeatRef => "smooth_feat_ref",
+            TermName::ScaleGauge => "scale_gauge",
         }
     }
 
@@ -138,7 +143,7 @@ pub struct DirectionMaps<B: Backend> {
 /// The loss split into its named terms; terms with λ = 0 are `None` (never computed).
 #[derive(Debug, Clone)]
 pub struct LossBreakdown<B: Backend> {
-    terms: [Option<Tensor<B, 1>>; 10],
+    terms: [Option<Tensor<B, 1>>; 11],
     /// The sum of all computed terms, `[1]`.
     pub total: Tensor<B, 1>,
 }
@@ -231,7 +236,7 @@ impl std::str::FromStr for SmoothnessOn {
 }
 
 /// Choices beyond the paper's weights (all off by default, as in the paper).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LossOptions {
     /// monodepth2's auto-masking: where the unwarped reference already matches a pixel at
@@ -259,6 +264,14 @@ pub struct LossOptions {
     /// monocular videos using direct methods", normalise depth for the same reason).
     #[serde(default)]
     pub normalize_depth: bool,
+    /// Weight `w` of a scale gauge (0: off): `w · (mean ln ẑ)²` over the target's finest depth
+    /// in the batch, which holds the geometric mean depth near 1. The photometric terms do not
+    /// see the depth's overall scale (depth and CameraNet's translations can scale together),
+    /// the DSC's absolute ε pushes it up, and without a counterweight (e.g. with the auto-mask,
+    /// which drops the pixels that hold it) the scale runs to the depth range's far end. One
+    /// number for the whole batch, so images keep their own depth ranges.
+    #[serde(default)]
+    pub scale_gauge: f64,
 }
 
 /// The CbwLoss with its weights.
@@ -303,7 +316,7 @@ const OUT_OF_VIEW_ERROR: f64 = 1e3;
 
 #[derive(Default)]
 struct Accumulator<B: Backend> {
-    terms: [Option<Tensor<B, 1>>; 10],
+    terms: [Option<Tensor<B, 1>>; 11],
 }
 
 impl<B: Backend> Accumulator<B> {
@@ -526,6 +539,15 @@ impl CbwLoss {
             );
         }
         self.feature_terms(x, &mut acc);
+        if self.options.scale_gauge > 0.0 {
+            if let Some(d) = x.tgt_depth.first() {
+                let log_mean = d.clone().clamp_min(1e-6).log().mean(); // [1]
+                acc.add(
+                    TermName::ScaleGauge,
+                    log_mean.powi_scalar(2) * self.options.scale_gauge,
+                );
+            }
+        }
         LossOutput {
             breakdown: acc.finish(&device),
             tgt_maps,

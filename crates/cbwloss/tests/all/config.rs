@@ -46,6 +46,12 @@ fn bad_values_are_rejected() {
     c.data.snippet_length = 4;
     assert!(c.clone().resolve().is_err());
     c.data.snippet_length = 3;
+    for gauge in [-0.1, f64::NAN] {
+        c.loss.scale_gauge = gauge;
+        let e = c.clone().resolve().expect_err("bad gauge").to_string();
+        assert!(e.contains("loss.scale_gauge"), "{e}");
+    }
+    c.loss.scale_gauge = 0.0;
     let mut w = Preset::Full.weights();
     w.photo_tgt = -1.0;
     c.loss.weights = Some(w);

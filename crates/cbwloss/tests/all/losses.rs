@@ -403,3 +403,41 @@ fn the_relative_dsc_epsilon_makes_the_depth_difference_scale_invariant() {
     ));
     assert!(max_abs_diff(&one, &to_vec(depth_diff(a, b))) < 1e-6);
 }
+
+#[test]
+fn the_scale_gauge_is_the_squared_mean_log_depth_and_pulls_the_scale_towards_one() {
+    // Depths e^1 and e^2 on half the pixels each: mean ln ẑ = 1.5, the term 0.3 · 1.5².
+    let (h, w) = (4, 6);
+    let values: Vec<f32> = (0..h * w)
+        .map(|i| if i % 2 == 0 { 1f32.exp() } else { 2f32.exp() })
+        .collect();
+    let depth = tensor(values, [1, 1, h, w]).require_grad();
+    let mut x = static_inputs(h, w, 1.0);
+    x.tgt_depth = vec![depth.clone(); 3];
+    let gauge = |w: f64| {
+        CbwLoss::with_options(
+            LossWeights::from_row([0.0; 14]),
+            LossOptions {
+                scale_gauge: w,
+                ..Default::default()
+            },
+        )
+        .forward(&x)
+        .breakdown
+    };
+    assert!(gauge(0.0).get(TermName::ScaleGauge).is_none(), "off at 0");
+    let on = gauge(0.3);
+    let v = scalar(on.get(TermName::ScaleGauge).expect("term").clone());
+    assert!((v - 0.3 * 1.5 * 1.5).abs() < tol::LOSS_F32 * 10.0, "{v}");
+    // Only the finest scale counts, and every depth is pushed down (the mean log depth is
+    // above 0): d/dẑ = 2 w · 1.5 / (N ẑ).
+    let g = to_vec(depth.grad(&on.total.backward()).expect("depth gradient"));
+    for (i, gi) in g.iter().enumerate() {
+        let z = if i % 2 == 0 { 1f64.exp() } else { 2f64.exp() };
+        let expected = 2.0 * 0.3 * 1.5 / ((h * w) as f64 * z);
+        assert!(
+            (gi - expected).abs() < 1e-6,
+            "pixel {i}: {gi} vs {expected}"
+        );
+    }
+}
