@@ -14,6 +14,10 @@
 # --profile-ops`, torch.profiler): $OUT/cbw-ops-SIZE.md and $OUT/torch-ops-SIZE.md list every op
 # by shape, and $OUT/ops_side_by_side.md puts the kinds of work next to each other.
 #
+# Memory: the peak resident size of the process during a timed training step (Linux VmHWM,
+# reset before each step), from a cbw run of the reference's configuration alone (Cinv) and
+# from the reference itself; both include their runtime (cbw's binary; Python and torch).
+#
 # The reference's requirements go into a virtual environment (VENV, default
 # bench/reference/.venv) installed from PyPI on the first run.
 set -euo pipefail
@@ -34,6 +38,9 @@ for size in $SIZES; do
   echo "== $size: cbw" >&2
   RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --inverse-pose both \
     --warmup "$WARMUP" --iterations "$ITER" --json "$OUT/cbw-$size.json" >&2
+  echo "== $size: cbw, memory of the reference's configuration alone" >&2
+  RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --inverse-pose computed \
+    --warmup "$WARMUP" --iterations 1 --json "$OUT/cbw-memory-$size.json" >&2
   echo "== $size: cbw --no-fused" >&2
   RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --inverse-pose computed \
     --no-fused --warmup "$WARMUP" --iterations "$ITER" --json "$OUT/cbw-composed-$size.json" >&2
@@ -59,6 +66,12 @@ for s in sizes:
     for name, tk, ck in keys:
         tm, cm, um = t[tk], c[ck]["median_ms"], u[ck]["median_ms"]
         print(f"| {s} | {name} | {tm:.1f} | {cm:.1f} | {cm / tm:.2f} | {um:.1f} | {um / tm:.2f} |")
+    cm = json.load(open(f"{out}/cbw-memory-{s}.json"))[0].get("memory")
+    tm, um = t.get("memory"), u.get("memory")
+    if cm and tm:
+        un = f"{um['peak_mib']:.0f} | {um['peak_mib'] / tm['peak_mib']:.2f}" if um else "- | -"
+        print(f"| {s} | peak resident memory of a step, MiB | {tm['peak_mib']:.0f} | {cm['peak_mib']:.0f} "
+              f"| {cm['peak_mib'] / tm['peak_mib']:.2f} | {un} |")
 print(f"\nPyTorch {t['torch']}, {t['threads']} threads, batch {t['batch']}, {t['snippet']}-frame snippets.")
 print("cbw Cinv / Pinv training-step time (paper: Cinv saves the second CameraNet pass): "
       + ", ".join(f"{s} {r:.3f}" for s, r in ratios))

@@ -264,6 +264,28 @@ def cbw_loss(tgt, refs, depths, feats, k, k_inv, t_tr, t_rt):
     return total
 
 
+def resident(field):
+    """This process's resident memory from /proc/self/status (VmRSS now, VmHWM peak), MiB."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
+
+
+def reset_peak():
+    """Resets VmHWM to the current resident size (Linux clear_refs 5), as `cbw bench` does."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", default="128x416")
@@ -288,6 +310,7 @@ def main():
     k = torch.tensor([[0.58 * w, 0, 0.5 * w], [0, 1.92 * h, 0.5 * h], [0, 0, 1.0]]).expand(a.batch, 3, 3)
     k_inv = torch.linalg.inv(k)
     times = {"forward": [], "backward": [], "optimizer": [], "total": []}
+    memory = None
 
     def train_step():
         depths, feats = depth(torch.cat([tgt] + refs, 0))
@@ -298,6 +321,7 @@ def main():
         return loss
 
     for it in range(a.warmup + a.iterations):
+        before = resident("VmRSS") if it >= a.warmup and reset_peak() else None
         t0 = time.perf_counter()
         loss = train_step()
         t1 = time.perf_counter()
@@ -306,6 +330,9 @@ def main():
         t2 = time.perf_counter()
         opt.step()
         t3 = time.perf_counter()
+        peak = resident("VmHWM")
+        if before is not None and peak is not None and (memory is None or peak > memory["peak_mib"]):
+            memory = {"before_mib": before, "peak_mib": peak}
         if it >= a.warmup:
             for key, v in (("forward", t1 - t0), ("backward", t2 - t1), ("optimizer", t3 - t2), ("total", t3 - t0)):
                 times[key].append(v * 1e3)
@@ -320,6 +347,7 @@ def main():
                 inf.append((time.perf_counter() - t0) * 1e3)
     out = {k: statistics.median(v) for k, v in times.items()}
     out["depth_inference_ms"] = statistics.median(inf)
+    out["memory"] = memory
     out.update(size=a.size, batch=a.batch, snippet=a.snippet, threads=a.threads, torch=torch.__version__)
     print(json.dumps(out))
     if a.profile:

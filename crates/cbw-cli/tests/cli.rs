@@ -1041,7 +1041,18 @@ fn bench_profiles_the_step_op_by_op() {
         serde_json::from_str(&std::fs::read_to_string(tmp.path().join("ops.json")).unwrap())
             .unwrap();
     assert!(rows["rows"].as_array().is_some_and(|r| !r.is_empty()));
-    assert!(json.exists());
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // The peak resident memory of a step (Linux), never below what was resident before it.
+    if cfg!(target_os = "linux") {
+        let m = &timing[0]["memory"];
+        let (before, peak) = (m["before_mib"].as_f64(), m["peak_mib"].as_f64());
+        assert!(
+            matches!((before, peak), (Some(b), Some(p)) if b > 10.0 && p >= b),
+            "memory {m}"
+        );
+        assert!(stdout.contains("MiB at the peak of a step"), "{stdout}");
+    }
     // CUDA is refused up front.
     let out = cbw(&[
         "bench",

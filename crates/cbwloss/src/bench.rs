@@ -57,6 +57,49 @@ impl Timing {
     }
 }
 
+/// Resident memory of this process, from Linux's `/proc/self/status` (`None` elsewhere).
+pub mod resident {
+    /// Resets the peak resident size (`VmHWM`) to the current one (Linux's `clear_refs` 5);
+    /// `false` where that is not possible.
+    pub fn reset_peak() -> bool {
+        std::fs::write("/proc/self/clear_refs", "5").is_ok()
+    }
+
+    fn field(name: &str) -> Option<u64> {
+        let status = std::fs::read_to_string("/proc/self/status").ok()?;
+        let line = status.lines().find(|l| l.starts_with(name))?;
+        let kib: u64 = line[name.len()..]
+            .trim()
+            .trim_end_matches("kB")
+            .trim()
+            .parse()
+            .ok()?;
+        Some(kib * 1024)
+    }
+
+    /// The resident set size now, bytes.
+    pub fn current_bytes() -> Option<u64> {
+        field("VmRSS:")
+    }
+
+    /// The largest resident set size since the last [`reset_peak`] (or the process start),
+    /// bytes.
+    pub fn peak_bytes() -> Option<u64> {
+        field("VmHWM:")
+    }
+}
+
+/// Resident memory around the timed training steps, MiB: the process's, so with several
+/// configurations benchmarked together it includes all their networks.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepMemory {
+    /// Resident before the step with the highest peak (networks, optimiser state, batch, the
+    /// binary, and what the allocator kept from earlier steps).
+    pub before_mib: f64,
+    /// The highest resident size during a timed step.
+    pub peak_mib: f64,
+}
+
 /// Timings of one training step, split into its phases.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StepBench {
@@ -76,6 +119,9 @@ pub struct StepBench {
     pub warmup: usize,
     /// Timed steps.
     pub iterations: usize,
+    /// Resident memory during the timed steps (Linux only).
+    #[serde(default)]
+    pub memory: Option<StepMemory>,
 }
 
 /// The benchmarked configuration in words: networks, size, batch, snippet length, preset
@@ -132,6 +178,7 @@ struct Bencher<B: AutodiffBackend> {
     loss: CbwLoss,
     batch: crate::data::batch::DeviceBatch<B>,
     samples: [Vec<f64>; 4],
+    memory: Option<StepMemory>,
 }
 
 impl<B: AutodiffBackend> Bencher<B> {
@@ -148,6 +195,7 @@ impl<B: AutodiffBackend> Bencher<B> {
             loss,
             batch,
             samples: Default::default(),
+            memory: None,
         })
     }
 
@@ -160,6 +208,9 @@ impl<B: AutodiffBackend> Bencher<B> {
         if profiling {
             burn_flex::profile::set_phase("forward");
         }
+        let before = (record && resident::reset_peak())
+            .then(resident::current_bytes)
+            .flatten();
         let t0 = Instant::now();
         let pass = forward_loss(
             &model,
@@ -185,6 +236,15 @@ impl<B: AutodiffBackend> Bencher<B> {
         B::sync(device).ok();
         let t3 = Instant::now();
         self.model = Some(model);
+        if let (Some(before), Some(peak)) = (before, resident::peak_bytes()) {
+            let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+            if self.memory.is_none_or(|m| mib(peak) > m.peak_mib) {
+                self.memory = Some(StepMemory {
+                    before_mib: mib(before),
+                    peak_mib: mib(peak),
+                });
+            }
+        }
         if record {
             let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
             for (v, x) in
@@ -237,6 +297,7 @@ impl<B: AutodiffBackend> Bencher<B> {
             depth_inference: Timing::from_samples(inference),
             warmup,
             iterations,
+            memory: self.memory,
         }
     }
 }

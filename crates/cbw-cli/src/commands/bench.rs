@@ -120,6 +120,18 @@ pub fn run(args: BenchArgs) -> Result<()> {
             r.warmup,
             r.depth_inference.median_ms
         );
+        if let Some(m) = r.memory {
+            println!(
+                "  resident memory: {:.0} MiB at the peak of a step, {:.0} MiB before it{}",
+                m.peak_mib,
+                m.before_mib,
+                if results.len() > 1 {
+                    " (this process holds every configuration benchmarked)"
+                } else {
+                    ""
+                }
+            );
+        }
     }
     if results.len() == 2 {
         println!(
