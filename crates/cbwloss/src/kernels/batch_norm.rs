@@ -31,6 +31,26 @@ use crate::{CpuBackend, CpuTrainBackend};
 /// `bn.forward(x)` for `x`: `[N, C, H, W]`: fused on the CPU backends (f32; training statistics
 /// on the training backend, running statistics on plain Flex), burn's module elsewhere.
 pub fn batch_norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>) -> Tensor<B, 4> {
+    fused(bn, x, false)
+}
+
+/// `relu(bn.forward(x))` for `x`: `[N, C, H, W]` (the ResNets' convolution → batch norm → ReLU),
+/// the ReLU inside the same fused pass each way: forward `max(0, y)`, backward the output
+/// gradient zeroed where `y <= 0` before the batch norm's own backward (the mask is recomputed
+/// from the input with the forward's f32 arithmetic, so nothing more is stored).
+pub fn batch_norm_relu<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>) -> Tensor<B, 4> {
+    fused(bn, x, true)
+}
+
+fn fused<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, relu: bool) -> Tensor<B, 4> {
+    let composed = |x: Tensor<B, 4>| {
+        let y = bn.forward(x);
+        if relu {
+            burn::tensor::activation::relu(y)
+        } else {
+            y
+        }
+    };
     let [n, c, h, w] = x.dims();
     let usable = enabled()
         && x.dtype() == DType::F32
@@ -45,6 +65,7 @@ pub fn batch_norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>) -> Tensor<B, 4
             conv::<_, Tensor<CpuTrainBackend, 1>>(bn.gamma.val()),
             conv::<_, Tensor<CpuTrainBackend, 1>>(bn.beta.val()),
             bn.epsilon,
+            relu,
         );
         let m = bn.momentum;
         let moved = |running: Tensor<B, 1>, stat: &[f64]| -> Tensor<B, 1> {
@@ -74,7 +95,7 @@ pub fn batch_norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>) -> Tensor<B, 4
             host(bn.running_mean.value()),
             host(bn.running_var.value()),
         ) else {
-            return bn.forward(x);
+            return composed(x);
         };
         let x = primitive(conv::<_, Tensor<CpuBackend, 4>>(x));
         let v = values(&x).expect("f32");
@@ -92,13 +113,23 @@ pub fn batch_norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>) -> Tensor<B, 4
             .for_each(|(p, (o, src))| {
                 let (s, t) = (scale[p % c], shift[p % c]);
                 for (o, &x) in o.iter_mut().zip(src) {
-                    *o = x * s + t;
+                    *o = activate(x * s + t, relu);
                 }
             });
         let y = super::flex_tensor(out, [n, c, h, w]);
         return conv(from_primitive::<CpuBackend, 4>(y));
     }
-    bn.forward(x)
+    composed(x)
+}
+
+/// The optional ReLU of the fused pass.
+#[inline(always)]
+fn activate(y: f32, relu: bool) -> f32 {
+    if relu {
+        y.max(0.0)
+    } else {
+        y
+    }
 }
 
 /// Per-channel mean and biased variance of `[n, c, h, w]` (f64, two passes).
@@ -136,6 +167,7 @@ fn train_forward(
     gamma: Tensor<CpuTrainBackend, 1>,
     beta: Tensor<CpuTrainBackend, 1>,
     epsilon: f64,
+    relu: bool,
 ) -> (Tensor<CpuTrainBackend, 4>, Vec<f64>, Vec<f64>) {
     let (x, gamma, beta) = (primitive(x), primitive(gamma), primitive(beta));
     let dims = dims4(&x.primitive).unwrap_or_else(|| unreachable!("a rank-4 tensor"));
@@ -146,16 +178,21 @@ fn train_forward(
     let (mean, var) = statistics(&xv, dims);
     let inv_std: Vec<f64> = var.iter().map(|v| 1.0 / (v + epsilon).sqrt()).collect();
     let plane = h * w;
+    // y = x·s + t per channel, in f32 (the backward recomputes the ReLU's mask the same way).
+    let (scale, shift): (Vec<f32>, Vec<f32>) = (0..c)
+        .map(|ch| {
+            let s = g[ch] as f64 * inv_std[ch];
+            (s as f32, (b[ch] as f64 - mean[ch] * s) as f32)
+        })
+        .unzip();
     let mut out = vec![0f32; n * c * plane];
     out.par_chunks_mut(plane.max(1))
         .zip(xv.par_chunks(plane.max(1)))
         .enumerate()
         .for_each(|(p, (o, src))| {
-            let ch = p % c;
-            let s = (g[ch] as f64 * inv_std[ch]) as f32;
-            let t = (b[ch] as f64 - mean[ch] * g[ch] as f64 * inv_std[ch]) as f32;
+            let (s, t) = (scale[p % c], shift[p % c]);
             for (o, &v) in o.iter_mut().zip(src) {
-                *o = v * s + t;
+                *o = activate(v * s + t, relu);
             }
         });
     let y = super::flex_tensor(out, dims);
@@ -171,6 +208,7 @@ fn train_forward(
                 gamma: g,
                 mean: mean.clone(),
                 inv_std,
+                relu: relu.then_some((scale, shift)),
             },
             y,
         ),
@@ -186,6 +224,8 @@ struct BatchNormState {
     gamma: Vec<f32>,
     mean: Vec<f64>,
     inv_std: Vec<f64>,
+    /// With the fused ReLU: the forward's per-channel `(s, t)`, `y = x·s + t`.
+    relu: Option<(Vec<f32>, Vec<f32>)>,
 }
 
 #[derive(Debug)]
@@ -210,6 +250,7 @@ impl Backward<Flex, 3> for BatchNormBackward {
             &s.gamma,
             &s.mean,
             &s.inv_std,
+            s.relu.as_ref().map(|(a, b)| (a.as_slice(), b.as_slice())),
             dims,
         );
         let c = dims[1];
@@ -226,17 +267,38 @@ impl Backward<Flex, 3> for BatchNormBackward {
     }
 }
 
-/// The backward over row-major buffers: `(dx, dγ, dβ)`.
+/// The backward over row-major buffers: `(dx, dγ, dβ)`. With `relu = Some((s, t))` the output
+/// gradient first passes the ReLU: zero where the forward's `x·s + t <= 0`.
 pub(crate) fn backward(
     x: &[f32],
     dy: &[f32],
     gamma: &[f32],
     mean: &[f64],
     inv_std: &[f64],
+    relu: Option<(&[f32], &[f32])>,
     [n, c, h, w]: [usize; 4],
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let plane = h * w;
     let count = (n * plane) as f64;
+    let masked;
+    let dy = match relu {
+        Some((s, t)) => {
+            let mut m = vec![0f32; dy.len()];
+            m.par_chunks_mut(plane.max(1))
+                .enumerate()
+                .for_each(|(p, out)| {
+                    let (s, t, o) = (s[p % c], t[p % c], p * plane);
+                    for ((out, &g), &v) in
+                        out.iter_mut().zip(&dy[o..o + plane]).zip(&x[o..o + plane])
+                    {
+                        *out = if v * s + t > 0.0 { g } else { 0.0 };
+                    }
+                });
+            masked = m;
+            masked.as_slice()
+        }
+        None => dy,
+    };
     // Σ dy and Σ dy·x̂ per channel.
     let (sum_dy, sum_dy_xhat): (Vec<f64>, Vec<f64>) = (0..c)
         .into_par_iter()

@@ -10,7 +10,8 @@
 //! optimiser step (one pass per parameter, in place). [`pad::reflection_pad1`] (the depth
 //! decoder's reflection padding: one pass each way instead of a zero buffer and five slice
 //! assignments forward and back) and [`batch_norm::batch_norm`] (the encoders' batch
-//! normalisation: two passes each way instead of a dozen) do the same for the networks.
+//! normalisation, with the ReLU that follows it where there is one: two passes each way instead
+//! of a dozen) do the same for the networks.
 //!
 //! **Dispatch.** The callers stay generic over `B: Backend`
 //! ([`crate::geometry::bilinear_sample`], [`crate::losses::photometric::photometric_error`]).

@@ -10,7 +10,7 @@ use burn::{
 use serde::{Deserialize, Serialize};
 
 use super::conv;
-use crate::kernels::batch_norm::batch_norm as bn;
+use crate::kernels::batch_norm::{batch_norm as bn, batch_norm_relu as bn_relu};
 use burn::nn::conv::Conv2d;
 
 /// Which ResNet.
@@ -125,11 +125,10 @@ impl<B: Backend> Block<B> {
             Some(d) => bn(&d.bn, d.conv.forward(x.clone())),
             None => x.clone(),
         };
-        let out = relu(bn(&self.bn1, self.conv1.forward(x)));
-        let out = bn(&self.bn2, self.conv2.forward(out));
+        let out = bn_relu(&self.bn1, self.conv1.forward(x));
         let out = match (&self.conv3, &self.bn3) {
-            (Some(c3), Some(b3)) => bn(b3, c3.forward(relu(out))),
-            _ => out,
+            (Some(c3), Some(b3)) => bn(b3, c3.forward(bn_relu(&self.bn2, self.conv2.forward(out)))),
+            _ => bn(&self.bn2, self.conv2.forward(out)),
         };
         relu(out + identity)
     }
@@ -190,7 +189,7 @@ impl<B: Backend> ResNet<B> {
     /// The five feature maps: the stem (1/2), layer1 (1/4), layer2 (1/8), layer3 (1/16),
     /// layer4 (1/32). `x`: `[B, C_in, H, W]`; channels per [`Backbone::channels`].
     pub fn forward(&self, x: Tensor<B, 4>) -> [Tensor<B, 4>; 5] {
-        let stem = relu(bn(&self.bn1, self.conv1.forward(x)));
+        let stem = bn_relu(&self.bn1, self.conv1.forward(x));
         let pooled = max_pool2d(stem.clone(), [3, 3], [2, 2], [1, 1], [1, 1], false);
         let run = |blocks: &[Block<B>], x: Tensor<B, 4>| blocks.iter().fold(x, |x, b| b.forward(x));
         let f1 = run(&self.layer1, pooled);

@@ -397,16 +397,30 @@ fn fused_reflection_padding_matches_the_composed_reference_in_value_and_gradient
 }
 
 #[test]
-fn fused_batch_norm_matches_burns_module_in_value_gradients_and_running_statistics() {
+fn fused_batch_norm_and_batch_norm_relu_match_burns_modules_in_value_gradients_and_running_statistics(
+) {
     use burn::module::Param;
     use burn::nn::{BatchNorm, BatchNormConfig};
-    use cbwloss::kernels::{batch_norm::batch_norm, with_fused};
+    use cbwloss::kernels::{
+        batch_norm::{batch_norm, batch_norm_relu},
+        with_fused,
+    };
     let dev = Default::default();
-    for (shape, seed) in [
+    let bn_fn = |relu: bool| {
+        if relu {
+            batch_norm_relu::<B>
+        } else {
+            batch_norm::<B>
+        }
+    };
+    for ((shape, seed), relu) in [
         ([2, 3, 4, 5], 51u64),
         ([1, 8, 3, 3], 52),
         ([3, 2, 1, 1], 53),
-    ] {
+    ]
+    .into_iter()
+    .flat_map(|case| [(case, false), (case, true)])
+    {
         let c = shape[1];
         let init = || -> BatchNorm<B> {
             let mut bn = BatchNormConfig::new(c).init(&dev);
@@ -428,7 +442,7 @@ fn fused_batch_norm_matches_burns_module_in_value_gradients_and_running_statisti
             with_fused(fused, || {
                 let bn = init();
                 let x = (random(shape, seed, -2.0, 3.0) * 1.5).require_grad();
-                let out = batch_norm(&bn, x.clone());
+                let out = bn_fn(relu)(&bn, x.clone());
                 let weights = random(out.dims(), seed + 5, -1.0, 1.0);
                 let grads = (out.clone() * weights).sum().backward();
                 (
@@ -457,14 +471,31 @@ fn fused_batch_norm_matches_burns_module_in_value_gradients_and_running_statisti
             ("running var", &fused.5, &reference.5),
         ] {
             let d = rel_diff(f, r);
-            assert!(d < tol::FUSED_F32_REL, "{shape:?} {what}: {d:e}");
+            assert!(
+                d < tol::FUSED_F32_REL,
+                "{shape:?} relu {relu} {what}: {d:e}"
+            );
         }
         // Inference on plain Flex: the running statistics, one affine pass.
         let bn = burn::module::AutodiffModule::valid(&init());
         let x = Tensor::<Inner, 4>::from_data(random(shape, seed + 6, -1.0, 1.0).into_data(), &dev);
-        let fused = with_fused(true, || to_vec(batch_norm(&bn, x.clone())));
-        let reference = with_fused(false, || to_vec(batch_norm(&bn, x.clone())));
+        let infer = |on: bool| {
+            with_fused(on, || {
+                to_vec(if relu {
+                    batch_norm_relu(&bn, x.clone())
+                } else {
+                    batch_norm(&bn, x.clone())
+                })
+            })
+        };
+        let (fused, reference) = (infer(true), infer(false));
         let d = rel_diff(&fused, &reference);
-        assert!(d < tol::FUSED_F32_REL, "{shape:?} inference: {d:e}");
+        assert!(
+            d < tol::FUSED_F32_REL,
+            "{shape:?} relu {relu} inference: {d:e}"
+        );
+        if relu {
+            assert!(fused.iter().all(|&v| v >= 0.0), "relu output {fused:?}");
+        }
     }
 }
