@@ -68,6 +68,9 @@ for s in sizes:
         print(f"| {s} | {name} | {tm:.1f} | {cm:.1f} | {cm / tm:.2f} | {um:.1f} | {um / tm:.2f} |")
     cm = json.load(open(f"{out}/cbw-memory-{s}.json"))[0].get("memory")
     tm, um = t.get("memory"), u.get("memory")
+    if c.get("cpu_percent") is not None and t.get("cpu_percent") is not None:
+        up = f"{u['cpu_percent']:.0f} | -" if u.get("cpu_percent") is not None else "- | -"
+        print(f"| {s} | CPU use during a step, % of one core | {t['cpu_percent']:.0f} | {c['cpu_percent']:.0f} | - | {up} |")
     if cm and tm:
         un = f"{um['peak_mib']:.0f} | {um['peak_mib'] / tm['peak_mib']:.2f}" if um else "- | -"
         print(f"| {s} | peak resident memory of a step, MiB | {tm['peak_mib']:.0f} | {cm['peak_mib']:.0f} "

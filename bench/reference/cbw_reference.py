@@ -311,6 +311,7 @@ def main():
     k_inv = torch.linalg.inv(k)
     times = {"forward": [], "backward": [], "optimizer": [], "total": []}
     memory = None
+    cpu = []
 
     def train_step():
         depths, feats = depth(torch.cat([tgt] + refs, 0))
@@ -322,6 +323,7 @@ def main():
 
     for it in range(a.warmup + a.iterations):
         before = resident("VmRSS") if it >= a.warmup and reset_peak() else None
+        c0 = time.process_time()
         t0 = time.perf_counter()
         loss = train_step()
         t1 = time.perf_counter()
@@ -330,6 +332,9 @@ def main():
         t2 = time.perf_counter()
         opt.step()
         t3 = time.perf_counter()
+        c1 = time.process_time()
+        if it >= a.warmup:
+            cpu.append(100.0 * (c1 - c0) / (t3 - t0))
         peak = resident("VmHWM")
         if before is not None and peak is not None and (memory is None or peak > memory["peak_mib"]):
             memory = {"before_mib": before, "peak_mib": peak}
@@ -348,6 +353,7 @@ def main():
     out = {k: statistics.median(v) for k, v in times.items()}
     out["depth_inference_ms"] = statistics.median(inf)
     out["memory"] = memory
+    out["cpu_percent"] = statistics.median(cpu) if cpu else None
     out.update(size=a.size, batch=a.batch, snippet=a.snippet, threads=a.threads, torch=torch.__version__)
     print(json.dumps(out))
     if a.profile:

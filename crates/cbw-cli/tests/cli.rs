@@ -1052,6 +1052,13 @@ fn bench_profiles_the_step_op_by_op() {
             "memory {m}"
         );
         assert!(stdout.contains("MiB at the peak of a step"), "{stdout}");
+        // CPU time over wall time: more than nothing, at most every core the machine has.
+        let cpu = timing[0]["cpu_percent"].as_f64().unwrap_or(-1.0);
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+        assert!(
+            cpu > 1.0 && cpu <= 100.0 * cores + 5.0,
+            "cpu {cpu} % on {cores} cores"
+        );
     }
     // CUDA is refused up front.
     let out = cbw(&[

@@ -87,6 +87,18 @@ pub mod resident {
     pub fn peak_bytes() -> Option<u64> {
         field("VmHWM:")
     }
+
+    /// CPU time this process has used so far (user + system, every thread), seconds, from
+    /// `/proc/self/stat` (in clock ticks of 1/100 s, Linux's `USER_HZ`).
+    pub fn cpu_seconds() -> Option<f64> {
+        let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+        // The command name (field 2) is in parentheses and may hold spaces: count from its end.
+        let rest = &stat[stat.rfind(')')? + 1..];
+        let fields: Vec<&str> = rest.split_whitespace().collect();
+        let ticks = |i: usize| fields.get(i)?.parse::<u64>().ok();
+        // utime and stime are fields 14 and 15, the 12th and 13th after the name.
+        Some((ticks(11)? + ticks(12)?) as f64 / 100.0)
+    }
 }
 
 /// Resident memory around the timed training steps, MiB: the process's, so with several
@@ -122,6 +134,11 @@ pub struct StepBench {
     /// Resident memory during the timed steps (Linux only).
     #[serde(default)]
     pub memory: Option<StepMemory>,
+    /// CPU use during a timed step, percent of one core (200 = both of 2 cores busy the whole
+    /// step): the process's CPU time over the step's wall time, median over the timed steps
+    /// (Linux only).
+    #[serde(default)]
+    pub cpu_percent: Option<f64>,
 }
 
 /// The benchmarked configuration in words: networks, size, batch, snippet length, preset
@@ -179,6 +196,7 @@ struct Bencher<B: AutodiffBackend> {
     batch: crate::data::batch::DeviceBatch<B>,
     samples: [Vec<f64>; 4],
     memory: Option<StepMemory>,
+    cpu_percent: Vec<f64>,
 }
 
 impl<B: AutodiffBackend> Bencher<B> {
@@ -196,6 +214,7 @@ impl<B: AutodiffBackend> Bencher<B> {
             batch,
             samples: Default::default(),
             memory: None,
+            cpu_percent: Vec::new(),
         })
     }
 
@@ -211,6 +230,7 @@ impl<B: AutodiffBackend> Bencher<B> {
         let before = (record && resident::reset_peak())
             .then(resident::current_bytes)
             .flatten();
+        let cpu0 = record.then(resident::cpu_seconds).flatten();
         let t0 = Instant::now();
         let pass = forward_loss(
             &model,
@@ -236,6 +256,10 @@ impl<B: AutodiffBackend> Bencher<B> {
         B::sync(device).ok();
         let t3 = Instant::now();
         self.model = Some(model);
+        if let (Some(c0), Some(c1)) = (cpu0, resident::cpu_seconds()) {
+            self.cpu_percent
+                .push(100.0 * (c1 - c0) / (t3 - t0).as_secs_f64().max(1e-9));
+        }
         if let (Some(before), Some(peak)) = (before, resident::peak_bytes()) {
             let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
             if self.memory.is_none_or(|m| mib(peak) > m.peak_mib) {
@@ -298,6 +322,8 @@ impl<B: AutodiffBackend> Bencher<B> {
             warmup,
             iterations,
             memory: self.memory,
+            cpu_percent: (!self.cpu_percent.is_empty())
+                .then(|| Timing::from_samples(&self.cpu_percent).median_ms),
         }
     }
 }

@@ -120,6 +120,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
             r.warmup,
             r.depth_inference.median_ms
         );
+        if let Some(p) = r.cpu_percent {
+            println!("  CPU use during a step: {p:.0} % of one core");
+        }
         if let Some(m) = r.memory {
             println!(
                 "  resident memory: {:.0} MiB at the peak of a step, {:.0} MiB before it{}",
