@@ -155,6 +155,9 @@ pub struct LossConfig {
     /// Beyond the paper: weight of the scale gauge on the mean log depth (0: off;
     /// [`LossOptions::scale_gauge`]).
     pub scale_gauge: f64,
+    /// Beyond the paper: the fraction of each image's pixels with the largest photometric error
+    /// the photometric terms leave out (0: none; [`LossOptions::photo_outlier_fraction`]).
+    pub photo_outlier_fraction: f64,
 }
 
 impl Default for LossConfig {
@@ -169,6 +172,7 @@ impl Default for LossConfig {
             relative_dsc_epsilon: options.relative_dsc_epsilon,
             normalize_depth: options.normalize_depth,
             scale_gauge: options.scale_gauge,
+            photo_outlier_fraction: options.photo_outlier_fraction,
         }
     }
 }
@@ -188,6 +192,7 @@ impl LossConfig {
             relative_dsc_epsilon: self.relative_dsc_epsilon,
             normalize_depth: self.normalize_depth,
             scale_gauge: self.scale_gauge,
+            photo_outlier_fraction: self.photo_outlier_fraction,
         }
     }
 
@@ -330,6 +335,12 @@ impl Config {
         if !(gauge.is_finite() && gauge >= 0.0) {
             return Err(invalid(format!(
                 "loss.scale_gauge = {gauge}: must be a finite weight >= 0 (0: off)"
+            )));
+        }
+        let outliers = self.loss.photo_outlier_fraction;
+        if !(0.0..0.5).contains(&outliers) {
+            return Err(invalid(format!(
+                "loss.photo_outlier_fraction = {outliers}: must be in [0, 0.5) (0: off)"
             )));
         }
         let d = &self.data;

@@ -91,6 +91,10 @@ pub struct WorldAndBudget {
     /// geometric mean depth near 1 (0: off). Gives the auto-mask a scale it cannot move.
     #[arg(long, default_value_t = 0.0)]
     pub scale_gauge: f64,
+    /// Beyond the paper: leave this fraction of each image's pixels with the largest
+    /// photometric error out of the photometric terms (moving objects; 0: none).
+    #[arg(long, default_value_t = 0.0)]
+    pub outlier_fraction: f64,
     /// Weight of the edge-aware depth smoothness (λd of both directions, where the preset
     /// uses the term; the paper: 0.01).
     #[arg(long)]
@@ -156,6 +160,7 @@ impl WorldAndBudget {
         config.loss.relative_dsc_epsilon = self.relative_dsc_epsilon;
         config.loss.normalize_depth = self.normalize_depth;
         config.loss.scale_gauge = self.scale_gauge;
+        config.loss.photo_outlier_fraction = self.outlier_fraction;
         config.train.lr_decay_at = (self.lr_decay_at > 0.0).then_some(self.lr_decay_at);
         config.train.max_steps = Some(self.steps);
         config.train.epochs = 10_000;

@@ -101,6 +101,10 @@ pub struct TrainArgs {
     /// geometric mean depth near 1 (0: off). Gives the auto-mask a scale it cannot move.
     #[arg(long)]
     scale_gauge: Option<f64>,
+    /// Beyond the paper: leave this fraction of each image's pixels with the largest
+    /// photometric error out of the photometric terms (moving objects; 0: none).
+    #[arg(long)]
+    outlier_fraction: Option<f64>,
     /// Frames per snippet, target in the middle: 3 or 5.
     #[arg(long)]
     snippet_length: Option<usize>,
@@ -150,6 +154,7 @@ impl TrainArgs {
             || self.relative_dsc_epsilon
             || self.normalize_depth
             || self.scale_gauge.is_some()
+            || self.outlier_fraction.is_some()
             || self.snippet_length.is_some()
             || self.size.is_some()
             || self.batch_size.is_some()
@@ -218,6 +223,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.scale_gauge {
             c.loss.scale_gauge = v;
+        }
+        if let Some(v) = self.outlier_fraction {
+            c.loss.photo_outlier_fraction = v;
         }
         if let Some(v) = self.snippet_length {
             c.data.snippet_length = v;

@@ -272,6 +272,13 @@ pub struct LossOptions {
     /// number for the whole batch, so images keep their own depth ranges.
     #[serde(default)]
     pub scale_gauge: f64,
+    /// Beyond the paper: the fraction of each image's in-view pixels with the largest
+    /// (unweighted) photometric error that the photometric terms leave out (0: none). Pixels
+    /// no rigid warp explains (moving objects, occlusions the flow check misses) are the
+    /// largest errors; left out, their depth follows from the rest of the image instead of a
+    /// wrong photometric signal.
+    #[serde(default)]
+    pub photo_outlier_fraction: f64,
 }
 
 /// The CbwLoss with its weights.
@@ -308,6 +315,27 @@ struct PhotoPieces<B: Backend> {
     raw: Tensor<B, 4>,
     /// In-view pixels, `[B, 1, H, W]`.
     valid: Tensor<B, 4>,
+}
+
+/// 1 where a pixel's error is not among the `fraction` largest of its image (`[B, 1, H, W]`,
+/// no gradient): with k = round(fraction · H·W), pixels above each image's (k+1)-th largest
+/// error are left out, so k of them when the errors differ, and none where they tie.
+pub fn inlier_mask<B: Backend>(error: Tensor<B, 4>, fraction: f64) -> Tensor<B, 4> {
+    let [b, c, h, w] = error.dims();
+    let n = c * h * w;
+    let k = ((fraction * n as f64).round() as usize).min(n.saturating_sub(1));
+    let error = error.detach();
+    if k == 0 {
+        return error.ones_like();
+    }
+    let threshold = error
+        .clone()
+        .reshape([b, n])
+        .sort_descending(1) // (burn's autodiff has no topk; the tensor is detached anyway)
+        .narrow(1, k, 1)
+        .reshape([b, 1, 1, 1])
+        .expand([b, c, h, w]);
+    error.lower_equal(threshold).float()
 }
 
 /// Offset that takes out-of-view pixels out of the per-pixel minimum (photometric errors are
@@ -379,16 +407,26 @@ impl CbwLoss {
             let keep = raw.lower(id.clone()).float().detach();
             weighted * keep.clone() + id * (-keep + 1.0)
         };
+        let fraction = self.options.photo_outlier_fraction;
+        let inliers = |weighted: Tensor<B, 4>, raw: Tensor<B, 4>, valid: Tensor<B, 4>| {
+            if fraction > 0.0 {
+                let keep = inlier_mask(raw * valid.clone(), fraction);
+                (weighted * keep.clone(), valid * keep)
+            } else {
+                (weighted, valid)
+            }
+        };
         if !self.options.min_reprojection || pieces.len() < 2 {
             return pieces
                 .into_iter()
                 .enumerate()
                 .map(|(i, p)| {
                     let weighted = match identity {
-                        Some(id) => automasked(p.weighted, p.raw, id[i].clone()),
+                        Some(id) => automasked(p.weighted, p.raw.clone(), id[i].clone()),
                         None => p.weighted,
                     };
-                    masked_mean(weighted, p.valid)
+                    let (weighted, valid) = inliers(weighted, p.raw, p.valid);
+                    masked_mean(weighted, valid)
                 })
                 .reduce(|a, b| a + b);
         }
@@ -419,8 +457,9 @@ impl CbwLoss {
             .detach();
         if let Some(id) = identity {
             let min_id = Tensor::cat(id.to_vec(), 1).min_dim(1);
-            weighted = automasked(weighted, min_raw, min_id);
+            weighted = automasked(weighted, min_raw.clone(), min_id);
         }
+        let (weighted, valid) = inliers(weighted, min_raw, valid);
         Some(masked_mean(weighted, valid))
     }
 

@@ -21,8 +21,8 @@ pub mod smoothness;
 pub mod weights;
 
 pub use cbw::{
-    CbwLoss, DirectionMaps, LossBreakdown, LossInputs, LossOptions, LossOutput, SmoothnessOn,
-    TermName,
+    inlier_mask, CbwLoss, DirectionMaps, LossBreakdown, LossInputs, LossOptions, LossOutput,
+    SmoothnessOn, TermName,
 };
 pub use weights::{LossWeights, Preset};
 

@@ -52,6 +52,12 @@ fn bad_values_are_rejected() {
         assert!(e.contains("loss.scale_gauge"), "{e}");
     }
     c.loss.scale_gauge = 0.0;
+    for fraction in [-0.1, 0.5, f64::NAN] {
+        c.loss.photo_outlier_fraction = fraction;
+        let e = c.clone().resolve().expect_err("bad fraction").to_string();
+        assert!(e.contains("loss.photo_outlier_fraction"), "{e}");
+    }
+    c.loss.photo_outlier_fraction = 0.0;
     let mut w = Preset::Full.weights();
     w.photo_tgt = -1.0;
     c.loss.weights = Some(w);

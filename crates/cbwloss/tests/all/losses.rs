@@ -441,3 +441,70 @@ fn the_scale_gauge_is_the_squared_mean_log_depth_and_pulls_the_scale_towards_one
         );
     }
 }
+
+#[test]
+fn the_outlier_mask_leaves_out_each_images_largest_errors_and_nothing_on_ties() {
+    use cbwloss::losses::inlier_mask;
+    // Two images of 20 distinct errors; 10 % is 2 pixels each.
+    let values: Vec<f32> = (0..40).map(|i| ((i * 7) % 40) as f32).collect();
+    let errors = tensor(values.clone(), [2, 1, 4, 5]);
+    let keep = to_vec(inlier_mask(errors, 0.1));
+    for img in 0..2 {
+        let part = &values[img * 20..][..20];
+        let mut sorted = part.to_vec();
+        sorted.sort_by(f32::total_cmp);
+        for (v, k) in part.iter().zip(&keep[img * 20..][..20]) {
+            assert_eq!(*k == 1.0, *v < sorted[18], "image {img}, error {v}");
+        }
+    }
+    // Equal errors: nothing is left out.
+    let flat = to_vec(inlier_mask(tensor(vec![0.3; 40], [2, 1, 4, 5]), 0.1));
+    assert!(flat.iter().all(|&k| k == 1.0));
+}
+
+#[test]
+fn with_an_outlier_fraction_the_photometric_term_drops_the_worst_pixels() {
+    // One reference matches the target except for an inverted patch (a "moving object"): left
+    // out with 10 % of the pixels, most of its error no longer counts (SSIM's 3x3 window
+    // spreads it a little wider than the patch).
+    let (h, w) = (8, 10);
+    let mut x = static_inputs(h, w, 4.0);
+    let mut patched = to_vec(x.tgt_image.clone());
+    for c in 0..3 {
+        for (y, xx) in [(1, 1), (1, 2), (2, 1), (2, 2), (3, 3), (3, 4)] {
+            patched[(c * h + y) * w + xx] = 1.0 - patched[(c * h + y) * w + xx];
+        }
+    }
+    x.ref_images = vec![tensor(
+        patched.into_iter().map(|v| v as f32).collect(),
+        [1, 3, h, w],
+    )];
+    x.ref_depth = vec![x.ref_depth[0].clone()];
+    x.tgt_to_ref.truncate(1);
+    x.ref_to_tgt.truncate(1);
+    let mut weights = LossWeights::from_row([0.0; 14]);
+    weights.photo_tgt = 1.0;
+    let photo = |fraction: f64| {
+        let loss = CbwLoss::with_options(
+            weights,
+            LossOptions {
+                photo_outlier_fraction: fraction,
+                ..Default::default()
+            },
+        );
+        scalar(
+            loss.forward(&x)
+                .breakdown
+                .get(TermName::PhotoTgt)
+                .expect("term")
+                .clone(),
+        )
+    };
+    let floor = (1.0 - SSIM_WEIGHT) * ERF_EPSILON;
+    let (all, trimmed) = (photo(0.0), photo(0.1));
+    assert!(
+        all > floor + 1e-3,
+        "the patch counts without the mask: {all}"
+    );
+    assert!(trimmed < all, "{trimmed} vs {all}");
+}
