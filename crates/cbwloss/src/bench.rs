@@ -57,8 +57,8 @@ impl Timing {
     }
 }
 
-/// Resident memory of this process, from Linux's `/proc/self/status` (`None` elsewhere).
-pub mod resident {
+/// This process's resident memory and CPU time, from Linux's `/proc/self` (`None` elsewhere).
+pub mod process {
     /// Resets the peak resident size (`VmHWM`) to the current one (Linux's `clear_refs` 5);
     /// `false` where that is not possible.
     pub fn reset_peak() -> bool {
@@ -227,10 +227,10 @@ impl<B: AutodiffBackend> Bencher<B> {
         if profiling {
             burn_flex::profile::set_phase("forward");
         }
-        let before = (record && resident::reset_peak())
-            .then(resident::current_bytes)
+        let before = (record && process::reset_peak())
+            .then(process::current_bytes)
             .flatten();
-        let cpu0 = record.then(resident::cpu_seconds).flatten();
+        let cpu0 = record.then(process::cpu_seconds).flatten();
         let t0 = Instant::now();
         let pass = forward_loss(
             &model,
@@ -256,11 +256,11 @@ impl<B: AutodiffBackend> Bencher<B> {
         B::sync(device).ok();
         let t3 = Instant::now();
         self.model = Some(model);
-        if let (Some(c0), Some(c1)) = (cpu0, resident::cpu_seconds()) {
+        if let (Some(c0), Some(c1)) = (cpu0, process::cpu_seconds()) {
             self.cpu_percent
                 .push(100.0 * (c1 - c0) / (t3 - t0).as_secs_f64().max(1e-9));
         }
-        if let (Some(before), Some(peak)) = (before, resident::peak_bytes()) {
+        if let (Some(before), Some(peak)) = (before, process::peak_bytes()) {
             let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
             if self.memory.is_none_or(|m| mib(peak) > m.peak_mib) {
                 self.memory = Some(StepMemory {

@@ -280,24 +280,12 @@ pub(crate) fn backward(
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let plane = h * w;
     let count = (n * plane) as f64;
-    let masked;
-    let dy = match relu {
-        Some((s, t)) => {
-            let mut m = vec![0f32; dy.len()];
-            m.par_chunks_mut(plane.max(1))
-                .enumerate()
-                .for_each(|(p, out)| {
-                    let (s, t, o) = (s[p % c], t[p % c], p * plane);
-                    for ((out, &g), &v) in
-                        out.iter_mut().zip(&dy[o..o + plane]).zip(&x[o..o + plane])
-                    {
-                        *out = if v * s + t > 0.0 { g } else { 0.0 };
-                    }
-                });
-            masked = m;
-            masked.as_slice()
-        }
-        None => dy,
+    // The output gradient after the optional ReLU (zero where the forward's x·s + t <= 0),
+    // evaluated inside both passes rather than stored.
+    let passed = |ch: usize, g: f32, v: f32| match relu {
+        Some((s, t)) if v * s[ch] + t[ch] > 0.0 => g,
+        Some(_) => 0.0,
+        None => g,
     };
     // Σ dy and Σ dy·x̂ per channel.
     let (sum_dy, sum_dy_xhat): (Vec<f64>, Vec<f64>) = (0..c)
@@ -307,6 +295,7 @@ pub(crate) fn backward(
             for i in 0..n {
                 let o = (i * c + ch) * plane;
                 for (&g, &v) in dy[o..o + plane].iter().zip(&x[o..o + plane]) {
+                    let g = passed(ch, g, v);
                     a += g as f64;
                     b += g as f64 * (v as f64 - mean[ch]) * inv_std[ch];
                 }
@@ -323,6 +312,7 @@ pub(crate) fn backward(
             let k = gamma[ch] as f64 * inv_std[ch];
             let (mdy, mdyx) = (sum_dy[ch] / count, sum_dy_xhat[ch] / count);
             for ((d, &g), &v) in d.iter_mut().zip(&dy[o..o + plane]).zip(&x[o..o + plane]) {
+                let g = passed(ch, g, v);
                 let xhat = (v as f64 - mean[ch]) * inv_std[ch];
                 *d = (k * (g as f64 - mdy - xhat * mdyx)) as f32;
             }

@@ -236,6 +236,11 @@ fn maps_are_collected_at_the_finest_scale() {
     assert!(m.adaptive_weights.is_some() && m.depth_diff.is_some() && m.synthesized.is_some());
 }
 
+/// One term of `loss` on `x`, on the host.
+fn term(loss: &CbwLoss, x: &LossInputs<B>, name: TermName) -> f64 {
+    scalar(loss.forward(x).breakdown.get(name).expect("term").clone())
+}
+
 /// The loss with `options` on top of the full preset (feature smoothness off: random features
 /// are not smooth, and these tests look at the photometric terms).
 fn full_with(options: LossOptions) -> CbwLoss {
@@ -252,9 +257,7 @@ fn automask_replaces_pixels_the_unwarped_reference_explains_by_the_identity_erro
     // the adaptive weights (< 1 at this depth) do not scale; without it, the weighted error.
     let d = 0.1;
     let x = static_inputs(6, 8, d);
-    let get = |loss: &CbwLoss, t: TermName| {
-        scalar(loss.forward(&x).breakdown.get(t).expect("term").clone())
-    };
+    let get = |loss: &CbwLoss, t: TermName| term(loss, &x, t);
     let plain = full_with(LossOptions::default());
     let masked = full_with(LossOptions {
         automask: true,
@@ -318,16 +321,7 @@ fn min_reprojection_takes_the_better_reference_per_pixel() {
     x.ref_images[1] = image(11, 1, 6, 8);
     let aw = 1.0 - ERF_EPSILON / (2.0 * d as f64); // λ_aw = 1, equal depths
     let floor = (1.0 - SSIM_WEIGHT) * ERF_EPSILON * aw;
-    let photo_tgt = |o: LossOptions| {
-        scalar(
-            full_with(o)
-                .forward(&x)
-                .breakdown
-                .get(TermName::PhotoTgt)
-                .expect("term")
-                .clone(),
-        )
-    };
+    let photo_tgt = |o: LossOptions| term(&full_with(o), &x, TermName::PhotoTgt);
     let min = photo_tgt(LossOptions {
         min_reprojection: true,
         ..Default::default()
@@ -366,13 +360,7 @@ fn smoothness_on_disparity_normalises_the_inverse_depth() {
                 ..Default::default()
             },
         );
-        scalar(
-            loss.forward(&x)
-                .breakdown
-                .get(TermName::SmoothDepthTgt)
-                .expect("term")
-                .clone(),
-        )
+        term(&loss, &x, TermName::SmoothDepthTgt)
     };
     assert!((smooth(SmoothnessOn::Depth) - 0.5).abs() < tol::LOSS_F32);
     assert!((smooth(SmoothnessOn::Disparity) - 6.0 / 11.0).abs() < tol::LOSS_F32);
@@ -492,13 +480,7 @@ fn with_an_outlier_fraction_the_photometric_term_drops_the_worst_pixels() {
                 ..Default::default()
             },
         );
-        scalar(
-            loss.forward(&x)
-                .breakdown
-                .get(TermName::PhotoTgt)
-                .expect("term")
-                .clone(),
-        )
+        term(&loss, &x, TermName::PhotoTgt)
     };
     let floor = (1.0 - SSIM_WEIGHT) * ERF_EPSILON;
     let (all, trimmed) = (photo(0.0), photo(0.1));
