@@ -1,8 +1,9 @@
 //! The patched CPU backend (`vendor/burn-flex`, see its PATCHES.md) against independent
 //! references: 2D convolution forward, input gradient, weight gradient and bias gradient
 //! against direct f64 loops written here, for strides, paddings (including padding beyond the
-//! kernel's reach), dilation, groups, 1x1 and even kernels and multi-tile images; and the
-//! strided element-wise paths (permuted and broadcast operands) against index arithmetic.
+//! kernel's reach), dilation, groups, 1x1 and even kernels, multi-tile images and the batched
+//! path (deep layers with small planes); and the strided element-wise paths (permuted and
+//! broadcast operands) against index arithmetic.
 
 use burn::tensor::{module::conv2d, ops::ConvOptions, DType, Tensor, TensorData};
 
@@ -22,7 +23,7 @@ type Case = (
     usize,
 );
 
-const CASES: [Case; 10] = [
+const CASES: [Case; 14] = [
     (2, 3, 4, 9, 11, 3, 1, 1, 1, 1),
     (1, 3, 5, 13, 12, 7, 2, 3, 1, 1),
     (2, 4, 6, 8, 9, 3, 2, 1, 1, 2),
@@ -34,6 +35,13 @@ const CASES: [Case; 10] = [
     (1, 3, 2, 6, 6, 3, 1, 3, 1, 1),
     // Many row tiles (c_in * 9 * out_w * rows > the 2^18-element tile).
     (1, 64, 2, 6, 500, 3, 1, 1, 1, 1),
+    // The batched path (one gemm over all images: batch > 1, output channels per group >= the
+    // output plane): stride 1 (whose input gradient, a flipped convolution, is batched too),
+    // stride 1 with a tiled input gradient, stride 2 with groups, and a strided 1x1.
+    (2, 16, 12, 3, 3, 3, 1, 1, 1, 1),
+    (3, 8, 16, 3, 4, 3, 1, 1, 1, 1),
+    (2, 8, 24, 5, 5, 3, 2, 1, 1, 2),
+    (3, 8, 16, 6, 6, 1, 2, 0, 1, 1),
 ];
 
 struct Naive {
@@ -186,6 +194,59 @@ fn strided_elementwise_ops_match_index_arithmetic() {
     assert!(max_abs_diff(&got_sub, &want_sub) < tol::LOSS_F32);
     assert!(max_abs_diff(&got_pow, &want_pow) < 1e-5);
     assert!(max_abs_diff(&got_sum, &want_sum) < 1e-5);
+}
+
+/// Large element-wise ops are split across threads in fixed chunks (vendor patch): each must
+/// still be exactly the per-element f32 formula, in place (a unique input), allocating (an
+/// input still shared) and on an offset view, for a length that is not a multiple of the chunk.
+#[test]
+fn large_elementwise_ops_split_across_threads_are_exactly_the_per_element_formula() {
+    let n = 3 * (1 << 16) + 5;
+    let a: Vec<f32> = pseudo_random(n, 21)
+        .iter()
+        .map(|v| (2.0 * v - 1.0) as f32)
+        .collect();
+    let b: Vec<f32> = pseudo_random(n, 22)
+        .iter()
+        .map(|v| (v + 0.5) as f32)
+        .collect();
+    let t = |v: &[f32]| Tensor::<B, 1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &dev());
+    let bits = |t: Tensor<B, 1>| -> Vec<u32> {
+        t.into_data()
+            .to_vec::<f32>()
+            .expect("f32 data")
+            .iter()
+            .map(|v| v.to_bits())
+            .collect()
+    };
+    type Binary = fn(Tensor<B, 1>, Tensor<B, 1>) -> Tensor<B, 1>;
+    type Formula = fn(f32, f32) -> f32;
+    let cases: [(&str, Binary, Formula); 7] = [
+        ("add", |x, y| x + y, |x, y| x + y),
+        ("sub", |x, y| x - y, |x, y| x - y),
+        ("mul", |x, y| x * y, |x, y| x * y),
+        ("div", |x, y| x / y, |x, y| x / y),
+        ("mul_scalar", |x, _| x * 1.7, |x, _| x * 1.7),
+        ("exp", |x, _| x.exp(), |x, _| x.exp()),
+        ("abs", |x, _| x.abs(), |x, _| x.abs()),
+    ];
+    for (name, op, formula) in cases {
+        let want = |lo: usize| -> Vec<u32> {
+            a[lo..]
+                .iter()
+                .zip(&b[lo..])
+                .map(|(&x, &y)| formula(x, y).to_bits())
+                .collect()
+        };
+        let in_place = bits(op(t(&a), t(&b)));
+        let shared = t(&a);
+        let allocating = bits(op(shared.clone(), t(&b)));
+        drop(shared);
+        let offset = bits(op(t(&a).narrow(0, 1, n - 1), t(&b).narrow(0, 1, n - 1)));
+        assert_eq!(in_place, want(0), "{name}: in place");
+        assert_eq!(allocating, want(0), "{name}: allocating");
+        assert_eq!(offset, want(1), "{name}: offset view");
+    }
 }
 
 #[test]
