@@ -91,7 +91,8 @@ if [ "${PROFILE:-0}" = 1 ]; then
 import json, sys
 out, sizes = sys.argv[1], sys.argv[2:]
 # Coarse groups both profilers can be mapped onto (PyTorch computes both convolution gradients
-# in one op, and its batch norm is one op where cbw's is element-wise arithmetic).
+# in one op; cbw's fused kernels (photometric error, sampling, padding, batch norm) are ops in
+# its profile and go with "every other op", like PyTorch's batch norm).
 CBW_GROUP = {"conv2d": "convolution forward", "conv2d_x_backward": "convolution gradients",
              "conv2d_weight_backward": "convolution gradients"}
 def torch_group(cat):
@@ -108,12 +109,12 @@ for s in sizes:
             g = CBW_GROUP.get(r["op"], "every other op")
             cg[g] = cg.get(g, 0.0) + r["ms"]
     wall = sum(ms for p, ms in c["phase_ms"] if p != "inference")
-    cg["outside backend ops (fused kernels, autodiff, glue)"] = wall - sum(cg.values())
+    cg["outside the ops (autodiff, glue)"] = wall - sum(cg.values())
     for cat, ms in t["categories"]["training step"].items():
         tg[torch_group(cat)] = tg.get(torch_group(cat), 0.0) + ms
     twall = sum(t["phase_ms"].values())
     for g in ["convolution forward", "convolution gradients", "every other op",
-              "outside backend ops (fused kernels, autodiff, glue)"]:
+              "outside the ops (autodiff, glue)"]:
         tm, cm = tg.get(g), cg.get(g, 0.0)
         ratio = f"{cm / tm:.2f}" if tm else "-"
         print(f"| {s} | {g} | {tm:.1f} | {cm:.1f} | {ratio} |" if tm is not None else f"| {s} | {g} | - | {cm:.1f} | - |")

@@ -1023,14 +1023,14 @@ fn bench_profiles_the_step_op_by_op() {
     ]);
     assert!(out.status.success(), "bench failed: {}", stderr(&out));
     let text = std::fs::read_to_string(&md).unwrap();
-    // Every phase, the kinds of work, and the convolutions by shape (the encoder's first layer).
+    // Every phase and the kinds of work (the rows by shape are checked in the JSON below: which
+    // of them make the Markdown's top rows depends on timing).
     for needle in [
         "| forward |",
         "| backward |",
         "| optimizer |",
         "| inference |",
         "convolution weight gradient",
-        "| conv2d | [3, 3, 64, 160] w[64, 3, 7, 7] |",
     ] {
         assert!(text.contains(needle), "missing {needle:?} in\n{text}");
     }
@@ -1040,7 +1040,29 @@ fn bench_profiles_the_step_op_by_op() {
     let rows: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(tmp.path().join("ops.json")).unwrap())
             .unwrap();
-    assert!(rows["rows"].as_array().is_some_and(|r| !r.is_empty()));
+    let rows = rows["rows"].as_array().expect("rows");
+    // The convolutions by shape (the encoder's first layer).
+    assert!(
+        rows.iter().any(|r| r["phase"] == "forward"
+            && r["op"] == "conv2d"
+            && r["shape"] == "[3, 3, 64, 160] w[64, 3, 7, 7]"),
+        "no row of the first convolution"
+    );
+    // The fused kernels are named in both passes, not lumped into the time outside the ops.
+    for phase in ["forward", "backward"] {
+        for op in [
+            "cbw_photometric_error",
+            "cbw_bilinear_sample",
+            "cbw_reflection_pad",
+            "cbw_batch_norm_relu",
+        ] {
+            assert!(
+                rows.iter().any(|r| r["phase"] == phase && r["op"] == op),
+                "no {phase} row of {op}"
+            );
+        }
+    }
+    assert!(text.contains("cbw's fused kernels"), "{text}");
     let timing: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     // The peak resident memory of a step (Linux), never below what was resident before it.

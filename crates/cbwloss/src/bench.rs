@@ -387,6 +387,9 @@ pub struct OpProfile {
 /// The kind of layer work a backend op is, for the summary of an [`OpProfile`].
 pub fn op_category(op: &str) -> &'static str {
     match op {
+        o if o.starts_with("cbw_") => {
+            "cbw's fused kernels (photometric error, sampling, padding, batch norm)"
+        }
         "conv2d" => "convolution forward",
         "conv2d_x_backward" => "convolution input gradient",
         "conv2d_weight_backward" => "convolution weight gradient",
@@ -449,7 +452,7 @@ impl OpProfile {
         );
         let _ = writeln!(
             s,
-            "| phase | wall ms | inside backend ops ms | outside (fused kernels, autodiff, glue) ms |"
+            "| phase | wall ms | inside backend ops and fused kernels ms | outside (autodiff, glue) ms |"
         );
         let _ = writeln!(s, "|---|---|---|---|");
         for (phase, wall) in &self.phase_ms {

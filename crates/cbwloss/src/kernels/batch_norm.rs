@@ -171,6 +171,7 @@ fn train_forward(
 ) -> (Tensor<CpuTrainBackend, 4>, Vec<f64>, Vec<f64>) {
     let (x, gamma, beta) = (primitive(x), primitive(gamma), primitive(beta));
     let dims = dims4(&x.primitive).unwrap_or_else(|| unreachable!("a rank-4 tensor"));
+    let _scope = super::scope(profile_name(relu), &x.primitive);
     let [n, c, h, w] = dims;
     let xv = values(&x.primitive).expect("f32");
     let g = values(&gamma.primitive).expect("f32").into_owned();
@@ -231,6 +232,15 @@ struct BatchNormState {
 #[derive(Debug)]
 struct BatchNormBackward;
 
+/// The fused batch norm's name in the op profile.
+fn profile_name(relu: bool) -> &'static str {
+    if relu {
+        "cbw_batch_norm_relu"
+    } else {
+        "cbw_batch_norm"
+    }
+}
+
 impl Backward<Flex, 3> for BatchNormBackward {
     type State = BatchNormState;
 
@@ -244,6 +254,7 @@ impl Backward<Flex, 3> for BatchNormBackward {
         let grad = grads.consume::<Flex>(&ops.node);
         let s = ops.state;
         let dims = dims4(&s.x).unwrap_or_else(|| unreachable!("a rank-4 tensor"));
+        let _scope = super::scope(profile_name(s.relu.is_some()), &s.x);
         let (dx, dgamma, dbeta) = backward(
             &values(&s.x).expect("f32"),
             &values(&grad).expect("f32"),

@@ -125,6 +125,13 @@ pub(crate) fn values(t: &FlexTensor) -> Option<std::borrow::Cow<'_, [f32]>> {
         .map(|s| std::borrow::Cow::Owned(s.to_vec()))
 }
 
+/// Opens a scope of burn-flex's op profile (`cbw bench --profile-ops`) for a fused kernel, keyed
+/// by the shape of its first input, so the profile names the kernels' time instead of counting
+/// it outside the backend's ops. Free when the profile is off (one relaxed atomic load).
+pub(crate) fn scope(name: &'static str, t: &FlexTensor) -> burn_flex::profile::Scope {
+    burn_flex::profile::Scope::new(name, || burn_flex::profile::shape_of(t))
+}
+
 /// A contiguous f32 Flex tensor of `shape` holding `data`.
 pub(crate) fn flex_tensor(data: Vec<f32>, shape: [usize; 4]) -> FlexTensor {
     FlexTensor::from_data(burn::tensor::TensorData::new(data, shape))
@@ -152,6 +159,8 @@ pub(crate) fn from_primitive<B: burn::tensor::backend::Backend, const D: usize>(
 
 /// A fused op of two rank-4 inputs on Flex f32 tensors: its forward and its backward.
 pub(crate) trait BinaryKernel: std::fmt::Debug + Send + 'static {
+    /// The kernel's name in the op profile (`cbw_...`).
+    const NAME: &'static str;
     /// The output of `(x, y)`.
     fn forward(x: &FlexTensor, y: &FlexTensor) -> FlexTensor;
     /// The gradients `(dx, dy)` from the output's gradient.
@@ -174,7 +183,10 @@ impl<K: BinaryKernel> Backward<Flex, 2> for KernelBackward<K> {
         let [node_x, node_y] = ops.parents;
         let grad = grads.consume::<Flex>(&ops.node);
         let (x, y) = ops.state;
-        let (gx, gy) = K::backward(&x, &y, &grad);
+        let (gx, gy) = {
+            let _scope = scope(K::NAME, &x);
+            K::backward(&x, &y, &grad)
+        };
         if let Some(node) = node_x {
             grads.register::<Flex>(node.id, gx);
         }
@@ -205,10 +217,12 @@ pub(crate) fn run_binary<B: Backend, K: BinaryKernel>(
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let out = K::forward(&x.primitive, &y.primitive);
+                let out = forward_binary::<K>(&x.primitive, &y.primitive);
                 prep.finish((x.primitive, y.primitive), out)
             }
-            OpsKind::UnTracked(prep) => prep.finish(K::forward(&x.primitive, &y.primitive)),
+            OpsKind::UnTracked(prep) => {
+                prep.finish(forward_binary::<K>(&x.primitive, &y.primitive))
+            }
         };
         return Ok(conv(from_primitive::<CpuTrainBackend, 4>(out)));
     }
@@ -218,14 +232,30 @@ pub(crate) fn run_binary<B: Backend, K: BinaryKernel>(
             primitive(conv::<_, Tensor<CpuBackend, 4>>(x)),
             primitive(conv::<_, Tensor<CpuBackend, 4>>(y)),
         );
-        return Ok(conv(from_primitive::<CpuBackend, 4>(K::forward(&x, &y))));
+        return Ok(conv(from_primitive::<CpuBackend, 4>(forward_binary::<K>(
+            &x, &y,
+        ))));
     }
     Err((x, y))
+}
+
+/// `K`'s forward inside its profile scope.
+fn forward_binary<K: BinaryKernel>(x: &FlexTensor, y: &FlexTensor) -> FlexTensor {
+    let _scope = scope(K::NAME, x);
+    K::forward(x, y)
+}
+
+/// `K`'s forward inside its profile scope.
+fn forward_unary<K: UnaryKernel>(x: &FlexTensor) -> FlexTensor {
+    let _scope = scope(K::NAME, x);
+    K::forward(x)
 }
 
 /// A fused op of one rank-4 input on Flex f32 tensors whose backward needs only the input's
 /// shape: its forward and its backward.
 pub(crate) trait UnaryKernel: std::fmt::Debug + Send + 'static {
+    /// The kernel's name in the op profile (`cbw_...`).
+    const NAME: &'static str;
     /// The output of `x`.
     fn forward(x: &FlexTensor) -> FlexTensor;
     /// The input's gradient from the output's gradient (`input_dims`: the input's shape).
@@ -248,7 +278,11 @@ impl<K: UnaryKernel> Backward<Flex, 1> for UnaryKernelBackward<K> {
         let [node_x] = ops.parents;
         let grad = grads.consume::<Flex>(&ops.node);
         if let Some(node) = node_x {
-            grads.register::<Flex>(node.id, K::backward(ops.state, &grad));
+            let gx = {
+                let _scope = scope(K::NAME, &grad);
+                K::backward(ops.state, &grad)
+            };
+            grads.register::<Flex>(node.id, gx);
         }
     }
 }
@@ -270,17 +304,19 @@ pub(crate) fn run_unary<B: Backend, K: UnaryKernel>(
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let out = K::forward(&x.primitive);
+                let out = forward_unary::<K>(&x.primitive);
                 prep.finish(dims, out)
             }
-            OpsKind::UnTracked(prep) => prep.finish(K::forward(&x.primitive)),
+            OpsKind::UnTracked(prep) => prep.finish(forward_unary::<K>(&x.primitive)),
         };
         return Ok(conv(from_primitive::<CpuTrainBackend, 4>(out)));
     }
     if usable && same::<B, CpuBackend>() {
         count_call();
         let x = primitive(conv::<_, Tensor<CpuBackend, 4>>(x));
-        return Ok(conv(from_primitive::<CpuBackend, 4>(K::forward(&x))));
+        return Ok(conv(from_primitive::<CpuBackend, 4>(forward_unary::<K>(
+            &x,
+        ))));
     }
     Err(x)
 }

@@ -36,6 +36,8 @@ pub fn reflection_pad1_reference<B: Backend>(x: Tensor<B, 4>) -> Tensor<B, 4> {
 struct Pad1;
 
 impl super::UnaryKernel for Pad1 {
+    const NAME: &'static str = "cbw_reflection_pad";
+
     fn forward(x: &FlexTensor) -> FlexTensor {
         let [n, c, h, w] = dims4(x).expect("rank 4");
         let v = values(x).expect("f32");

@@ -38,6 +38,8 @@ pub fn try_photometric_error<B: Backend>(
 struct Photometric;
 
 impl super::BinaryKernel for Photometric {
+    const NAME: &'static str = "cbw_photometric_error";
+
     fn forward(a: &FlexTensor, b: &FlexTensor) -> FlexTensor {
         let d = dims4(a).expect("rank 4 checked by the caller");
         let (va, vb) = (

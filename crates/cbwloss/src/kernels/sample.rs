@@ -35,6 +35,8 @@ pub fn try_bilinear_sample<B: Backend>(
 struct Sample;
 
 impl super::BinaryKernel for Sample {
+    const NAME: &'static str = "cbw_bilinear_sample";
+
     fn forward(img: &FlexTensor, pix: &FlexTensor) -> FlexTensor {
         let di = dims4(img).expect("rank 4");
         let dp = dims4(pix).expect("rank 4");
