@@ -149,6 +149,10 @@ pub struct LossConfig {
     /// The depth structure difference's ε in units of each image's mean depth
     /// ([`LossOptions::relative_dsc_epsilon`]) instead of the paper's absolute units.
     pub relative_dsc_epsilon: bool,
+    /// Beyond the paper: the depth structure difference's ε in units of the two compared
+    /// depths' own mean ([`LossOptions::local_dsc_epsilon`]); exclusive with
+    /// `relative_dsc_epsilon`.
+    pub local_dsc_epsilon: bool,
     /// Beyond the paper: divide every depth of a snippet by the target's mean depth before the
     /// loss ([`LossOptions::normalize_depth`]).
     pub normalize_depth: bool,
@@ -170,6 +174,7 @@ impl Default for LossConfig {
             min_reprojection: options.min_reprojection,
             smoothness_on: options.smoothness_on,
             relative_dsc_epsilon: options.relative_dsc_epsilon,
+            local_dsc_epsilon: options.local_dsc_epsilon,
             normalize_depth: options.normalize_depth,
             scale_gauge: options.scale_gauge,
             photo_outlier_fraction: options.photo_outlier_fraction,
@@ -190,6 +195,7 @@ impl LossConfig {
             min_reprojection: self.min_reprojection,
             smoothness_on: self.smoothness_on,
             relative_dsc_epsilon: self.relative_dsc_epsilon,
+            local_dsc_epsilon: self.local_dsc_epsilon,
             normalize_depth: self.normalize_depth,
             scale_gauge: self.scale_gauge,
             photo_outlier_fraction: self.photo_outlier_fraction,
@@ -331,6 +337,12 @@ impl Config {
             self.loss.weights = Some(self.loss.preset.weights());
         }
         self.loss.resolved_weights().validate().map_err(invalid)?;
+        if self.loss.relative_dsc_epsilon && self.loss.local_dsc_epsilon {
+            return Err(invalid(String::from(
+                "loss.relative_dsc_epsilon and loss.local_dsc_epsilon are both set: \
+                 choose one unit for the depth structure difference's ε",
+            )));
+        }
         let gauge = self.loss.scale_gauge;
         if !(gauge.is_finite() && gauge >= 0.0) {
             return Err(invalid(format!(

@@ -83,6 +83,11 @@ pub struct WorldAndBudget {
     /// depth (scale-invariant DSC and adaptive weights).
     #[arg(long)]
     pub relative_dsc_epsilon: bool,
+    /// Beyond the paper: the depth structure difference's ε in units of the two compared
+    /// depths' mean (a Charbonnier of the relative difference: no push towards far depths;
+    /// use with --scale-gauge)
+    #[arg(long, conflicts_with = "relative_dsc_epsilon")]
+    pub local_dsc_epsilon: bool,
     /// Beyond the paper: divide every depth of a snippet by the target's mean depth before the
     /// loss (fixes the depth's overall scale, which the loss otherwise lets drift).
     #[arg(long)]
@@ -158,6 +163,7 @@ impl WorldAndBudget {
         config.loss.min_reprojection = self.min_reprojection;
         config.loss.smoothness_on = self.smoothness_on;
         config.loss.relative_dsc_epsilon = self.relative_dsc_epsilon;
+        config.loss.local_dsc_epsilon = self.local_dsc_epsilon;
         config.loss.normalize_depth = self.normalize_depth;
         config.loss.scale_gauge = self.scale_gauge;
         config.loss.photo_outlier_fraction = self.outlier_fraction;

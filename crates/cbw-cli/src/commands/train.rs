@@ -93,6 +93,11 @@ pub struct TrainArgs {
     /// depth (scale-invariant DSC and adaptive weights).
     #[arg(long)]
     relative_dsc_epsilon: bool,
+    /// Beyond the paper: the depth structure difference's ε in units of the two compared
+    /// depths' mean (a Charbonnier of the relative difference: no push towards far depths;
+    /// use with --scale-gauge)
+    #[arg(long, conflicts_with = "relative_dsc_epsilon")]
+    local_dsc_epsilon: bool,
     /// Beyond the paper: divide every depth of a snippet by the target's mean depth before the
     /// loss (fixes the depth's overall scale, which the loss otherwise lets drift).
     #[arg(long)]
@@ -152,6 +157,7 @@ impl TrainArgs {
             || self.min_reprojection
             || self.smoothness_on.is_some()
             || self.relative_dsc_epsilon
+            || self.local_dsc_epsilon
             || self.normalize_depth
             || self.scale_gauge.is_some()
             || self.outlier_fraction.is_some()
@@ -217,6 +223,9 @@ impl TrainArgs {
         }
         if self.relative_dsc_epsilon {
             c.loss.relative_dsc_epsilon = true;
+        }
+        if self.local_dsc_epsilon {
+            c.loss.local_dsc_epsilon = true;
         }
         if self.normalize_depth {
             c.loss.normalize_depth = true;

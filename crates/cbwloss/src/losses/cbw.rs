@@ -14,7 +14,7 @@ use burn::tensor::{
 use serde::{Deserialize, Serialize};
 
 use super::{
-    depth_structure::{adaptive_weights, depth_diff, depth_diff_relative},
+    depth_structure::{adaptive_weights, depth_diff, depth_diff_local, depth_diff_relative},
     feature_perception::feature_error,
     occlusion::{occlusion_mask, valid_weight},
     photometric::photometric_error,
@@ -257,6 +257,13 @@ pub struct LossOptions {
     /// scale-invariant, like the photometric ones ([`depth_structure::depth_diff_relative`]).
     #[serde(default)]
     pub relative_dsc_epsilon: bool,
+    /// The ε of the depth structure difference in units of the two compared depths' own mean
+    /// ([`depth_structure::depth_diff_local`]): the term becomes a function of the relative
+    /// depth difference alone and stops pushing depth up where depths agree (the paper's
+    /// absolute ε pushes hardest on the nearest depths, which compresses the depth range).
+    /// Exclusive with `relative_dsc_epsilon`; needs a scale gauge to hold the depth's scale.
+    #[serde(default)]
+    pub local_dsc_epsilon: bool,
     /// Every depth of a snippet divided by the target's mean depth before the loss (applied in
     /// [`crate::train::forward_loss`]): the loss stops depending on the depth's overall scale, a
     /// direction it is otherwise flat along but for the ε terms, so the scale can neither run
@@ -535,7 +542,7 @@ impl CbwLoss {
                         warp_f.as_ref(),
                         tgt_dir,
                         i,
-                        self.options.relative_dsc_epsilon,
+                        DscEpsilon::of(&self.options),
                     );
                     tgt_photo.extend(r.photo);
                     acc.add_opt(TermName::DscTgt, r.dsc.map(|v| v / scales));
@@ -552,7 +559,7 @@ impl CbwLoss {
                         warp_b.as_ref(),
                         ref_dir,
                         i,
-                        self.options.relative_dsc_epsilon,
+                        DscEpsilon::of(&self.options),
                     );
                     let id = identity.as_ref().map(|v| &v[i..=i]);
                     let photo = r.photo.and_then(|p| self.reduce_photo(vec![p], id));
@@ -643,6 +650,29 @@ impl CbwLoss {
     }
 }
 
+/// The units of the depth structure difference's ε.
+#[derive(Debug, Clone, Copy)]
+enum DscEpsilon {
+    /// Absolute depth units (the paper).
+    Absolute,
+    /// Each image's mean depth ([`LossOptions::relative_dsc_epsilon`]).
+    ImageMean,
+    /// The two compared depths' own mean ([`LossOptions::local_dsc_epsilon`]).
+    Local,
+}
+
+impl DscEpsilon {
+    fn of(options: &LossOptions) -> Self {
+        if options.local_dsc_epsilon {
+            Self::Local
+        } else if options.relative_dsc_epsilon {
+            Self::ImageMean
+        } else {
+            Self::Absolute
+        }
+    }
+}
+
 /// The photometric and DSC terms of one direction, on the grid of `here`.
 ///
 /// `warp` maps this grid into the other frame; `other_warp` maps the other frame's grid back
@@ -656,17 +686,19 @@ fn direction<B: Backend>(
     other_warp: Option<&Warp<B>>,
     l: DirectionWeights,
     reference: usize,
-    relative_epsilon: bool,
+    epsilon: DscEpsilon,
 ) -> DirectionResult<B> {
     let needs_dd = (l.photo > 0.0 && l.aw > 0.0) || l.dsc > 0.0;
     let dd = needs_dd.then(|| {
         let d = depth_there.expect("the other frame's depth is needed by an active term");
         let sampled = bilinear_sample(d.clone(), warp.pixels.clone());
-        if relative_epsilon {
-            let scale = d.clone().mean_dims(&[1, 2, 3]);
-            depth_diff_relative(warp.computed_depth.clone(), sampled, scale)
-        } else {
-            depth_diff(warp.computed_depth.clone(), sampled)
+        match epsilon {
+            DscEpsilon::ImageMean => {
+                let scale = d.clone().mean_dims(&[1, 2, 3]);
+                depth_diff_relative(warp.computed_depth.clone(), sampled, scale)
+            }
+            DscEpsilon::Local => depth_diff_local(warp.computed_depth.clone(), sampled),
+            DscEpsilon::Absolute => depth_diff(warp.computed_depth.clone(), sampled),
         }
     });
     let dsc = dd

@@ -32,6 +32,18 @@ pub fn depth_diff_relative<B: Backend>(
     (d.clone() * d + eps.clone() * eps).sqrt() / sum
 }
 
+/// [`depth_diff`] with ε in units of the two depths' own mean: `sqrt((ẑ - d)² + (ε·(ẑ + d)/2)²)
+/// / (ẑ + d)`, i.e. a Charbonnier of the relative difference `(ẑ - d)/(ẑ + d)`. Equal depths
+/// give `ε / 2` at any depth, so the term no longer pushes depth up, and pushes near depths
+/// hardest, as the paper's absolute ε does (`ε / (2d)`, whose pull in log depth is largest
+/// where `d` is smallest); scaling both depths leaves it unchanged. Shapes as [`depth_diff`].
+pub fn depth_diff_local<B: Backend>(computed: Tensor<B, 4>, sampled: Tensor<B, 4>) -> Tensor<B, 4> {
+    let sum = (computed.clone() + sampled.clone()).clamp_min(1e-3);
+    let d = computed - sampled;
+    let eps = sum.clone() * (0.5 * super::ERF_EPSILON);
+    (d.clone() * d + eps.clone() * eps).sqrt() / sum
+}
+
 /// Adaptive weights `W_aw = 1 - λ_aw·depth_diff`. `diff`: `[B, 1, H, W]`.
 pub fn adaptive_weights<B: Backend>(diff: Tensor<B, 4>, lambda_aw: f64) -> Tensor<B, 4> {
     -(diff * lambda_aw) + 1.0

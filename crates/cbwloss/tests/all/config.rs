@@ -58,6 +58,13 @@ fn bad_values_are_rejected() {
         assert!(e.contains("loss.photo_outlier_fraction"), "{e}");
     }
     c.loss.photo_outlier_fraction = 0.0;
+    c.loss.relative_dsc_epsilon = true;
+    c.loss.local_dsc_epsilon = true;
+    let e = c.clone().resolve().expect_err("two units of ε").to_string();
+    assert!(e.contains("local_dsc_epsilon"), "{e}");
+    c.loss.relative_dsc_epsilon = false;
+    assert!(c.clone().resolve().is_ok());
+    c.loss.local_dsc_epsilon = false;
     let mut w = Preset::Full.weights();
     w.photo_tgt = -1.0;
     c.loss.weights = Some(w);

@@ -393,6 +393,34 @@ fn the_relative_dsc_epsilon_makes_the_depth_difference_scale_invariant() {
 }
 
 #[test]
+fn the_local_dsc_epsilon_is_a_charbonnier_of_the_relative_difference_with_no_push_at_agreement() {
+    use cbwloss::losses::depth_structure::depth_diff_local;
+    let a = tensor(vec![2.0, 5.0, 10.0, 40.0], [1, 1, 2, 2]);
+    let b = tensor(vec![2.0, 4.0, 12.0, 40.0], [1, 1, 2, 2]);
+    let got = to_vec(depth_diff_local(a.clone(), b.clone()));
+    // sqrt(r² + (ε/2)²) with r = (a - b)/(a + b), pixel by pixel.
+    let want: Vec<f64> = [(2.0, 2.0), (5.0, 4.0), (10.0, 12.0), (40.0, 40.0)]
+        .iter()
+        .map(|&(x, y): &(f64, f64)| {
+            let r = (x - y) / (x + y);
+            (r * r + (ERF_EPSILON / 2.0).powi(2)).sqrt()
+        })
+        .collect();
+    assert!(max_abs_diff(&got, &want) < 1e-6, "{got:?} vs {want:?}");
+    // Scale-invariant, and equal depths give ε/2 near and far alike (the paper's form gives
+    // ε/(2d): near agreement costs more than far, which pushes near depths up hardest).
+    let scaled = to_vec(depth_diff_local(a * 7.0, b * 7.0));
+    assert!(max_abs_diff(&got, &scaled) < 1e-6);
+    assert!((got[0] - got[3]).abs() < 1e-7);
+    // No gradient where the depths agree: nothing pulls them apart or up.
+    let z = tensor(vec![3.0; 4], [1, 1, 2, 2]).require_grad();
+    let d = tensor(vec![3.0; 4], [1, 1, 2, 2]);
+    let grads = depth_diff_local(z.clone(), d).sum().backward();
+    let g = to_vec(z.grad(&grads).expect("gradient"));
+    assert!(g.iter().all(|v| v.abs() < 1e-7), "{g:?}");
+}
+
+#[test]
 fn the_scale_gauge_is_the_squared_mean_log_depth_and_pulls_the_scale_towards_one() {
     // Depths e^1 and e^2 on half the pixels each: mean ln ẑ = 1.5, the term 0.3 · 1.5².
     let (h, w) = (4, 6);
