@@ -201,7 +201,7 @@ fn strided_elementwise_ops_match_index_arithmetic() {
 /// input still shared) and on an offset view, for a length that is not a multiple of the chunk.
 #[test]
 fn large_elementwise_ops_split_across_threads_are_exactly_the_per_element_formula() {
-    let n = 3 * (1 << 16) + 5;
+    let n = 3 * (1 << 18) + 5;
     let a: Vec<f32> = pseudo_random(n, 21)
         .iter()
         .map(|v| (2.0 * v - 1.0) as f32)
