@@ -10,7 +10,7 @@ W = "/work/exp/w0/test"
 if not os.path.isdir(out):
     seqs = sorted(glob.glob(f"{W}/seq_*"))
     for s in seqs:
-        subprocess.run(["/work/exp/bin/cbw", "infer", "depth", "--checkpoint", run, f"{s}/image",
+        subprocess.run([os.environ.get("CBW", "/work/exp/bin/cbw"), "infer", "depth", "--checkpoint", run, f"{s}/image",
                         "--out", f"{out}/{os.path.basename(s)}", "--outputs", "npy", "--log", "error"],
                        check=True, env=dict(os.environ, RAYON_NUM_THREADS="1"))
 ar_s, ar_m, n_s, n_m = [], [], 0, 0
