@@ -566,3 +566,136 @@ pub fn profile_train_step<B: AutodiffBackend>(
         rows,
     })
 }
+
+/// One fused loss kernel timed alone (`cbw bench --kernels`): forward and backward over raw f32
+/// buffers, per call.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct KernelBench {
+    /// `cbw_photometric_error` or `cbw_bilinear_sample`.
+    pub kernel: String,
+    /// The first input's shape `[B, C, H, W]` (the image sampled, or the images compared).
+    pub shape: [usize; 4],
+    /// What the loss uses this shape for.
+    pub role: String,
+    /// One forward call.
+    pub forward: Timing,
+    /// One backward call.
+    pub backward: Timing,
+}
+
+/// Deterministic image-like values in `[0, 1)`: smooth ramps plus a little hash noise, so the
+/// SSIM statistics and the sampling see textured, not constant, input.
+fn kernel_input(len: usize, salt: u32) -> Vec<f32> {
+    (0..len as u32)
+        .map(|i| {
+            let h = (i ^ salt).wrapping_mul(0x9E37_79B1).rotate_left(13) >> 8;
+            let noise = h as f32 / (1u32 << 24) as f32;
+            (0.7 * ((i % 97) as f32 / 97.0) + 0.3 * noise).fract()
+        })
+        .collect()
+}
+
+/// Pixel coordinates `[n, h, w, 2]` of a warp near the identity (a shift of a few pixels that
+/// grows down the image, as a forward motion gives), so a few samples fall outside the image.
+fn kernel_pixels(n: usize, h: usize, w: usize) -> Vec<f32> {
+    let mut p = Vec::with_capacity(n * h * w * 2);
+    for i in 0..n {
+        for y in 0..h {
+            for x in 0..w {
+                let s = 1.0 + 3.0 * y as f32 / h as f32 + 0.25 * i as f32;
+                p.push(x as f32 + s * (x as f32 / w as f32 - 0.5) + 0.37);
+                p.push(y as f32 + 0.6 * s);
+            }
+        }
+    }
+    p
+}
+
+/// Median / min / max of `f` over `iterations` runs after `warmup` untimed ones, milliseconds.
+fn time_calls<R>(warmup: usize, iterations: usize, mut f: impl FnMut() -> R) -> Timing {
+    for _ in 0..warmup {
+        std::hint::black_box(f());
+    }
+    let samples: Vec<f64> = (0..iterations.max(1))
+        .map(|_| {
+            let t = Instant::now();
+            std::hint::black_box(f());
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    Timing::from_samples(&samples)
+}
+
+/// A contiguous f32 Flex tensor of `shape` holding `data`.
+fn flex(data: Vec<f32>, shape: [usize; 4]) -> burn_flex::FlexTensor {
+    burn_flex::FlexTensor::from_data(burn::tensor::TensorData::new(data, shape))
+}
+
+/// Times the fused loss kernels alone at the shapes one training step at `height x width` and
+/// `batch` snippets uses them (the photometric error on 3-channel frames; bilinear sampling of
+/// the frame, the two-channel flow, the depth and the 64-channel stem features at half size),
+/// each forward and backward on its own, so a change to a kernel is measured without the
+/// networks around it. The inputs are laid out as in a step (the sampling coordinates are the
+/// `[B, 2, H, W]` projection permuted to `[B, H, W, 2]`), and each call includes what the
+/// autodiff node pays around the loop (reading the inputs, building the outputs).
+pub fn bench_kernels(
+    height: usize,
+    width: usize,
+    batch: usize,
+    warmup: usize,
+    iterations: usize,
+) -> Vec<KernelBench> {
+    use crate::kernels::{photometric::Photometric, sample::Sample, BinaryKernel};
+    use burn::tensor::ops::FloatTensorOps;
+    let mut out = Vec::new();
+    let d = [batch, 3, height, width];
+    let len = d.iter().product();
+    let (a, b, g) = (
+        flex(kernel_input(len, 1), d),
+        flex(kernel_input(len, 2), d),
+        flex(
+            kernel_input(batch * height * width, 3),
+            [batch, 1, height, width],
+        ),
+    );
+    out.push(KernelBench {
+        kernel: "cbw_photometric_error".into(),
+        shape: d,
+        role: "SSIM + Charbonnier of a warped frame against the target".into(),
+        forward: time_calls(warmup, iterations, || Photometric::forward(&a, &b)),
+        backward: time_calls(warmup, iterations, || Photometric::backward(&a, &b, &g)),
+    });
+    let shapes = [
+        (3, height, width, "the frame"),
+        (2, height, width, "the optical flow"),
+        (1, height, width, "the depth"),
+        (
+            64,
+            height / 2,
+            width / 2,
+            "the stem features (feature-perception loss)",
+        ),
+    ];
+    for (c, h, w, role) in shapes {
+        let di = [batch, c, h, w];
+        let img = flex(kernel_input(di.iter().product(), 4), di);
+        // The projection's layout: x and y planes, permuted to (x, y) pairs.
+        let planes: Vec<f32> = kernel_pixels(batch, h, w)
+            .chunks(2 * h * w)
+            .flat_map(|im| {
+                let (xs, ys): (Vec<f32>, Vec<f32>) = im.chunks(2).map(|p| (p[0], p[1])).unzip();
+                xs.into_iter().chain(ys)
+            })
+            .collect();
+        let pix = burn_flex::Flex::float_permute(flex(planes, [batch, 2, h, w]), &[0, 2, 3, 1]);
+        let grad = flex(kernel_input(batch * c * h * w, 5), di);
+        out.push(KernelBench {
+            kernel: "cbw_bilinear_sample".into(),
+            shape: di,
+            role: format!("sampling {role}"),
+            forward: time_calls(warmup, iterations, || Sample::forward(&img, &pix)),
+            backward: time_calls(warmup, iterations, || Sample::backward(&img, &pix, &grad)),
+        });
+    }
+    out
+}

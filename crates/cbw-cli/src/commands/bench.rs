@@ -62,6 +62,12 @@ pub struct BenchArgs {
     /// Rows of the op profile's detailed table.
     #[arg(long, default_value_t = 60)]
     profile_rows: usize,
+    /// Instead of the training step, time the fused CPU loss kernels alone (photometric error,
+    /// bilinear sampling of the frame, flow, depth and stem features) at the shapes a step of
+    /// `--size` and `--batch-size` gives them: forward and backward per call, over
+    /// `--iterations` calls after `--warmup`. `--json` takes these rows.
+    #[arg(long, conflicts_with_all = ["profile_ops", "no_fused"])]
+    kernels: bool,
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
@@ -69,6 +75,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
         anyhow::bail!(
             "--profile-ops profiles the CPU backend's ops; it cannot be used with --device cuda"
         );
+    }
+    if args.kernels {
+        return run_kernels(&args);
     }
     if args.no_fused {
         cbwloss::kernels::set_enabled(false);
@@ -186,4 +195,40 @@ fn bench_on<B: AutodiffBackend>(configs: &[Config], args: &BenchArgs) -> Result<
         args.iterations,
         &Default::default(),
     )?)
+}
+
+/// `cbw bench --kernels`: the fused loss kernels alone, one line per kernel and shape.
+fn run_kernels(args: &BenchArgs) -> Result<()> {
+    if args.device != DeviceKind::Cpu {
+        anyhow::bail!(
+            "--kernels times the fused CPU kernels; it cannot be used with --device cuda"
+        );
+    }
+    let (h, w) = args.size;
+    let rows = cbwloss::bench::bench_kernels(h, w, args.batch_size, args.warmup, args.iterations);
+    println!(
+        "fused loss kernels at {h}x{w}, batch {}, ms per call (median, min-max over {} calls after {} warm-up):",
+        args.batch_size,
+        args.iterations.max(1),
+        args.warmup
+    );
+    for r in &rows {
+        println!(
+            "  {:<22} {:<18} forward {:>7.2} ({:.2}-{:.2})  backward {:>7.2} ({:.2}-{:.2})  {}",
+            r.kernel,
+            format!("{:?}", r.shape),
+            r.forward.median_ms,
+            r.forward.min_ms,
+            r.forward.max_ms,
+            r.backward.median_ms,
+            r.backward.min_ms,
+            r.backward.max_ms,
+            r.role
+        );
+    }
+    if let Some(path) = &args.json {
+        cbwloss::io::write_atomic(path, serde_json::to_string_pretty(&rows)?.as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
 }

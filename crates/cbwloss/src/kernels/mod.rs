@@ -113,16 +113,45 @@ pub(crate) fn conv<S: 'static, T: 'static>(v: S) -> T {
         .unwrap_or_else(|| unreachable!("conv is only called on identical types"))
 }
 
-/// The f32 values of a Flex tensor in row-major order (a copy only when it is strided).
-pub(crate) fn values(t: &FlexTensor) -> Option<std::borrow::Cow<'_, [f32]>> {
+/// The f32 values of a Flex tensor in row-major order: borrowed when the tensor is contiguous,
+/// else one contiguous copy (kept as a Flex tensor, so the values are copied once).
+pub(crate) fn values(t: &FlexTensor) -> Option<Values<'_>> {
     if let Some(s) = t.as_slice::<f32>() {
         if s.len() == t.layout().num_elements() {
-            return Some(std::borrow::Cow::Borrowed(s));
+            return Some(Values::Borrowed(s));
         }
     }
     let c = t.to_contiguous();
-    c.as_slice::<f32>()
-        .map(|s| std::borrow::Cow::Owned(s.to_vec()))
+    c.as_slice::<f32>()?;
+    Some(Values::Copied(c))
+}
+
+/// What [`values`] returns: a tensor's f32 values in row-major order.
+pub(crate) enum Values<'a> {
+    /// The tensor's own buffer.
+    Borrowed(&'a [f32]),
+    /// A contiguous copy of a strided tensor.
+    Copied(FlexTensor),
+}
+
+impl Values<'_> {
+    /// The values as an owned vector (one copy).
+    pub(crate) fn into_owned(self) -> Vec<f32> {
+        self.to_vec()
+    }
+}
+
+impl std::ops::Deref for Values<'_> {
+    type Target = [f32];
+
+    fn deref(&self) -> &[f32] {
+        match self {
+            Values::Borrowed(s) => s,
+            Values::Copied(t) => t
+                .as_slice::<f32>()
+                .unwrap_or_else(|| unreachable!("checked when the copy was made")),
+        }
+    }
 }
 
 /// Opens a scope of burn-flex's op profile (`cbw bench --profile-ops`) for a fused kernel, keyed

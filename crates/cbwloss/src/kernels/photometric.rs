@@ -35,7 +35,7 @@ pub fn try_photometric_error<B: Backend>(
 
 /// The fused op for [`super::run_binary`].
 #[derive(Debug)]
-struct Photometric;
+pub(crate) struct Photometric;
 
 impl super::BinaryKernel for Photometric {
     const NAME: &'static str = "cbw_photometric_error";

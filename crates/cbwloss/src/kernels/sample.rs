@@ -8,6 +8,13 @@
 //! corners; the coordinate gradient is `Σ_c g·((1-fy)(I10 - I00) + fy(I11 - I01))` for x and
 //! `Σ_c g·((1-fx)(I01 - I00) + fx(I11 - I10))` for y, with outside corners read as 0 (the
 //! derivative of the composed reference; `floor` has none). Non-finite coordinates sample 0.
+//!
+//! **Layout.** The coordinates are read where they lie, in any strided layout: a projection
+//! hands them over as its `[B, 2, H, W]` planes permuted to `[B, H, W, 2]`, and copying that
+//! view to pairs cost more than the sampling itself. Each image's corners (four source offsets,
+//! clamped into the image, with the weights of the corners outside set to 0) are computed once
+//! into a table; the channels then run plane by plane over it, in parallel over (image, channel)
+//! planes, and the coordinate gradient in parallel over (image, row block).
 
 use burn::tensor::{backend::Backend, DType, Tensor};
 use burn_flex::FlexTensor;
@@ -32,112 +39,278 @@ pub fn try_bilinear_sample<B: Backend>(
 
 /// The fused op for [`super::run_binary`].
 #[derive(Debug)]
-struct Sample;
+pub(crate) struct Sample;
 
 impl super::BinaryKernel for Sample {
     const NAME: &'static str = "cbw_bilinear_sample";
 
     fn forward(img: &FlexTensor, pix: &FlexTensor) -> FlexTensor {
         let di = dims4(img).expect("rank 4");
-        let dp = dims4(pix).expect("rank 4");
-        let (vi, vp) = (values(img).expect("f32"), values(pix).expect("f32"));
+        let coords = Coords::of(pix);
+        let vi = values(img).expect("f32");
         flex_tensor(
-            forward(&vi, &vp, di, [dp[1], dp[2]]),
-            [di[0], di[1], dp[1], dp[2]],
+            forward_with(&vi, &coords, di),
+            [di[0], di[1], coords.ho, coords.wo],
         )
     }
 
     fn backward(img: &FlexTensor, pix: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor) {
         let di = dims4(img).expect("rank 4");
-        let dp = dims4(pix).expect("rank 4");
-        let (vi, vp, vg) = (
-            values(img).expect("f32"),
-            values(pix).expect("f32"),
-            values(grad).expect("f32"),
-        );
-        let (gi, gp) = backward(&vi, &vp, &vg, di, [dp[1], dp[2]]);
-        (flex_tensor(gi, di), flex_tensor(gp, dp))
+        let coords = Coords::of(pix);
+        let (vi, vg) = (values(img).expect("f32"), values(grad).expect("f32"));
+        let (gi, gp) = backward_with(&vi, &coords, &vg, di);
+        (
+            flex_tensor(gi, di),
+            flex_tensor(gp, [di[0], coords.ho, coords.wo, 2]),
+        )
     }
 }
 
-/// The four corners of a sample (order 00, 10, 01, 11 as (x, y)): flat source offsets (`None`
-/// outside the image), their weights, and the fractions `(fx, fy)`.
-type Corners = ([Option<usize>; 4], [f32; 4], f32, f32);
+/// Read access to `[n, ho, wo, 2]` sampling coordinates in whatever strided layout they have.
+struct Coords<'a> {
+    data: &'a [f32],
+    offset: isize,
+    strides: [isize; 4],
+    ho: usize,
+    wo: usize,
+}
 
-/// The [`Corners`] of a sample at `(x, y)`; `None` for non-finite coordinates.
-#[inline]
-fn corners(x: f32, y: f32, h: usize, w: usize) -> Option<Corners> {
-    if !x.is_finite() || !y.is_finite() {
-        return None;
+impl<'a> Coords<'a> {
+    /// The coordinates of a rank-4 f32 Flex tensor, read in place.
+    fn of(t: &'a FlexTensor) -> Coords<'a> {
+        let [_, ho, wo, _] = dims4(t).expect("rank 4");
+        let s = t.layout().strides();
+        Coords {
+            data: t.storage::<f32>(),
+            offset: t.layout().start_offset() as isize,
+            strides: [s[0], s[1], s[2], s[3]],
+            ho,
+            wo,
+        }
     }
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (x - x0, y - y0);
-    let (x0, y0) = (x0 as i64, y0 as i64);
-    let at = |xi: i64, yi: i64| {
-        (xi >= 0 && yi >= 0 && (xi as usize) < w && (yi as usize) < h)
-            .then(|| yi as usize * w + xi as usize)
-    };
-    Some((
-        [
-            at(x0, y0),
-            at(x0 + 1, y0),
-            at(x0, y0 + 1),
-            at(x0 + 1, y0 + 1),
-        ],
-        [
+
+    /// `(x, y)` of output pixel `(y, x)` of image `i`.
+    #[inline]
+    fn at(&self, i: usize, y: usize, x: usize) -> (f32, f32) {
+        let [s0, s1, s2, s3] = self.strides;
+        let k = self.offset + i as isize * s0 + y as isize * s1 + x as isize * s2;
+        (self.data[k as usize], self.data[(k + s3) as usize])
+    }
+}
+
+/// `floor(v)` as an integer for finite `v` (without the libm call `f32::floor` is on targets
+/// without SSE4.1; values beyond `i64`'s range saturate, far outside any image either way).
+#[inline]
+fn floor_i64(v: f32) -> i64 {
+    let t = v as i64;
+    if (t as f32) > v {
+        t - 1
+    } else {
+        t
+    }
+}
+
+/// One output pixel's four corners (order 00, 10, 01, 11 as (x, y)): source offsets clamped
+/// into the plane, weights (0 for corners outside the image), and the derivative coefficients
+/// of the value with respect to x and y per corner (0 outside).
+#[derive(Debug, Clone, Copy, Default)]
+struct Tap {
+    q: [u32; 4],
+    w: [f32; 4],
+    ax: [f32; 4],
+    ay: [f32; 4],
+}
+
+impl Tap {
+    /// The tap of a sample at `(x, y)` in an `h x w` plane; all zero for non-finite coordinates.
+    #[inline]
+    fn new(x: f32, y: f32, h: usize, w: usize) -> Tap {
+        if !x.is_finite() || !y.is_finite() {
+            return Tap::default();
+        }
+        let (x0, y0) = (floor_i64(x), floor_i64(y));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let inside_x = |xi: i64| xi >= 0 && xi < w as i64;
+        let inside_y = |yi: i64| yi >= 0 && yi < h as i64;
+        let clamp = |v: i64, n: usize| v.clamp(0, n as i64 - 1) as usize;
+        let mut t = Tap::default();
+        let corners = [(0, 0), (1, 0), (0, 1), (1, 1)];
+        let w_all = [
             (1.0 - fx) * (1.0 - fy),
             fx * (1.0 - fy),
             (1.0 - fx) * fy,
             fx * fy,
-        ],
-        fx,
-        fy,
-    ))
+        ];
+        let ax_all = [-(1.0 - fy), 1.0 - fy, -fy, fy];
+        let ay_all = [-(1.0 - fx), -fx, 1.0 - fx, fx];
+        for (k, (dx, dy)) in corners.into_iter().enumerate() {
+            let (xi, yi) = (x0 + dx, y0 + dy);
+            t.q[k] = (clamp(yi, h) * w + clamp(xi, w)) as u32;
+            if inside_x(xi) && inside_y(yi) {
+                t.w[k] = w_all[k];
+                t.ax[k] = ax_all[k];
+                t.ay[k] = ay_all[k];
+            }
+        }
+        t
+    }
+
+    /// Adds `gv` times each corner's weight to the image gradient `d` and returns the value's
+    /// derivatives `(d/dx, d/dy)` on plane `s`.
+    #[inline]
+    fn scatter_and_slopes(&self, s: &[f32], d: &mut [f32], gv: f32) -> (f32, f32) {
+        let (mut dx, mut dy) = (0f32, 0f32);
+        for k in 0..4 {
+            let q = self.q[k] as usize;
+            d[q] += gv * self.w[k];
+            dx += self.ax[k] * s[q];
+            dy += self.ay[k] * s[q];
+        }
+        (dx, dy)
+    }
+
+    /// The sampled value of plane `s`.
+    #[inline]
+    fn sample(&self, s: &[f32]) -> f32 {
+        let v = |k: usize| s[self.q[k] as usize];
+        self.w[0] * v(0) + self.w[1] * v(1) + self.w[2] * v(2) + self.w[3] * v(3)
+    }
 }
 
-/// Forward over row-major buffers: `img` `[n, c, h, w]`, `pix` `[n, ho, wo, 2]`; returns
-/// `[n, c, ho, wo]`.
-pub(crate) fn forward(
-    img: &[f32],
-    pix: &[f32],
-    [n, c, h, w]: [usize; 4],
-    [ho, wo]: [usize; 2],
-) -> Vec<f32> {
-    let (plane, out_plane) = (h * w, ho * wo);
-    let mut out = vec![0f32; n * c * out_plane];
-    out.par_chunks_mut((c * out_plane).max(1))
+/// The taps of every output pixel of every image, `[n, ho * wo]`, in parallel over images.
+fn taps(coords: &Coords, n: usize, h: usize, w: usize) -> Vec<Tap> {
+    assert!(
+        h * w <= u32::MAX as usize,
+        "a sampled plane of {h}x{w} exceeds the u32 offsets of the fused kernel"
+    );
+    let (ho, wo) = (coords.ho, coords.wo);
+    let mut t = vec![Tap::default(); n * ho * wo];
+    t.par_chunks_mut(wo.max(1))
         .enumerate()
-        .take(n)
-        .for_each(|(i, o)| {
-            let src = &img[i * c * plane..(i + 1) * c * plane];
-            let coords = &pix[i * out_plane * 2..(i + 1) * out_plane * 2];
-            for p in 0..out_plane {
-                let Some((idx, wt, _, _)) = corners(coords[2 * p], coords[2 * p + 1], h, w) else {
-                    continue;
-                };
-                for ch in 0..c {
-                    let s = &src[ch * plane..(ch + 1) * plane];
-                    let mut v = 0.0;
-                    for k in 0..4 {
-                        if let Some(q) = idx[k] {
-                            v += wt[k] * s[q];
+        .take(n * ho)
+        .for_each(|(r, row)| {
+            let (i, y) = (r / ho, r % ho);
+            for (x, tap) in row.iter_mut().enumerate() {
+                let (px, py) = coords.at(i, y, x);
+                *tap = Tap::new(px, py, h, w);
+            }
+        });
+    t
+}
+
+/// Forward: `img` `[n, c, h, w]` sampled at `coords` `[n, ho, wo, 2]`; returns
+/// `[n, c, ho, wo]`.
+fn forward_with(img: &[f32], coords: &Coords, [n, c, h, w]: [usize; 4]) -> Vec<f32> {
+    let (plane, out_plane) = (h * w, coords.ho * coords.wo);
+    let mut out = vec![0f32; n * c * out_plane];
+    if c < TABLE_MIN_CHANNELS {
+        // Few channels: each pixel's tap is computed where it is used, in parallel over images.
+        out.par_chunks_mut((c * out_plane).max(1))
+            .enumerate()
+            .take(n)
+            .for_each(|(i, o)| {
+                let src = &img[i * c * plane..(i + 1) * c * plane];
+                for y in 0..coords.ho {
+                    for x in 0..coords.wo {
+                        let (px, py) = coords.at(i, y, x);
+                        let tap = Tap::new(px, py, h, w);
+                        let p = y * coords.wo + x;
+                        for ch in 0..c {
+                            o[ch * out_plane + p] = tap.sample(&src[ch * plane..][..plane]);
                         }
                     }
-                    o[ch * out_plane + p] = v;
                 }
+            });
+        return out;
+    }
+    let taps = taps(coords, n, h, w);
+    out.par_chunks_mut(out_plane.max(1))
+        .enumerate()
+        .take(n * c)
+        .for_each(|(ic, o)| {
+            let i = ic / c.max(1);
+            let s = &img[ic * plane..(ic + 1) * plane];
+            let t = &taps[i * out_plane..(i + 1) * out_plane];
+            for (v, tap) in o.iter_mut().zip(t) {
+                *v = tap.sample(s);
             }
         });
     out
 }
 
-/// Backward over row-major buffers: `grad` `[n, c, ho, wo]` to `(d img, d pix)`.
-pub(crate) fn backward(
+/// From this many channels on, the taps are computed once into a table and the channels run
+/// plane by plane over it (parallel over planes); with fewer, the table's memory traffic costs
+/// more than recomputing each pixel's tap where it is used.
+const TABLE_MIN_CHANNELS: usize = 8;
+
+/// Output rows per task of the coordinate gradient.
+const ROWS_PER_TASK: usize = 8;
+
+/// Backward: `grad` `[n, c, ho, wo]` to `(d img [n, c, h, w], d pix [n, ho, wo, 2])`.
+fn backward_with(
     img: &[f32],
-    pix: &[f32],
+    coords: &Coords,
     grad: &[f32],
     [n, c, h, w]: [usize; 4],
-    [ho, wo]: [usize; 2],
 ) -> (Vec<f32>, Vec<f32>) {
+    let (ho, wo) = (coords.ho, coords.wo);
+    let (plane, out_plane) = (h * w, ho * wo);
+    if c < TABLE_MIN_CHANNELS {
+        return backward_inline(img, coords, grad, [n, c, h, w]);
+    }
+    let taps = taps(coords, n, h, w);
+    // The image gradient: each (image, channel) plane scatters its own output pixels.
+    let mut gi = vec![0f32; n * c * plane];
+    gi.par_chunks_mut(plane.max(1))
+        .enumerate()
+        .take(n * c)
+        .for_each(|(ic, d)| {
+            let i = ic / c.max(1);
+            let g = &grad[ic * out_plane..(ic + 1) * out_plane];
+            let t = &taps[i * out_plane..(i + 1) * out_plane];
+            for (&gv, tap) in g.iter().zip(t) {
+                for k in 0..4 {
+                    d[tap.q[k] as usize] += gv * tap.w[k];
+                }
+            }
+        });
+    // The coordinate gradient: blocks of output rows, summing over the channels.
+    let mut gp = vec![0f32; n * out_plane * 2];
+    let block = ROWS_PER_TASK * wo;
+    let blocks_per_image = ho.div_ceil(ROWS_PER_TASK);
+    let mut chunks: Vec<(usize, usize, &mut [f32])> = Vec::with_capacity(n * blocks_per_image);
+    for (i, image) in gp.chunks_mut((out_plane * 2).max(1)).enumerate().take(n) {
+        for (b, chunk) in image.chunks_mut((block * 2).max(1)).enumerate() {
+            chunks.push((i, b * block, chunk));
+        }
+    }
+    chunks.into_par_iter().for_each(|(i, start, gp)| {
+        let len = gp.len() / 2;
+        let t = &taps[i * out_plane + start..][..len];
+        for ch in 0..c {
+            let s = &img[(i * c + ch) * plane..][..plane];
+            let g = &grad[(i * c + ch) * out_plane + start..][..len];
+            for ((pair, &gv), tap) in gp.chunks_exact_mut(2).zip(g).zip(t) {
+                let v = [0, 1, 2, 3].map(|k| s[tap.q[k] as usize]);
+                let dx = tap.ax[0] * v[0] + tap.ax[1] * v[1] + tap.ax[2] * v[2] + tap.ax[3] * v[3];
+                let dy = tap.ay[0] * v[0] + tap.ay[1] * v[1] + tap.ay[2] * v[2] + tap.ay[3] * v[3];
+                pair[0] += gv * dx;
+                pair[1] += gv * dy;
+            }
+        }
+    });
+    (gi, gp)
+}
+
+/// [`backward_with`] for few channels: per image in parallel, each pixel's tap computed once
+/// and used for every channel's scatter and the coordinate gradient.
+fn backward_inline(
+    img: &[f32],
+    coords: &Coords,
+    grad: &[f32],
+    [n, c, h, w]: [usize; 4],
+) -> (Vec<f32>, Vec<f32>) {
+    let (ho, wo) = (coords.ho, coords.wo);
     let (plane, out_plane) = (h * w, ho * wo);
     let mut gi = vec![0f32; n * c * plane];
     let mut gp = vec![0f32; n * out_plane * 2];
@@ -147,30 +320,24 @@ pub(crate) fn backward(
         .take(n)
         .for_each(|(i, (gi, gp))| {
             let src = &img[i * c * plane..(i + 1) * c * plane];
-            let coords = &pix[i * out_plane * 2..(i + 1) * out_plane * 2];
             let g = &grad[i * c * out_plane..(i + 1) * c * out_plane];
-            for p in 0..out_plane {
-                let Some((idx, wt, fx, fy)) = corners(coords[2 * p], coords[2 * p + 1], h, w)
-                else {
-                    continue;
-                };
-                let (mut gx, mut gy) = (0f32, 0f32);
-                for ch in 0..c {
-                    let gv = g[ch * out_plane + p];
-                    let s = &src[ch * plane..(ch + 1) * plane];
-                    let d = &mut gi[ch * plane..(ch + 1) * plane];
-                    let mut v = [0f32; 4];
-                    for k in 0..4 {
-                        if let Some(q) = idx[k] {
-                            v[k] = s[q];
-                            d[q] += gv * wt[k];
-                        }
+            for y in 0..ho {
+                for x in 0..wo {
+                    let (px, py) = coords.at(i, y, x);
+                    let tap = Tap::new(px, py, h, w);
+                    let p = y * wo + x;
+                    let (mut gx, mut gy) = (0f32, 0f32);
+                    for ch in 0..c {
+                        let gv = g[ch * out_plane + p];
+                        let s = &src[ch * plane..][..plane];
+                        let d = &mut gi[ch * plane..][..plane];
+                        let (dx, dy) = tap.scatter_and_slopes(s, d, gv);
+                        gx += gv * dx;
+                        gy += gv * dy;
                     }
-                    gx += gv * ((1.0 - fy) * (v[1] - v[0]) + fy * (v[3] - v[2]));
-                    gy += gv * ((1.0 - fx) * (v[2] - v[0]) + fx * (v[3] - v[1]));
+                    gp[2 * p] = gx;
+                    gp[2 * p + 1] = gy;
                 }
-                gp[2 * p] = gx;
-                gp[2 * p + 1] = gy;
             }
         });
     (gi, gp)

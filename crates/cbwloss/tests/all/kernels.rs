@@ -129,6 +129,58 @@ fn fused_bilinear_sampling_matches_the_composed_reference_in_value_and_gradients
 }
 
 #[test]
+fn fused_sampling_reads_coordinates_in_the_projections_permuted_layout() {
+    // A projection hands its coordinates over as `[B, 2, H, W]` planes permuted to
+    // `[B, H, W, 2]`; the fused kernel reads that view in place (no copy), with 2 channels
+    // (per-pixel taps) and 12 (the tap table), one NaN coordinate that must sample 0.
+    for (c, seed) in [(2usize, 31u64), (12, 32)] {
+        let (n, h, w, ho, wo) = (2, 7, 9, 6, 8);
+        let img = random([n, c, h, w], seed, -1.0, 1.0);
+        let mut planes: Vec<f32> = pseudo_random(n * 2 * ho * wo, seed + 1)
+            .into_iter()
+            .enumerate()
+            .map(|(k, v)| {
+                let extent = if (k / (ho * wo)) % 2 == 0 { w } else { h };
+                (-1.5 + v * (extent as f64 + 2.0)) as f32
+            })
+            .collect();
+        planes[5] = f32::NAN;
+        let pix = tensor(planes, [n, 2, ho, wo]).permute([0, 2, 3, 1]);
+        let contiguous = tensor(
+            to_vec(pix.clone()).iter().map(|&v| v as f32).collect(),
+            [n, ho, wo, 2],
+        );
+        let fused = value_and_grads(bilinear_sample, &img, &pix, seed + 2);
+        let reference = value_and_grads(bilinear_sample, &img, &contiguous, seed + 2);
+        assert_eq!(
+            fused, reference,
+            "{c} channels: the permuted view must sample exactly as its contiguous copy"
+        );
+        let nan_pixel = 5; // image 0, plane x, pixel 5
+        for ch in 0..c {
+            assert_eq!(
+                fused.0[ch * ho * wo + nan_pixel],
+                0.0,
+                "a NaN coordinate samples 0"
+            );
+        }
+        let valid: Vec<f32> = to_vec(contiguous.clone())
+            .iter()
+            .map(|&v| if v.is_nan() { 0.0 } else { v as f32 })
+            .collect();
+        let valid = tensor(valid, [n, ho, wo, 2]);
+        let fused = value_and_grads(bilinear_sample, &img, &valid, seed + 2);
+        let composed = value_and_grads(bilinear_sample_reference, &img, &valid, seed + 2);
+        assert_same(
+            &format!("{c} channels"),
+            &fused,
+            &composed,
+            ["d/dimg", "d/dpix"],
+        );
+    }
+}
+
+#[test]
 fn fused_kernels_on_plain_flex_match_the_reference() {
     let dev = Default::default();
     let to_inner = |t: Tensor<B, 4>| Tensor::<Inner, 4>::from_data(t.into_data(), &dev);
