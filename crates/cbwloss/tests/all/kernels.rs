@@ -66,7 +66,7 @@ fn assert_same(case: &str, fused: &ValueAndGrads, reference: &ValueAndGrads, gra
 
 #[test]
 fn fused_photometric_error_matches_the_composed_reference_in_value_and_gradients() {
-    // Odd sizes, H = 2 (the smallest the reflection allows), 1 and 3 channels, similar and
+    // Odd sizes, H = 2 and W = 2 (the smallest the reflection allows), 1 to 3 channels, similar and
     // dissimilar images (the clamp of the DSSIM is active on some pixels of the latter).
     let calls = cbwloss::kernels::fused_calls();
     for (shape, seed) in [
@@ -74,6 +74,7 @@ fn fused_photometric_error_matches_the_composed_reference_in_value_and_gradients
         ([1, 3, 2, 4], 2),
         ([2, 1, 6, 3], 3),
         ([2, 3, 16, 40], 4),
+        ([1, 2, 3, 2], 5),
     ] {
         let a = random(shape, seed, 0.0, 1.0);
         let noise = random(shape, seed + 100, -0.1, 0.1);
