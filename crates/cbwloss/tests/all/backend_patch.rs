@@ -3,7 +3,8 @@
 //! against direct f64 loops written here, for strides, paddings (including padding beyond the
 //! kernel's reach), dilation, groups, 1x1 and even kernels, multi-tile images and the batched
 //! path (deep layers with small planes); and the strided element-wise paths (permuted and
-//! broadcast operands) against index arithmetic.
+//! broadcast operands) against index arithmetic; 2D max pooling with indices (the direct f32
+//! path) and its backward against direct loops.
 
 use burn::tensor::{module::conv2d, ops::ConvOptions, DType, Tensor, TensorData};
 
@@ -246,6 +247,82 @@ fn large_elementwise_ops_split_across_threads_are_exactly_the_per_element_formul
         assert_eq!(in_place, want(0), "{name}: in place");
         assert_eq!(allocating, want(0), "{name}: allocating");
         assert_eq!(offset, want(1), "{name}: offset view");
+    }
+}
+
+#[test]
+fn max_pool2d_with_indices_and_its_backward_match_direct_loops() {
+    use burn::tensor::module::max_pool2d_with_indices;
+    // (batch, channels, h, w, kernel, stride, padding, ceil_mode): the ResNet stem's 3x3 / 2 /
+    // 1, a window wider than the stride, windows clipped by ceil mode, and padding only.
+    let cases = [
+        (2, 3, 9, 11, [3, 3], [2, 2], [1, 1], false),
+        (1, 2, 7, 8, [2, 3], [1, 2], [0, 1], false),
+        (1, 2, 8, 9, [3, 2], [2, 2], [0, 0], true),
+        (2, 1, 5, 5, [3, 3], [1, 1], [1, 1], false),
+    ];
+    for (n, c, h, w, k, st, pad, ceil) in cases {
+        // Values on a coarse grid, so windows hold ties (the first maximum must win).
+        let x: Vec<f32> = pseudo_random(n * c * h * w, 7 + h as u64)
+            .into_iter()
+            .map(|v| (v * 6.0).floor() as f32)
+            .collect();
+        let xt = Tensor::<B, 4>::from_data(TensorData::new(x.clone(), [n, c, h, w]), &dev())
+            .require_grad();
+        let (out, idx) = max_pool2d_with_indices(xt.clone(), k, st, pad, [1, 1], ceil);
+        let [_, _, oh, ow] = out.dims();
+        let weights = pseudo_random(n * c * oh * ow, 99);
+        let wt = Tensor::<B, 4>::from_data(
+            TensorData::new(
+                weights.iter().map(|&v| v as f32).collect::<Vec<_>>(),
+                [n, c, oh, ow],
+            ),
+            &dev(),
+        );
+        let grads = (out.clone() * wt).sum().backward();
+        let gx = to_vec(xt.grad(&grads).expect("gradient of the input"));
+        let (out, idx) = (
+            to_vec(out),
+            idx.into_data()
+                .convert::<i64>()
+                .to_vec::<i64>()
+                .expect("i64"),
+        );
+        let mut want_gx = vec![0f64; n * c * h * w];
+        for p in 0..n * c {
+            for y in 0..oh {
+                for xo in 0..ow {
+                    let (mut best, mut at) = (f32::NEG_INFINITY, -1i64);
+                    for ky in 0..k[0] {
+                        for kx in 0..k[1] {
+                            let iy = (y * st[0] + ky) as isize - pad[0] as isize;
+                            let ix = (xo * st[1] + kx) as isize - pad[1] as isize;
+                            if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
+                                continue;
+                            }
+                            let q = iy as usize * w + ix as usize;
+                            let v = x[p * h * w + q];
+                            if at < 0 || v > best {
+                                (best, at) = (v, q as i64);
+                            }
+                        }
+                    }
+                    let o = (p * oh + y) * ow + xo;
+                    let case = format!("{:?} output {o}", (n, c, h, w, k, st, pad, ceil));
+                    assert_eq!(out[o], best as f64, "{case}: value");
+                    assert_eq!(idx[o], at, "{case}: index of the first maximum");
+                    if at >= 0 {
+                        want_gx[p * h * w + at as usize] += weights[o] as f32 as f64;
+                    }
+                }
+            }
+        }
+        let d = max_abs_diff(&gx, &want_gx);
+        assert!(
+            d < 1e-5,
+            "{:?}: input gradient off by {d:e}",
+            (n, c, h, w, k, st, pad, ceil)
+        );
     }
 }
 
