@@ -1000,6 +1000,77 @@ fn train_reads_a_folder_of_frames_with_normalised_intrinsics() {
 }
 
 #[test]
+fn bench_kernels_times_each_fused_loss_kernel_at_the_steps_shapes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let json = tmp.path().join("kernels.json");
+    let out = cbw(&[
+        "bench",
+        "--kernels",
+        "--size",
+        "16x40",
+        "--batch-size",
+        "3",
+        "--warmup",
+        "0",
+        "--iterations",
+        "2",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "bench --kernels failed: {}",
+        stderr(&out)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("fused loss kernels at 16x40, batch 3"),
+        "{stdout}"
+    );
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = rows.as_array().expect("an array of kernel rows");
+    let shapes: Vec<(String, Vec<u64>)> = rows
+        .iter()
+        .map(|r| {
+            let shape = r["shape"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap());
+            (r["kernel"].as_str().unwrap().to_string(), shape.collect())
+        })
+        .collect();
+    let want: Vec<(String, Vec<u64>)> = [
+        ("cbw_photometric_error", [3, 3, 16, 40]),
+        ("cbw_bilinear_sample", [3, 3, 16, 40]),
+        ("cbw_bilinear_sample", [3, 2, 16, 40]),
+        ("cbw_bilinear_sample", [3, 1, 16, 40]),
+        ("cbw_bilinear_sample", [3, 64, 8, 20]),
+    ]
+    .into_iter()
+    .map(|(k, s)| (k.to_string(), s.to_vec()))
+    .collect();
+    assert_eq!(shapes, want);
+    for r in rows {
+        for phase in ["forward", "backward"] {
+            let t = &r[phase];
+            let (min, med) = (
+                t["min_ms"].as_f64().unwrap(),
+                t["median_ms"].as_f64().unwrap(),
+            );
+            assert!(min > 0.0 && min <= med, "{phase} timing of {r}");
+        }
+    }
+    // Not with the step's own options.
+    let out = cbw(&["bench", "--kernels", "--no-fused"]);
+    assert!(
+        !out.status.success(),
+        "--kernels with --no-fused must be refused"
+    );
+}
+
+#[test]
 fn bench_profiles_the_step_op_by_op() {
     let tmp = tempfile::tempdir().unwrap();
     let md = tmp.path().join("ops.md");

@@ -205,6 +205,12 @@ fn run_kernels(args: &BenchArgs) -> Result<()> {
         );
     }
     let (h, w) = args.size;
+    if h < 4 || w < 4 || args.batch_size == 0 {
+        anyhow::bail!(
+            "--kernels needs --size of at least 4x4 (the stem features are sampled at half size, and the SSIM window needs 2 pixels) and --batch-size of at least 1; got {h}x{w}, batch {}",
+            args.batch_size
+        );
+    }
     let rows = cbwloss::bench::bench_kernels(h, w, args.batch_size, args.warmup, args.iterations);
     println!(
         "fused loss kernels at {h}x{w}, batch {}, ms per call (median, min-max over {} calls after {} warm-up):",
