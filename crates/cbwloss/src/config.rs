@@ -140,6 +140,9 @@ pub struct LossConfig {
     /// Beyond the paper: monodepth2's auto-masking of pixels the unwarped reference explains
     /// ([`LossOptions::automask`]).
     pub automask: bool,
+    /// Beyond the paper, with `automask`: the auto-masked pixels are left out of the depth
+    /// structure consistency too ([`LossOptions::automask_dsc`]).
+    pub automask_dsc: bool,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references
     /// ([`LossOptions::min_reprojection`]).
     pub min_reprojection: bool,
@@ -171,6 +174,7 @@ impl Default for LossConfig {
             preset: Preset::Full,
             weights: None,
             automask: options.automask,
+            automask_dsc: options.automask_dsc,
             min_reprojection: options.min_reprojection,
             smoothness_on: options.smoothness_on,
             relative_dsc_epsilon: options.relative_dsc_epsilon,
@@ -192,6 +196,7 @@ impl LossConfig {
     pub fn options(&self) -> LossOptions {
         LossOptions {
             automask: self.automask,
+            automask_dsc: self.automask_dsc,
             min_reprojection: self.min_reprojection,
             smoothness_on: self.smoothness_on,
             relative_dsc_epsilon: self.relative_dsc_epsilon,
@@ -337,6 +342,12 @@ impl Config {
             self.loss.weights = Some(self.loss.preset.weights());
         }
         self.loss.resolved_weights().validate().map_err(invalid)?;
+        if self.loss.automask_dsc && !self.loss.automask {
+            return Err(invalid(String::from(
+                "loss.automask_dsc is set without loss.automask: it masks the depth structure \
+                 consistency with the auto-mask, so it needs the auto-mask on",
+            )));
+        }
         if self.loss.relative_dsc_epsilon && self.loss.local_dsc_epsilon {
             return Err(invalid(String::from(
                 "loss.relative_dsc_epsilon and loss.local_dsc_epsilon are both set: \

@@ -73,6 +73,10 @@ pub struct WorldAndBudget {
     /// Beyond the paper: monodepth2's auto-masking of pixels the unwarped reference explains.
     #[arg(long)]
     pub automask: bool,
+    /// Beyond the paper, with --automask: the auto-masked pixels are left out of the depth
+    /// structure consistency too (without it the DSC's ε pushes their depth up unopposed).
+    #[arg(long, requires = "automask")]
+    pub automask_dsc: bool,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references.
     #[arg(long)]
     pub min_reprojection: bool,
@@ -160,6 +164,7 @@ impl WorldAndBudget {
         config.model.pose_net = self.pose_net;
         config.model.pose_init = self.pose_init;
         config.loss.automask = self.automask;
+        config.loss.automask_dsc = self.automask_dsc;
         config.loss.min_reprojection = self.min_reprojection;
         config.loss.smoothness_on = self.smoothness_on;
         config.loss.relative_dsc_epsilon = self.relative_dsc_epsilon;

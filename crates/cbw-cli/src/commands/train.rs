@@ -82,6 +82,10 @@ pub struct TrainArgs {
     /// least as well are left out of the photometric terms).
     #[arg(long)]
     automask: bool,
+    /// Beyond the paper, with --automask: the auto-masked pixels are left out of the depth
+    /// structure consistency too (without it the DSC's ε pushes their depth up unopposed).
+    #[arg(long, requires = "automask")]
+    automask_dsc: bool,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references in the ref->tgt
     /// photometric term.
     #[arg(long)]
@@ -154,6 +158,7 @@ impl TrainArgs {
             || self.inverse_pose.is_some()
             || self.pose_init.is_some()
             || self.automask
+            || self.automask_dsc
             || self.min_reprojection
             || self.smoothness_on.is_some()
             || self.relative_dsc_epsilon
@@ -214,6 +219,9 @@ impl TrainArgs {
         }
         if self.automask {
             c.loss.automask = true;
+        }
+        if self.automask_dsc {
+            c.loss.automask_dsc = true;
         }
         if self.min_reprojection {
             c.loss.min_reprojection = true;

@@ -245,6 +245,12 @@ pub struct LossOptions {
     /// `min_reprojection` the test is monodepth2's: the smallest warped error against the
     /// smallest identity error.
     pub automask: bool,
+    /// With `automask`: the pixels the auto-mask leaves out of a direction's photometric term
+    /// are left out of its depth structure consistency too (beyond monodepth2, which has no
+    /// such term). Without it the DSC's ε keeps pushing their depth up with nothing to hold
+    /// it, which ran the scale away (issue 15, Finding 2).
+    #[serde(default)]
+    pub automask_dsc: bool,
     /// monodepth2's per-pixel minimum over the references in the ref->tgt photometric term:
     /// each target pixel takes the reference whose photometric error is smallest there (with
     /// that reference's occlusion and adaptive weights), instead of one mean per reference.
@@ -506,6 +512,13 @@ impl CbwLoss {
                 .map(|r| photometric_error(x.tgt_image.clone(), r.clone()).detach())
                 .collect()
         });
+        // The identity error of reference `i` when the auto-mask also masks the DSC.
+        let dsc_identity = |i: usize| {
+            identity
+                .as_ref()
+                .filter(|_| self.options.automask_dsc)
+                .map(|v| &v[i])
+        };
         let smooth_input = |d: Tensor<B, 4>| match self.options.smoothness_on {
             SmoothnessOn::Depth => mean_normalised(d),
             SmoothnessOn::Disparity => mean_normalised(d.recip()),
@@ -543,6 +556,7 @@ impl CbwLoss {
                         tgt_dir,
                         i,
                         DscEpsilon::of(&self.options),
+                        dsc_identity(i),
                     );
                     tgt_photo.extend(r.photo);
                     acc.add_opt(TermName::DscTgt, r.dsc.map(|v| v / scales));
@@ -560,6 +574,7 @@ impl CbwLoss {
                         ref_dir,
                         i,
                         DscEpsilon::of(&self.options),
+                        dsc_identity(i),
                     );
                     let id = identity.as_ref().map(|v| &v[i..=i]);
                     let photo = r.photo.and_then(|p| self.reduce_photo(vec![p], id));
@@ -687,6 +702,7 @@ fn direction<B: Backend>(
     l: DirectionWeights,
     reference: usize,
     epsilon: DscEpsilon,
+    identity: Option<&Tensor<B, 4>>,
 ) -> DirectionResult<B> {
     let needs_dd = (l.photo > 0.0 && l.aw > 0.0) || l.dsc > 0.0;
     let dd = needs_dd.then(|| {
@@ -701,10 +717,7 @@ fn direction<B: Backend>(
             DscEpsilon::Absolute => depth_diff(warp.computed_depth.clone(), sampled),
         }
     });
-    let dsc = dd
-        .as_ref()
-        .filter(|_| l.dsc > 0.0)
-        .map(|d| masked_mean(d.clone(), warp.valid.clone()) * l.dsc);
+    let mut dsc_valid = warp.valid.clone();
     let mut maps = DirectionMaps {
         reference,
         synthesized: None,
@@ -734,6 +747,11 @@ fn direction<B: Backend>(
             weighted = weighted * aw.clone();
             maps.adaptive_weights = Some(aw);
         }
+        if let Some(id) = identity {
+            // The auto-mask's keep test (warped error below the identity error), here for
+            // the DSC (`LossOptions::automask_dsc`).
+            dsc_valid = dsc_valid.clone() * err.clone().lower(id.clone()).float().detach();
+        }
         maps.synthesized = Some(synth);
         maps.photometric = Some(err.clone());
         PhotoPieces {
@@ -742,6 +760,10 @@ fn direction<B: Backend>(
             valid: warp.valid.clone(),
         }
     });
+    let dsc = dd
+        .as_ref()
+        .filter(|_| l.dsc > 0.0)
+        .map(|d| masked_mean(d.clone(), dsc_valid) * l.dsc);
     DirectionResult { photo, dsc, maps }
 }
 

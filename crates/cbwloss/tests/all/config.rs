@@ -58,6 +58,16 @@ fn bad_values_are_rejected() {
         assert!(e.contains("loss.photo_outlier_fraction"), "{e}");
     }
     c.loss.photo_outlier_fraction = 0.0;
+    c.loss.automask_dsc = true;
+    let e = c
+        .clone()
+        .resolve()
+        .expect_err("automask_dsc alone")
+        .to_string();
+    assert!(e.contains("loss.automask_dsc"), "{e}");
+    c.loss.automask = true;
+    assert!(c.clone().resolve().is_ok());
+    (c.loss.automask, c.loss.automask_dsc) = (false, false);
     c.loss.relative_dsc_epsilon = true;
     c.loss.local_dsc_epsilon = true;
     let e = c.clone().resolve().expect_err("two units of ε").to_string();

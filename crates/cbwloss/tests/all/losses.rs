@@ -279,6 +279,32 @@ fn automask_replaces_pixels_the_unwarped_reference_explains_by_the_identity_erro
 }
 
 #[test]
+fn automask_dsc_leaves_the_automasked_pixels_out_of_the_depth_structure_consistency() {
+    // Identical frames and a sideways translation: every warped error is above the identity
+    // error (the warp blurs), so the auto-mask takes every pixel. The DSC (ε > 0, so positive
+    // wherever it is evaluated) stays with `automask` alone and vanishes with `automask_dsc`.
+    let mut x = static_inputs(6, 8, 4.0);
+    let shift = pose_vec_to_mat(tensor(vec![0.15, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]));
+    let back = pose_vec_to_mat(tensor(vec![-0.15, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]));
+    x.tgt_to_ref = vec![shift.clone(), shift];
+    x.ref_to_tgt = vec![back.clone(), back];
+    let automask_only = full_with(LossOptions {
+        automask: true,
+        ..Default::default()
+    });
+    let with_dsc = full_with(LossOptions {
+        automask: true,
+        automask_dsc: true,
+        ..Default::default()
+    });
+    for t in [TermName::DscTgt, TermName::DscRef] {
+        let (kept, masked) = (term(&automask_only, &x, t), term(&with_dsc, &x, t));
+        assert!(kept > 1e-4, "{t:?} with the auto-mask alone: {kept}");
+        assert!(masked.abs() < 1e-12, "{t:?} with automask_dsc: {masked}");
+    }
+}
+
+#[test]
 fn automasked_pixels_pass_no_gradient_to_the_depth() {
     // Identical frames and a sideways translation: the warp shifts the reference by a fraction
     // of a pixel, which blurs it, so every warped error is above the identity error. The
