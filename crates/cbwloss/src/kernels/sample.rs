@@ -22,8 +22,8 @@ use rayon::prelude::*;
 
 use super::{dims4, flex_tensor, values};
 
-/// The fused bilinear sampling when `B` is a CPU backend this module serves and both tensors
-/// hold f32; otherwise the inputs come back for the composed path.
+/// The fused bilinear sampling when `B` is a CPU backend this module serves, both tensors
+/// hold f32 and the image is not empty; otherwise the inputs come back for the composed path.
 ///
 /// `img`: `[B, C, Hs, Ws]`; `pix`: `[B, Ho, Wo, 2]` (x, y) in pixels of `img`; returns
 /// `[B, C, Ho, Wo]`, differentiable w.r.t. both.
@@ -32,8 +32,13 @@ pub fn try_bilinear_sample<B: Backend>(
     img: Tensor<B, 4>,
     pix: Tensor<B, 4>,
 ) -> Result<Tensor<B, 4>, (Tensor<B, 4>, Tensor<B, 4>)> {
-    let ([n, ..], [np, _, _, two]) = (img.dims(), pix.dims());
-    let usable = n == np && two == 2 && img.dtype() == DType::F32 && pix.dtype() == DType::F32;
+    let ([n, _, h, w], [np, _, _, two]) = (img.dims(), pix.dims());
+    let usable = n == np
+        && two == 2
+        && h > 0
+        && w > 0
+        && img.dtype() == DType::F32
+        && pix.dtype() == DType::F32;
     super::run_binary::<B, Sample>(usable, img, pix)
 }
 
