@@ -247,8 +247,9 @@ pub struct LossOptions {
     pub automask: bool,
     /// With `automask`: the pixels the auto-mask leaves out of a direction's photometric term
     /// are left out of its depth structure consistency too (beyond monodepth2, which has no
-    /// such term). Without it the DSC's ε keeps pushing their depth up with nothing to hold
-    /// it, which ran the scale away (issue 15, Finding 2).
+    /// such term): they count as zeros of the DSC's mean over the in-view pixels, as they
+    /// count as constants in the photometric mean. Without it the DSC's ε keeps pushing their
+    /// depth up with nothing to hold it, which ran the scale away (issue 15, Finding 2).
     #[serde(default)]
     pub automask_dsc: bool,
     /// monodepth2's per-pixel minimum over the references in the ref->tgt photometric term:
@@ -717,7 +718,7 @@ fn direction<B: Backend>(
             DscEpsilon::Absolute => depth_diff(warp.computed_depth.clone(), sampled),
         }
     });
-    let mut dsc_valid = warp.valid.clone();
+    let mut dsc_keep = None;
     let mut maps = DirectionMaps {
         reference,
         synthesized: None,
@@ -750,7 +751,7 @@ fn direction<B: Backend>(
         if let Some(id) = identity {
             // The auto-mask's keep test (warped error below the identity error), here for
             // the DSC (`LossOptions::automask_dsc`).
-            dsc_valid = dsc_valid.clone() * err.clone().lower(id.clone()).float().detach();
+            dsc_keep = Some(err.clone().lower(id.clone()).float().detach());
         }
         maps.synthesized = Some(synth);
         maps.photometric = Some(err.clone());
@@ -760,10 +761,16 @@ fn direction<B: Backend>(
             valid: warp.valid.clone(),
         }
     });
-    let dsc = dd
-        .as_ref()
-        .filter(|_| l.dsc > 0.0)
-        .map(|d| masked_mean(d.clone(), dsc_valid) * l.dsc);
+    let dsc = dd.as_ref().filter(|_| l.dsc > 0.0).map(|d| {
+        // Auto-masked pixels count as zeros of a mean over every in-view pixel, as the
+        // photometric term counts them as constants: a mean over the kept pixels alone
+        // would scale the DSC's pull up as the mask grows.
+        let d = match &dsc_keep {
+            Some(keep) => d.clone() * keep.clone(),
+            None => d.clone(),
+        };
+        masked_mean(d, warp.valid.clone()) * l.dsc
+    });
     DirectionResult { photo, dsc, maps }
 }
 
