@@ -305,6 +305,70 @@ fn automask_dsc_leaves_the_automasked_pixels_out_of_the_depth_structure_consiste
 }
 
 #[test]
+fn automask_dsc_counts_masked_pixels_as_zeros_of_the_mean_over_every_in_view_pixel() {
+    // A textured target, two other textured references and a small sideways shift: the
+    // auto-mask keeps part of the pixels. Only the DSC is weighted, one scale. The term must
+    // be Σ_refs w · Σ(dd · keep · valid) / Σ valid, with keep = [warped error < identity
+    // error] (from the loss's own maps), not the mean over the kept pixels alone.
+    let (h, w) = (8, 12);
+    let mut x = static_inputs(h, w, 3.0);
+    x.tgt_image = image(41, 1, h, w);
+    x.ref_images = vec![image(42, 1, h, w), image(43, 1, h, w)];
+    x.tgt_depth.truncate(1);
+    for d in &mut x.ref_depth {
+        d.truncate(1);
+    }
+    let shift = pose_vec_to_mat(tensor(vec![0.05, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]));
+    x.tgt_to_ref = vec![shift.clone(), shift];
+    let mut weights = LossWeights::from_row([0.0; 14]);
+    weights.photo_tgt = 1.0; // the photometric maps (and so the keep test) need it on
+    weights.dsc_tgt = 0.5;
+    let mut loss = CbwLoss::with_options(
+        weights,
+        LossOptions {
+            automask: true,
+            automask_dsc: true,
+            ..Default::default()
+        },
+    );
+    loss.collect_maps = true;
+    let out = loss.forward(&x);
+    let got = scalar(out.breakdown.get(TermName::DscTgt).expect("DSC").clone());
+    let (mut want, mut kept_only) = (0.0, 0.0);
+    let mut kept_fraction = Vec::new();
+    for m in &out.tgt_maps {
+        let i = m.reference;
+        let id = to_vec(photometric_error(
+            x.tgt_image.clone(),
+            x.ref_images[i].clone(),
+        ));
+        let err = to_vec(m.photometric.clone().expect("photometric map"));
+        let dd = to_vec(m.depth_diff.clone().expect("depth difference map"));
+        let valid = to_vec(m.valid.clone());
+        let keep: Vec<f64> = err.iter().zip(&id).map(|(e, i)| f64::from(e < i)).collect();
+        let n_valid: f64 = valid.iter().sum();
+        let n_kept: f64 = keep.iter().zip(&valid).map(|(k, v)| k * v).sum();
+        let sum: f64 = (0..dd.len()).map(|p| dd[p] * keep[p] * valid[p]).sum();
+        want += 0.5 * sum / n_valid;
+        kept_only += 0.5 * sum / n_kept.max(1.0);
+        kept_fraction.push(n_kept / n_valid);
+    }
+    assert_eq!(out.tgt_maps.len(), 2, "one map per reference");
+    assert!(
+        kept_fraction.iter().all(|&f| f > 0.05 && f < 0.95),
+        "the case must keep part of the pixels: {kept_fraction:?}"
+    );
+    assert!(
+        (got - want).abs() < tol::LOSS_F32 * want.max(1.0),
+        "DSC {got} against the mean over every in-view pixel {want}"
+    );
+    assert!(
+        (got - kept_only).abs() > 10.0 * tol::LOSS_F32,
+        "the case must tell the two means apart ({got} vs {kept_only})"
+    );
+}
+
+#[test]
 fn automasked_pixels_pass_no_gradient_to_the_depth() {
     // Identical frames and a sideways translation: the warp shifts the reference by a fraction
     // of a pixel, which blurs it, so every warped error is above the identity error. The
