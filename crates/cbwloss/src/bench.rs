@@ -595,17 +595,18 @@ fn kernel_input(len: usize, salt: u32) -> Vec<f32> {
         .collect()
 }
 
-/// Pixel coordinates `[n, h, w, 2]` of a warp near the identity (a shift of a few pixels that
-/// grows down the image, as a forward motion gives), so a few samples fall outside the image.
-fn kernel_pixels(n: usize, h: usize, w: usize) -> Vec<f32> {
-    let mut p = Vec::with_capacity(n * h * w * 2);
+/// Pixel coordinates of a warp near the identity (a shift of a few pixels that grows down the
+/// image, as a forward motion gives, so a few samples fall outside the image), laid out as a
+/// projection makes them: `[n, 2, h, w]`, the x plane then the y plane of each image.
+fn kernel_pixel_planes(n: usize, h: usize, w: usize) -> Vec<f32> {
+    let mut p = Vec::with_capacity(n * 2 * h * w);
     for i in 0..n {
+        let shift = |y: usize| 1.0 + 3.0 * y as f32 / h as f32 + 0.25 * i as f32;
         for y in 0..h {
-            for x in 0..w {
-                let s = 1.0 + 3.0 * y as f32 / h as f32 + 0.25 * i as f32;
-                p.push(x as f32 + s * (x as f32 / w as f32 - 0.5) + 0.37);
-                p.push(y as f32 + 0.6 * s);
-            }
+            p.extend((0..w).map(|x| x as f32 + shift(y) * (x as f32 / w as f32 - 0.5) + 0.37));
+        }
+        for y in 0..h {
+            p.extend((0..w).map(|_| y as f32 + 0.6 * shift(y)));
         }
     }
     p
@@ -626,11 +627,6 @@ fn time_calls<R>(warmup: usize, iterations: usize, mut f: impl FnMut() -> R) -> 
     Timing::from_samples(&samples)
 }
 
-/// A contiguous f32 Flex tensor of `shape` holding `data`.
-fn flex(data: Vec<f32>, shape: [usize; 4]) -> burn_flex::FlexTensor {
-    burn_flex::FlexTensor::from_data(burn::tensor::TensorData::new(data, shape))
-}
-
 /// Times the fused loss kernels alone at the shapes one training step at `height x width` and
 /// `batch` snippets uses them (the photometric error on 3-channel frames; bilinear sampling of
 /// the frame, the two-channel flow, the depth and the 64-channel stem features at half size),
@@ -645,7 +641,9 @@ pub fn bench_kernels(
     warmup: usize,
     iterations: usize,
 ) -> Vec<KernelBench> {
-    use crate::kernels::{photometric::Photometric, sample::Sample, BinaryKernel};
+    use crate::kernels::{
+        flex_tensor as flex, photometric::Photometric, sample::Sample, BinaryKernel,
+    };
     use burn::tensor::ops::FloatTensorOps;
     let mut out = Vec::new();
     let d = [batch, 3, height, width];
@@ -680,14 +678,8 @@ pub fn bench_kernels(
         let di = [batch, c, h, w];
         let img = flex(kernel_input(di.iter().product(), 4), di);
         // The projection's layout: x and y planes, permuted to (x, y) pairs.
-        let planes: Vec<f32> = kernel_pixels(batch, h, w)
-            .chunks(2 * h * w)
-            .flat_map(|im| {
-                let (xs, ys): (Vec<f32>, Vec<f32>) = im.chunks(2).map(|p| (p[0], p[1])).unzip();
-                xs.into_iter().chain(ys)
-            })
-            .collect();
-        let pix = burn_flex::Flex::float_permute(flex(planes, [batch, 2, h, w]), &[0, 2, 3, 1]);
+        let planes = flex(kernel_pixel_planes(batch, h, w), [batch, 2, h, w]);
+        let pix = burn_flex::Flex::float_permute(planes, &[0, 2, 3, 1]);
         let grad = flex(kernel_input(batch * c * h * w, 5), di);
         out.push(KernelBench {
             kernel: "cbw_bilinear_sample".into(),

@@ -6,8 +6,8 @@
 //! ops, each of those is dozens of autodiff nodes (grid_sample alone becomes gathers, a
 //! scatter-add and its zero buffers in the backward), and on the CPU their bookkeeping costs more
 //! than their arithmetic. Here each is one node whose forward and backward are direct loops over
-//! the f32 buffers, parallel over the batch (rayon). [`adamw::FusedAdamW`] does the same for the
-//! optimiser step (one pass per parameter, in place). [`pad::reflection_pad1`] (the depth
+//! the f32 buffers, parallel over images or image planes (rayon). [`adamw::FusedAdamW`] does
+//! the same for the optimiser step (one pass per parameter, in place). [`pad::reflection_pad1`] (the depth
 //! decoder's reflection padding: one pass each way instead of a zero buffer and five slice
 //! assignments forward and back) and [`batch_norm::batch_norm`] (the encoders' batch
 //! normalisation, with the ReLU that follows it where there is one: two passes each way instead

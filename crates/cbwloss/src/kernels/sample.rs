@@ -160,16 +160,22 @@ impl Tap {
         t
     }
 
-    /// Adds `gv` times each corner's weight to the image gradient `d` and returns the value's
-    /// derivatives `(d/dx, d/dy)` on plane `s`.
+    /// Adds `gv` times each corner's weight to the image gradient plane `d`.
     #[inline]
-    fn scatter_and_slopes(&self, s: &[f32], d: &mut [f32], gv: f32) -> (f32, f32) {
+    fn scatter(&self, d: &mut [f32], gv: f32) {
+        for k in 0..4 {
+            d[self.q[k] as usize] += gv * self.w[k];
+        }
+    }
+
+    /// The sampled value's derivatives `(d/dx, d/dy)` on plane `s`.
+    #[inline]
+    fn slopes(&self, s: &[f32]) -> (f32, f32) {
         let (mut dx, mut dy) = (0f32, 0f32);
         for k in 0..4 {
-            let q = self.q[k] as usize;
-            d[q] += gv * self.w[k];
-            dx += self.ax[k] * s[q];
-            dy += self.ay[k] * s[q];
+            let v = s[self.q[k] as usize];
+            dx += self.ax[k] * v;
+            dy += self.ay[k] * v;
         }
         (dx, dy)
     }
@@ -229,18 +235,32 @@ fn forward_with(img: &[f32], coords: &Coords, [n, c, h, w]: [usize; 4]) -> Vec<f
         return out;
     }
     let taps = taps(coords, n, h, w);
-    out.par_chunks_mut(out_plane.max(1))
-        .enumerate()
-        .take(n * c)
-        .for_each(|(ic, o)| {
-            let i = ic / c.max(1);
-            let s = &img[ic * plane..(ic + 1) * plane];
-            let t = &taps[i * out_plane..(i + 1) * out_plane];
-            for (v, tap) in o.iter_mut().zip(t) {
-                *v = tap.sample(s);
-            }
-        });
+    per_plane(&mut out, out_plane, c, &taps, out_plane, |ic, t, o| {
+        let s = &img[ic * plane..(ic + 1) * plane];
+        for (v, tap) in o.iter_mut().zip(t) {
+            *v = tap.sample(s);
+        }
+    });
     out
+}
+
+/// Runs `f(ic, taps of ic's image, plane ic of dst)` over the `dst.len() / len` planes of
+/// `dst` (each `len` long; `c` channels per image) in parallel; `taps` holds `out_plane` taps
+/// per image.
+fn per_plane(
+    dst: &mut [f32],
+    len: usize,
+    c: usize,
+    taps: &[Tap],
+    out_plane: usize,
+    f: impl Fn(usize, &[Tap], &mut [f32]) + Sync,
+) {
+    dst.par_chunks_mut(len.max(1))
+        .enumerate()
+        .for_each(|(ic, d)| {
+            let i = ic / c;
+            f(ic, &taps[i * out_plane..(i + 1) * out_plane], d)
+        });
 }
 
 /// From this many channels on, the taps are computed once into a table and the channels run
@@ -266,19 +286,12 @@ fn backward_with(
     let taps = taps(coords, n, h, w);
     // The image gradient: each (image, channel) plane scatters its own output pixels.
     let mut gi = vec![0f32; n * c * plane];
-    gi.par_chunks_mut(plane.max(1))
-        .enumerate()
-        .take(n * c)
-        .for_each(|(ic, d)| {
-            let i = ic / c.max(1);
-            let g = &grad[ic * out_plane..(ic + 1) * out_plane];
-            let t = &taps[i * out_plane..(i + 1) * out_plane];
-            for (&gv, tap) in g.iter().zip(t) {
-                for k in 0..4 {
-                    d[tap.q[k] as usize] += gv * tap.w[k];
-                }
-            }
-        });
+    per_plane(&mut gi, plane, c, &taps, out_plane, |ic, t, d| {
+        let g = &grad[ic * out_plane..(ic + 1) * out_plane];
+        for (&gv, tap) in g.iter().zip(t) {
+            tap.scatter(d, gv);
+        }
+    });
     // The coordinate gradient: blocks of output rows, summing over the channels.
     let mut gp = vec![0f32; n * out_plane * 2];
     let block = ROWS_PER_TASK * wo;
@@ -296,9 +309,7 @@ fn backward_with(
             let s = &img[(i * c + ch) * plane..][..plane];
             let g = &grad[(i * c + ch) * out_plane + start..][..len];
             for ((pair, &gv), tap) in gp.chunks_exact_mut(2).zip(g).zip(t) {
-                let v = [0, 1, 2, 3].map(|k| s[tap.q[k] as usize]);
-                let dx = tap.ax[0] * v[0] + tap.ax[1] * v[1] + tap.ax[2] * v[2] + tap.ax[3] * v[3];
-                let dy = tap.ay[0] * v[0] + tap.ay[1] * v[1] + tap.ay[2] * v[2] + tap.ay[3] * v[3];
+                let (dx, dy) = tap.slopes(s);
                 pair[0] += gv * dx;
                 pair[1] += gv * dy;
             }
@@ -336,7 +347,8 @@ fn backward_inline(
                         let gv = g[ch * out_plane + p];
                         let s = &src[ch * plane..][..plane];
                         let d = &mut gi[ch * plane..][..plane];
-                        let (dx, dy) = tap.scatter_and_slopes(s, d, gv);
+                        tap.scatter(d, gv);
+                        let (dx, dy) = tap.slopes(s);
                         gx += gv * dx;
                         gy += gv * dy;
                     }
