@@ -143,6 +143,10 @@ pub struct LossConfig {
     /// Beyond the paper, with `automask`: the auto-masked pixels are left out of the depth
     /// structure consistency too ([`LossOptions::automask_dsc`]).
     pub automask_dsc: bool,
+    /// With `automask`: the training step from which the auto-mask applies (0: from the
+    /// start). Before it the loss runs without the auto-mask (nor `automask_dsc`), so CameraNet
+    /// and the depth scale first learn from every pixel.
+    pub automask_from: usize,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references
     /// ([`LossOptions::min_reprojection`]).
     pub min_reprojection: bool,
@@ -175,6 +179,7 @@ impl Default for LossConfig {
             weights: None,
             automask: options.automask,
             automask_dsc: options.automask_dsc,
+            automask_from: 0,
             min_reprojection: options.min_reprojection,
             smoothness_on: options.smoothness_on,
             relative_dsc_epsilon: options.relative_dsc_epsilon,
@@ -210,6 +215,19 @@ impl LossConfig {
     /// The loss these settings describe.
     pub fn build(&self) -> CbwLoss {
         CbwLoss::with_options(self.resolved_weights(), self.options())
+    }
+
+    /// The loss in force before `automask_from`: these settings without the auto-mask. `None`
+    /// when the auto-mask applies from the start (or is off).
+    pub fn build_warmup(&self) -> Option<CbwLoss> {
+        (self.automask && self.automask_from > 0).then(|| {
+            let options = LossOptions {
+                automask: false,
+                automask_dsc: false,
+                ..self.options()
+            };
+            CbwLoss::with_options(self.resolved_weights(), options)
+        })
     }
 }
 
@@ -346,6 +364,13 @@ impl Config {
             return Err(invalid(String::from(
                 "loss.automask_dsc is set without loss.automask: it masks the depth structure \
                  consistency with the auto-mask, so it needs the auto-mask on",
+            )));
+        }
+        if self.loss.automask_from > 0 && !self.loss.automask {
+            return Err(invalid(format!(
+                "loss.automask_from = {} is set without loss.automask: it says from which step \
+                 the auto-mask applies, so it needs the auto-mask on",
+                self.loss.automask_from
             )));
         }
         if self.loss.relative_dsc_epsilon && self.loss.local_dsc_epsilon {

@@ -77,6 +77,10 @@ pub struct WorldAndBudget {
     /// structure consistency too (without it the DSC's ε pushes their depth up unopposed).
     #[arg(long, requires = "automask")]
     pub automask_dsc: bool,
+    /// With --automask: the step from which the auto-mask applies; before it the loss runs
+    /// without it, so CameraNet and the depth scale first learn from every pixel.
+    #[arg(long, requires = "automask", default_value_t = 0, value_name = "STEP")]
+    pub automask_from: usize,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references.
     #[arg(long)]
     pub min_reprojection: bool,
@@ -165,6 +169,7 @@ impl WorldAndBudget {
         config.model.pose_init = self.pose_init;
         config.loss.automask = self.automask;
         config.loss.automask_dsc = self.automask_dsc;
+        config.loss.automask_from = self.automask_from;
         config.loss.min_reprojection = self.min_reprojection;
         config.loss.smoothness_on = self.smoothness_on;
         config.loss.relative_dsc_epsilon = self.relative_dsc_epsilon;

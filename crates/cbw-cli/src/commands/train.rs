@@ -86,6 +86,10 @@ pub struct TrainArgs {
     /// structure consistency too (without it the DSC's ε pushes their depth up unopposed).
     #[arg(long, requires = "automask")]
     automask_dsc: bool,
+    /// With --automask: the step from which the auto-mask applies; before it the loss runs
+    /// without it, so CameraNet and the depth scale first learn from every pixel (default 0).
+    #[arg(long, requires = "automask", value_name = "STEP")]
+    automask_from: Option<usize>,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references in the ref->tgt
     /// photometric term.
     #[arg(long)]
@@ -159,6 +163,7 @@ impl TrainArgs {
             || self.pose_init.is_some()
             || self.automask
             || self.automask_dsc
+            || self.automask_from.is_some()
             || self.min_reprojection
             || self.smoothness_on.is_some()
             || self.relative_dsc_epsilon
@@ -222,6 +227,9 @@ impl TrainArgs {
         }
         if self.automask_dsc {
             c.loss.automask_dsc = true;
+        }
+        if let Some(v) = self.automask_from {
+            c.loss.automask_from = v;
         }
         if self.min_reprojection {
             c.loss.min_reprojection = true;

@@ -235,6 +235,8 @@ pub struct Trainer<B: AutodiffBackend> {
     optim: Optim<B>,
     state: TrainState,
     loss: CbwLoss,
+    /// The loss before `loss.automask_from` (the settings without the auto-mask), if any.
+    warmup_loss: Option<CbwLoss>,
     _lock: super::lock::RunLock,
 }
 
@@ -401,6 +403,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             crate::io::write_atomic(&config_path, config.to_toml().as_bytes())?;
         }
         let loss = config.loss.build();
+        let warmup_loss = config.loss.build_warmup();
         Ok(Self {
             config,
             run_dir: run_dir.to_path_buf(),
@@ -411,8 +414,17 @@ impl<B: AutodiffBackend> Trainer<B> {
             optim,
             state,
             loss,
+            warmup_loss,
             _lock: lock,
         })
+    }
+
+    /// The loss in force at `step`: without the auto-mask before `loss.automask_from`.
+    fn loss_at(&self, step: usize) -> &CbwLoss {
+        match &self.warmup_loss {
+            Some(warmup) if step < self.config.loss.automask_from => warmup,
+            _ => &self.loss,
+        }
     }
 
     /// The resolved configuration.
@@ -579,7 +591,8 @@ impl<B: AutodiffBackend> Trainer<B> {
             let data_ms = t0.elapsed().as_secs_f64() * 1e3;
             let t1 = Instant::now();
             let batch = host.to_device::<B>(&self.device);
-            let pass = forward_loss(&model, &batch, &self.loss, self.config.model.inverse_pose);
+            let loss = self.loss_at(state.step);
+            let pass = forward_loss(&model, &batch, loss, self.config.model.inverse_pose);
             let values = pass.loss.breakdown.values();
             let (depth_mean, translation_mean) = scale_diagnostics(&pass);
             if let Some((term, value)) = values.first_non_finite() {
@@ -822,13 +835,15 @@ impl<B: AutodiffBackend> Trainer<B> {
         // A panel of the first few validation targets: input | predicted depth (| ground truth).
         let mut panel_rows = Vec::new();
         let mut pictures = Vec::new();
-        let mut with_maps = self.loss.clone();
+        // The loss in force at this step (validation of a warm-up step skips the auto-mask too).
+        let in_force = self.loss_at(step);
+        let mut with_maps = in_force.clone();
         with_maps.collect_maps = true;
         for (k, chunk) in picks.chunks(bs).enumerate() {
             let host = val.load(chunk)?;
             let batch = host.to_device::<B::InnerBackend>(&self.device);
             // The first batch keeps the loss's maps, for the occlusion pictures.
-            let loss = if k == 0 { &with_maps } else { &self.loss };
+            let loss = if k == 0 { &with_maps } else { in_force };
             let pass = forward_loss(&inner, &batch, loss, self.config.model.inverse_pose);
             if k == 0 {
                 pictures.extend(occlusion_pictures(&pass.loss, host.height, host.width)?);

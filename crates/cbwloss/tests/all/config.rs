@@ -68,6 +68,14 @@ fn bad_values_are_rejected() {
     c.loss.automask = true;
     assert!(c.clone().resolve().is_ok());
     (c.loss.automask, c.loss.automask_dsc) = (false, false);
+    c.loss.automask_from = 100;
+    let e = c
+        .clone()
+        .resolve()
+        .expect_err("automask_from alone")
+        .to_string();
+    assert!(e.contains("loss.automask_from"), "{e}");
+    c.loss.automask_from = 0;
     c.loss.relative_dsc_epsilon = true;
     c.loss.local_dsc_epsilon = true;
     let e = c.clone().resolve().expect_err("two units of ε").to_string();
@@ -121,4 +129,30 @@ fn learning_rate_schedule_warms_up_then_decays_once() {
             .expect_err(bad);
         assert!(e.to_string().contains("lr_decay"), "{bad}: {e}");
     }
+}
+
+#[test]
+fn automask_warm_up_loss_is_the_same_loss_without_the_auto_mask() {
+    let mut loss = cbwloss::config::LossConfig {
+        automask: true,
+        automask_dsc: true,
+        ..Default::default()
+    };
+    assert!(
+        loss.build_warmup().is_none(),
+        "from step 0 there is no warm-up"
+    );
+    loss.automask_from = 50;
+    let warmup = loss.build_warmup().expect("a warm-up loss");
+    let full = loss.build();
+    assert!(full.options.automask && full.options.automask_dsc);
+    assert!(!warmup.options.automask && !warmup.options.automask_dsc);
+    assert_eq!(warmup.weights, full.weights);
+    let plain = cbwloss::config::LossConfig::default().build();
+    assert_eq!(warmup.options, plain.options);
+    loss.automask = false;
+    assert!(
+        loss.build_warmup().is_none(),
+        "without the auto-mask there is none"
+    );
 }

@@ -99,6 +99,34 @@ fn five_frame_snippets_predicted_inverse_and_other_pose_nets_train() {
 }
 
 #[test]
+fn the_auto_mask_applies_from_its_step_on() {
+    // Training is deterministic: before `automask_from` the losses are those of a run without
+    // the auto-mask, from that step on they are not.
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let losses = |automask: bool, from: usize, name: &str| {
+        let mut c = tiny_config(&world, 3);
+        c.loss.automask = automask;
+        c.loss.automask_dsc = automask;
+        c.loss.automask_from = from;
+        Trainer::<B>::new(c, &tmp.path().join(name), dev(), false)
+            .expect("trainer")
+            .run(&AtomicBool::new(false), &NoopObserver)
+            .expect("trains")
+            .losses
+    };
+    let plain = losses(false, 0, "plain");
+    let warm = losses(true, 2, "warm");
+    assert_eq!(
+        plain[..2],
+        warm[..2],
+        "warm-up steps run without the auto-mask"
+    );
+    assert_ne!(plain[2], warm[2], "the auto-mask applies from step 2");
+}
+
+#[test]
 fn resuming_drops_log_records_after_the_checkpoint() {
     use cbwloss::train::metrics_log::{LogRecord, MetricsLog, METRICS_FILE};
     let dir = tempfile::tempdir().unwrap();
