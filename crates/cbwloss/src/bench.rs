@@ -661,20 +661,25 @@ pub fn bench_kernels(
         shape: d,
         role: "SSIM + Charbonnier of a warped frame against the target".into(),
         forward: time_calls(warmup, iterations, || Photometric::forward(&a, &b)),
-        backward: time_calls(warmup, iterations, || Photometric::backward(&a, &b, &g)),
+        // The target frame is data: only the warped frame takes a gradient.
+        backward: time_calls(warmup, iterations, || {
+            Photometric::backward(&a, &b, &g, [false, true])
+        }),
     });
+    // (channels, size, what is sampled, whether it takes a gradient: a frame is data).
     let shapes = [
-        (3, height, width, "the frame"),
-        (2, height, width, "the optical flow"),
-        (1, height, width, "the depth"),
+        (3, height, width, "the frame", false),
+        (2, height, width, "the optical flow", true),
+        (1, height, width, "the depth", true),
         (
             64,
             height / 2,
             width / 2,
             "the stem features (feature-perception loss)",
+            true,
         ),
     ];
-    for (c, h, w, role) in shapes {
+    for (c, h, w, role, need_img) in shapes {
         let di = [batch, c, h, w];
         let img = flex(kernel_input(di.iter().product(), 4), di);
         // The projection's layout: x and y planes, permuted to (x, y) pairs.
@@ -686,7 +691,9 @@ pub fn bench_kernels(
             shape: di,
             role: format!("sampling {role}"),
             forward: time_calls(warmup, iterations, || Sample::forward(&img, &pix)),
-            backward: time_calls(warmup, iterations, || Sample::backward(&img, &pix, &grad)),
+            backward: time_calls(warmup, iterations, || {
+                Sample::backward(&img, &pix, &grad, [need_img, true])
+            }),
         });
     }
     out

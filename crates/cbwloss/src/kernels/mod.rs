@@ -192,8 +192,15 @@ pub(crate) trait BinaryKernel: std::fmt::Debug + Send + 'static {
     const NAME: &'static str;
     /// The output of `(x, y)`.
     fn forward(x: &FlexTensor, y: &FlexTensor) -> FlexTensor;
-    /// The gradients `(dx, dy)` from the output's gradient.
-    fn backward(x: &FlexTensor, y: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor);
+    /// The gradients `(dx, dy)` from the output's gradient; `need[k]` says whether input `k`
+    /// takes part in the graph (a kernel may skip, and return `None` for, a gradient nobody
+    /// reads: the frames the losses sample are data).
+    fn backward(
+        x: &FlexTensor,
+        y: &FlexTensor,
+        grad: &FlexTensor,
+        need: [bool; 2],
+    ) -> (Option<FlexTensor>, Option<FlexTensor>);
 }
 
 /// The autodiff node of a [`BinaryKernel`]: keeps both inputs for the backward.
@@ -212,14 +219,15 @@ impl<K: BinaryKernel> Backward<Flex, 2> for KernelBackward<K> {
         let [node_x, node_y] = ops.parents;
         let grad = grads.consume::<Flex>(&ops.node);
         let (x, y) = ops.state;
+        let need = [node_x.is_some(), node_y.is_some()];
         let (gx, gy) = {
             let _scope = scope(K::NAME, &x);
-            K::backward(&x, &y, &grad)
+            K::backward(&x, &y, &grad, need)
         };
-        if let Some(node) = node_x {
+        if let (Some(node), Some(gx)) = (node_x, gx) {
             grads.register::<Flex>(node.id, gx);
         }
-        if let Some(node) = node_y {
+        if let (Some(node), Some(gy)) = (node_y, gy) {
             grads.register::<Flex>(node.id, gy);
         }
     }

@@ -49,15 +49,23 @@ impl super::BinaryKernel for Photometric {
         flex_tensor(forward(&va, &vb, d), [d[0], 1, d[2], d[3]])
     }
 
-    fn backward(a: &FlexTensor, b: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor) {
+    fn backward(
+        a: &FlexTensor,
+        b: &FlexTensor,
+        grad: &FlexTensor,
+        need: [bool; 2],
+    ) -> (Option<FlexTensor>, Option<FlexTensor>) {
         let d = dims4(a).expect("rank 4 checked by the forward");
         let (va, vb, vg) = (
             values(a).expect("f32"),
             values(b).expect("f32"),
             values(grad).expect("f32"),
         );
-        let (ga, gb) = backward(&va, &vb, &vg, d);
-        (flex_tensor(ga, d), flex_tensor(gb, d))
+        let (ga, gb) = backward(&va, &vb, &vg, d, need[0]);
+        (
+            ga.map(|ga| flex_tensor(ga, d)),
+            need[1].then(|| flex_tensor(gb, d)),
+        )
     }
 }
 
@@ -213,7 +221,8 @@ pub(crate) fn forward(a: &[f32], b: &[f32], [n, c, h, w]: [usize; 4]) -> Vec<f32
 }
 
 /// Backward over row-major buffers: `grad` `[n, 1, h, w]` to `(da, db)`, each `[n, c, h, w]`,
-/// in parallel over (image, channel) planes.
+/// in parallel over (image, channel) planes. `da` only when `need_a` (the target frame is data:
+/// its coefficient plane and buffer are skipped).
 ///
 /// Per pixel the chain rule gives the coefficients of its window's statistics; the transpose
 /// of "reflection-pad, then 3x3 box sum" (separable: [`box3_reflect_transposed`] along the
@@ -223,18 +232,24 @@ pub(crate) fn backward(
     b: &[f32],
     grad: &[f32],
     [n, c, h, w]: [usize; 4],
-) -> (Vec<f32>, Vec<f32>) {
+    need_a: bool,
+) -> (Option<Vec<f32>>, Vec<f32>) {
     let plane = h * w;
     let (alpha, eps2) = (SSIM_WEIGHT as f32, (ERF_EPSILON * ERF_EPSILON) as f32);
     let k_ssim = -alpha * 0.5 / c as f32;
     let k_erf = (1.0 - alpha) / c as f32;
-    let mut ga = vec![0f32; n * c * plane];
+    let mut ga = need_a.then(|| vec![0f32; n * c * plane]);
     let mut gb = vec![0f32; n * c * plane];
-    ga.par_chunks_mut(plane.max(1))
+    let ga_planes: Vec<Option<&mut [f32]>> = match ga.as_mut() {
+        Some(ga) => ga.chunks_mut(plane.max(1)).map(Some).collect(),
+        None => (0..n * c).map(|_| None).collect(),
+    };
+    ga_planes
+        .into_par_iter()
         .zip(gb.par_chunks_mut(plane.max(1)))
         .enumerate()
         .take(n * c)
-        .for_each(|(ic, (da, db))| {
+        .for_each(|(ic, (mut da, db))| {
             let i = ic / c;
             let g = &grad[i * plane..(i + 1) * plane];
             let off = ic * plane;
@@ -247,7 +262,9 @@ pub(crate) fn backward(
                 let gp = g[p];
                 let d = sa[p] - sb[p];
                 let e = gp * k_erf * d / (d * d + eps2).sqrt();
-                da[p] = e;
+                if let Some(da) = da.as_deref_mut() {
+                    da[p] = e;
+                }
                 db[p] = -e;
                 let (raw, n1, n2, d1, d2) = ssim_parts(&s);
                 if !(0.0..=1.0).contains(&raw) {
@@ -263,9 +280,11 @@ pub(crate) fn backward(
                 coef[2 * plane + p] = big_g * sd2;
                 coef[3 * plane + p] = big_g * 2.0 * sn2;
             });
-            // The transposed box filter, along the rows then across them.
+            // The transposed box filter, along the rows then across them (μa's coefficients
+            // only feed `da`).
+            let first = if da.is_some() { 0 } else { 1 };
             let mut row = vec![0f32; w];
-            for k in 0..4 {
+            for k in first..4 {
                 let ck = &mut coef[k * plane..][..plane];
                 for r in ck.chunks_exact_mut(w) {
                     box3_reflect_transposed(r, &mut row);
@@ -273,7 +292,7 @@ pub(crate) fn backward(
                 }
             }
             let mut folded = vec![0f32; 4 * plane];
-            for k in 0..4 {
+            for k in first..4 {
                 let (ck, fk) = (
                     &coef[k * plane..][..plane],
                     &mut folded[k * plane..][..plane],
@@ -303,9 +322,14 @@ pub(crate) fn backward(
             let (fma, rest) = folded.split_at(plane);
             let (fmb, rest) = rest.split_at(plane);
             let (fe2, fab) = rest.split_at(plane);
+            if let Some(da) = da {
+                for q in 0..plane {
+                    let (u, v) = (sa[q], sb[q]);
+                    da[q] += (fma[q] + 2.0 * u * fe2[q] + v * fab[q]) / 9.0;
+                }
+            }
             for q in 0..plane {
                 let (u, v) = (sa[q], sb[q]);
-                da[q] += (fma[q] + 2.0 * u * fe2[q] + v * fab[q]) / 9.0;
                 db[q] += (fmb[q] + 2.0 * v * fe2[q] + u * fab[q]) / 9.0;
             }
         });

@@ -59,14 +59,19 @@ impl super::BinaryKernel for Sample {
         )
     }
 
-    fn backward(img: &FlexTensor, pix: &FlexTensor, grad: &FlexTensor) -> (FlexTensor, FlexTensor) {
+    fn backward(
+        img: &FlexTensor,
+        pix: &FlexTensor,
+        grad: &FlexTensor,
+        [need_img, need_pix]: [bool; 2],
+    ) -> (Option<FlexTensor>, Option<FlexTensor>) {
         let di = dims4(img).expect("rank 4");
         let coords = Coords::of(pix);
         let (vi, vg) = (values(img).expect("f32"), values(grad).expect("f32"));
-        let (gi, gp) = backward_with(&vi, &coords, &vg, di);
+        let (gi, gp) = backward_with(&vi, &coords, &vg, di, need_img);
         (
-            flex_tensor(gi, di),
-            flex_tensor(gp, [di[0], coords.ho, coords.wo, 2]),
+            gi.map(|gi| flex_tensor(gi, di)),
+            need_pix.then(|| flex_tensor(gp, [di[0], coords.ho, coords.wo, 2])),
         )
     }
 }
@@ -271,26 +276,31 @@ const TABLE_MIN_CHANNELS: usize = 8;
 /// Output rows per task of the coordinate gradient.
 const ROWS_PER_TASK: usize = 8;
 
-/// Backward: `grad` `[n, c, ho, wo]` to `(d img [n, c, h, w], d pix [n, ho, wo, 2])`.
+/// Backward: `grad` `[n, c, ho, wo]` to `(d img [n, c, h, w], d pix [n, ho, wo, 2])`; the
+/// image gradient only when `need_img` (a sampled frame is data and takes none).
 fn backward_with(
     img: &[f32],
     coords: &Coords,
     grad: &[f32],
     [n, c, h, w]: [usize; 4],
-) -> (Vec<f32>, Vec<f32>) {
+    need_img: bool,
+) -> (Option<Vec<f32>>, Vec<f32>) {
     let (ho, wo) = (coords.ho, coords.wo);
     let (plane, out_plane) = (h * w, ho * wo);
     if c < TABLE_MIN_CHANNELS {
-        return backward_inline(img, coords, grad, [n, c, h, w]);
+        return backward_inline(img, coords, grad, [n, c, h, w], need_img);
     }
     let taps = taps(coords, n, h, w);
     // The image gradient: each (image, channel) plane scatters its own output pixels.
-    let mut gi = vec![0f32; n * c * plane];
-    per_plane(&mut gi, plane, c, &taps, out_plane, |ic, t, d| {
-        let g = &grad[ic * out_plane..(ic + 1) * out_plane];
-        for (&gv, tap) in g.iter().zip(t) {
-            tap.scatter(d, gv);
-        }
+    let gi = need_img.then(|| {
+        let mut gi = vec![0f32; n * c * plane];
+        per_plane(&mut gi, plane, c, &taps, out_plane, |ic, t, d| {
+            let g = &grad[ic * out_plane..(ic + 1) * out_plane];
+            for (&gv, tap) in g.iter().zip(t) {
+                tap.scatter(d, gv);
+            }
+        });
+        gi
     });
     // The coordinate gradient: blocks of output rows, summing over the channels.
     let mut gp = vec![0f32; n * out_plane * 2];
@@ -319,22 +329,27 @@ fn backward_with(
 }
 
 /// [`backward_with`] for few channels: per image in parallel, each pixel's tap computed once
-/// and used for every channel's scatter and the coordinate gradient.
+/// and used for every channel's scatter (when `need_img`) and the coordinate gradient.
 fn backward_inline(
     img: &[f32],
     coords: &Coords,
     grad: &[f32],
     [n, c, h, w]: [usize; 4],
-) -> (Vec<f32>, Vec<f32>) {
+    need_img: bool,
+) -> (Option<Vec<f32>>, Vec<f32>) {
     let (ho, wo) = (coords.ho, coords.wo);
     let (plane, out_plane) = (h * w, ho * wo);
-    let mut gi = vec![0f32; n * c * plane];
+    let mut gi = need_img.then(|| vec![0f32; n * c * plane]);
     let mut gp = vec![0f32; n * out_plane * 2];
-    gi.par_chunks_mut((c * plane).max(1))
-        .zip(gp.par_chunks_mut((out_plane * 2).max(1)))
+    let gi_images: Vec<Option<&mut [f32]>> = match gi.as_mut() {
+        Some(gi) => gi.chunks_mut((c * plane).max(1)).map(Some).collect(),
+        None => (0..n).map(|_| None).collect(),
+    };
+    gp.par_chunks_mut((out_plane * 2).max(1))
+        .zip(gi_images.into_par_iter())
         .enumerate()
         .take(n)
-        .for_each(|(i, (gi, gp))| {
+        .for_each(|(i, (gp, mut gi))| {
             let src = &img[i * c * plane..(i + 1) * c * plane];
             let g = &grad[i * c * out_plane..(i + 1) * c * out_plane];
             for y in 0..ho {
@@ -346,8 +361,9 @@ fn backward_inline(
                     for ch in 0..c {
                         let gv = g[ch * out_plane + p];
                         let s = &src[ch * plane..][..plane];
-                        let d = &mut gi[ch * plane..][..plane];
-                        tap.scatter(d, gv);
+                        if let Some(gi) = gi.as_deref_mut() {
+                            tap.scatter(&mut gi[ch * plane..][..plane], gv);
+                        }
                         let (dx, dy) = tap.slopes(s);
                         gx += gv * dx;
                         gy += gv * dy;

@@ -204,13 +204,56 @@ fn fused_kernels_on_plain_flex_match_the_reference() {
 }
 
 #[test]
-fn fused_sampling_of_a_detached_image_still_gives_the_coordinate_gradient() {
-    // The warp's usual case: the image needs no gradient, the coordinates do.
-    let img = random([1, 3, 5, 6], 31, 0.0, 1.0);
-    let pix = random([1, 4, 4, 2], 32, 0.2, 3.8).require_grad();
-    let grads = bilinear_sample(img, pix.clone()).sum().backward();
-    let g = to_vec(pix.grad(&grads).expect("coordinate gradient"));
-    assert!(g.iter().any(|v| v.abs() > 1e-3), "gradient {g:?}");
+fn fused_kernels_with_a_detached_input_give_the_same_gradient_to_the_other() {
+    // The warp's usual case: the sampled frame (and the photometric error's target) is data and
+    // takes no gradient, so the kernels skip it; the other input's gradient must not change.
+    // Sampling with 3 channels (one tap per pixel) and 12 (the tap table).
+    for (shape, seed) in [([1, 3, 5, 6], 31u64), ([2, 12, 5, 6], 33)] {
+        let img = random(shape, seed, 0.0, 1.0);
+        let pix = random([shape[0], 4, 4, 2], seed + 1, -0.8, 6.3);
+        let weights = random([shape[0], shape[1], 4, 4], seed + 2, -1.0, 1.0);
+        let coordinate_grad = |img: Tensor<B, 4>| {
+            let pix = pix.clone().require_grad();
+            let grads = (bilinear_sample(img, pix.clone()) * weights.clone())
+                .sum()
+                .backward();
+            to_vec(pix.grad(&grads).expect("coordinate gradient"))
+        };
+        let detached = coordinate_grad(img.clone());
+        let tracked = coordinate_grad(img.clone().require_grad());
+        assert!(detached.iter().any(|v| v.abs() > 1e-3), "{detached:?}");
+        assert_eq!(
+            detached, tracked,
+            "{shape:?}: sampling's coordinate gradient"
+        );
+        let reference = {
+            let pix = pix.clone().require_grad();
+            let grads = (bilinear_sample_reference(img.clone(), pix.clone()) * weights.clone())
+                .sum()
+                .backward();
+            to_vec(pix.grad(&grads).expect("coordinate gradient"))
+        };
+        let d = rel_diff(&detached, &reference);
+        assert!(
+            d < tol::FUSED_F32_REL,
+            "{shape:?}: against the reference {d:e}"
+        );
+    }
+    let a = random([2, 3, 6, 7], 35, 0.0, 1.0);
+    let b = random([2, 3, 6, 7], 36, 0.0, 1.0);
+    let weights = random([2, 1, 6, 7], 37, -1.0, 1.0);
+    let warped_grad = |a: Tensor<B, 4>| {
+        let b = b.clone().require_grad();
+        let grads = (photometric_error(a, b.clone()) * weights.clone())
+            .sum()
+            .backward();
+        to_vec(b.grad(&grads).expect("gradient of the warped frame"))
+    };
+    assert_eq!(
+        warped_grad(a.clone()),
+        warped_grad(a.clone().require_grad()),
+        "photometric error's gradient of the warped frame"
+    );
 }
 
 /// Redraws every randomly initialised parameter of a module (one whose values are not all
