@@ -62,7 +62,7 @@ fn main() {
     let depth =
         (Tensor::<B, 4>::random([2, 1, h, w], Distribution::Uniform(1.0, 10.0), &d)).require_grad();
     t("edge-aware smoothness (depth) fwd+bwd", || {
-        let (v, _) = cbwloss::losses::smoothness::edge_aware_smoothness(
+        let v = cbwloss::losses::smoothness::edge_aware_smoothness(
             cbwloss::losses::smoothness::mean_normalised(depth.clone()),
             img.clone(),
         );
@@ -73,8 +73,7 @@ fn main() {
     let img_half =
         Tensor::<B, 4>::random([2, 3, h / 2, w / 2], Distribution::Uniform(0.0, 1.0), &d);
     t("edge-aware smoothness (features) fwd+bwd", || {
-        let (v, _) =
-            cbwloss::losses::smoothness::edge_aware_smoothness(feats.clone(), img_half.clone());
+        let v = cbwloss::losses::smoothness::edge_aware_smoothness(feats.clone(), img_half.clone());
         let _ = v.backward();
     });
     let pix_half =

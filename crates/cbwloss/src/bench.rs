@@ -642,7 +642,8 @@ pub fn bench_kernels(
     iterations: usize,
 ) -> Vec<KernelBench> {
     use crate::kernels::{
-        flex_tensor as flex, photometric::Photometric, sample::Sample, BinaryKernel,
+        flex_tensor as flex, photometric::Photometric, sample::Sample, smoothness::Smoothness,
+        BinaryKernel,
     };
     use burn::tensor::ops::FloatTensorOps;
     let mut out = Vec::new();
@@ -693,6 +694,26 @@ pub fn bench_kernels(
             forward: time_calls(warmup, iterations, || Sample::forward(&img, &pix)),
             backward: time_calls(warmup, iterations, || {
                 Sample::backward(&img, &pix, &grad, [need_img, true])
+            }),
+        });
+    }
+    // The smoothness of the depth (full size) and of the stem features (half size), guided by
+    // the frame (data: no gradient).
+    for (c, h, w, role) in [
+        (1, height, width, "the depth"),
+        (64, height / 2, width / 2, "the stem features"),
+    ] {
+        let dx = [batch, c, h, w];
+        let x = flex(kernel_input(dx.iter().product(), 6), dx);
+        let img = flex(kernel_input(batch * 3 * h * w, 7), [batch, 3, h, w]);
+        let grad = flex(kernel_input(batch * h * w, 8), [batch, 1, h, w]);
+        out.push(KernelBench {
+            kernel: "cbw_edge_aware_smoothness".into(),
+            shape: dx,
+            role: format!("edge-aware smoothness of {role}"),
+            forward: time_calls(warmup, iterations, || Smoothness::forward(&x, &img)),
+            backward: time_calls(warmup, iterations, || {
+                Smoothness::backward(&x, &img, &grad, [true, false])
             }),
         });
     }

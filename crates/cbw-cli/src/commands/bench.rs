@@ -49,7 +49,8 @@ pub struct BenchArgs {
     #[arg(long)]
     json: Option<PathBuf>,
     /// Time burn's composed ops instead of the fused CPU kernels (photometric error, bilinear
-    /// sampling, AdamW; see `cbwloss::kernels`), to measure what the kernels buy.
+    /// sampling, smoothness, padding, batch norm, AdamW; see `cbwloss::kernels`), to measure
+    /// what the kernels buy.
     #[arg(long)]
     no_fused: bool,
     /// After the timing, profile the first configuration op by op (CPU only): every backend
@@ -63,7 +64,8 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 60)]
     profile_rows: usize,
     /// Instead of the training step, time the fused CPU loss kernels alone (photometric error,
-    /// bilinear sampling of the frame, flow, depth and stem features) at the shapes a step of
+    /// bilinear sampling of the frame, flow, depth and stem features, edge-aware smoothness of
+    /// the depth and the stem features) at the shapes a step of
     /// `--size` and `--batch-size` gives them: forward and backward per call, over
     /// `--iterations` calls after `--warmup`. `--json` takes these rows.
     #[arg(long, conflicts_with_all = ["profile_ops", "no_fused"])]

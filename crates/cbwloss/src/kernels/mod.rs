@@ -6,7 +6,9 @@
 //! ops, each of those is dozens of autodiff nodes (grid_sample alone becomes gathers, a
 //! scatter-add and its zero buffers in the backward), and on the CPU their bookkeeping costs more
 //! than their arithmetic. Here each is one node whose forward and backward are direct loops over
-//! the f32 buffers, parallel over images or image planes (rayon). [`adamw::FusedAdamW`] does
+//! the f32 buffers, parallel over images or image planes (rayon). [`smoothness`] does the same
+//! for the edge-aware smoothness of the depth and the stem features (its differences were
+//! slices whose backward zero-filled full-size buffers). [`adamw::FusedAdamW`] does
 //! the same for the optimiser step (one pass per parameter, in place). [`pad::reflection_pad1`] (the depth
 //! decoder's reflection padding: one pass each way instead of a zero buffer and five slice
 //! assignments forward and back) and [`batch_norm::batch_norm`] (the encoders' batch
@@ -30,6 +32,7 @@ pub mod batch_norm;
 pub mod pad;
 pub mod photometric;
 pub mod sample;
+pub mod smoothness;
 
 use std::any::Any;
 use std::sync::atomic::{AtomicU8, Ordering};

@@ -526,8 +526,7 @@ impl CbwLoss {
         };
         for (s, d_tgt) in x.tgt_depth.iter().enumerate() {
             if w.smooth_depth_tgt > 0.0 {
-                let (v, _) =
-                    edge_aware_smoothness(smooth_input(d_tgt.clone()), x.tgt_image.clone());
+                let v = edge_aware_smoothness(smooth_input(d_tgt.clone()), x.tgt_image.clone());
                 acc.add(TermName::SmoothDepthTgt, v * (w.smooth_depth_tgt / scales));
             }
             let mut tgt_photo = Vec::new();
@@ -590,7 +589,7 @@ impl CbwLoss {
                 }
                 if w.smooth_depth_ref > 0.0 {
                     let d = d_ref.expect("reference depth needed by smooth_depth_ref");
-                    let (v, _) = edge_aware_smoothness(smooth_input(d), i_ref.clone());
+                    let v = edge_aware_smoothness(smooth_input(d), i_ref.clone());
                     acc.add(TermName::SmoothDepthRef, v * (w.smooth_depth_ref / scales));
                 }
             }
@@ -634,7 +633,7 @@ impl CbwLoss {
         let resize = |t: &Tensor<B, 4>| resize_bilinear(t.clone(), hf, wf);
         let d_tgt = resize(&x.tgt_depth[0]);
         if w.smooth_feat_tgt > 0.0 {
-            let (v, _) = edge_aware_smoothness(x.tgt_features.clone(), resize(&x.tgt_image));
+            let v = edge_aware_smoothness(x.tgt_features.clone(), resize(&x.tgt_image));
             acc.add(TermName::SmoothFeatTgt, v * w.smooth_feat_tgt);
         }
         for i in 0..x.ref_images.len() {
@@ -658,8 +657,7 @@ impl CbwLoss {
                 acc.add(TermName::FeatRef, masked_mean(err, warp.valid) * w.feat_ref);
             }
             if w.smooth_feat_ref > 0.0 {
-                let (v, _) =
-                    edge_aware_smoothness(x.ref_features[i].clone(), resize(&x.ref_images[i]));
+                let v = edge_aware_smoothness(x.ref_features[i].clone(), resize(&x.ref_images[i]));
                 acc.add(TermName::SmoothFeatRef, v * w.smooth_feat_ref);
             }
         }

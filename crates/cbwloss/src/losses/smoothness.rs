@@ -4,12 +4,23 @@
 
 use burn::tensor::{backend::Backend, Tensor};
 
-/// The edge-aware smoothness of `x` guided by `img`: returns the scalar
-/// `mean(|∂x x|·e^{-|∂x I|}) + mean(|∂y x|·e^{-|∂y I|})` and its map.
+/// The edge-aware smoothness of `x` guided by `img`: the scalar
+/// `mean(|∂x x|·e^{-|∂x I|}) + mean(|∂y x|·e^{-|∂y I|})`.
 ///
-/// `x`: `[B, C, H, W]` (C channels averaged); `img`: `[B, 3, H, W]`;
-/// returns (`[1]`, `[B, 1, H, W]`, last row/column of the map are the one-sided terms only).
-pub fn edge_aware_smoothness<B: Backend>(
+/// `x`: `[B, C, H, W]` (C channels averaged); `img`: `[B, Ci, H, W]` (usually the 3 colour
+/// channels); returns `[1]`. On the CPU backends one fused op
+/// ([`crate::kernels::smoothness`]); [`edge_aware_smoothness_reference`] is the composed path
+/// every other backend takes.
+pub fn edge_aware_smoothness<B: Backend>(x: Tensor<B, 4>, img: Tensor<B, 4>) -> Tensor<B, 1> {
+    match crate::kernels::smoothness::try_smoothness_shares(x, img) {
+        Ok(shares) => shares.sum(),
+        Err((x, img)) => edge_aware_smoothness_reference(x, img).0,
+    }
+}
+
+/// [`edge_aware_smoothness`] composed from burn's tensor ops (any backend), with its map:
+/// returns (`[1]`, `[B, 1, H, W]`; the map's last row/column hold the one-sided terms only).
+pub fn edge_aware_smoothness_reference<B: Backend>(
     x: Tensor<B, 4>,
     img: Tensor<B, 4>,
 ) -> (Tensor<B, 1>, Tensor<B, 4>) {

@@ -6,7 +6,10 @@
 use burn::tensor::Tensor;
 use cbwloss::{
     geometry::{bilinear_sample, bilinear_sample_reference},
-    losses::photometric::{photometric_error, photometric_error_reference},
+    losses::{
+        photometric::{photometric_error, photometric_error_reference},
+        smoothness::{edge_aware_smoothness, edge_aware_smoothness_reference},
+    },
 };
 
 use crate::common::{pseudo_random, tensor, to_vec, tol, Inner, B};
@@ -88,6 +91,53 @@ fn fused_photometric_error_matches_the_composed_reference_in_value_and_gradients
         cbwloss::kernels::fused_calls() >= calls + 8,
         "the fused path was not taken"
     );
+}
+
+#[test]
+fn fused_smoothness_matches_the_composed_reference_in_value_and_gradients() {
+    // One and several channels, the smallest size (2x2), a guide with other channel counts, and
+    // quantised inputs whose neighbours tie (the sign of a zero difference is 0 on both paths).
+    let as_4d = |v: Tensor<B, 1>| v.reshape([1, 1, 1, 1]);
+    let calls = cbwloss::kernels::fused_calls();
+    for (x_shape, guide_channels, seed) in [
+        ([2, 1, 6, 9], 3, 41u64),
+        ([1, 5, 4, 7], 3, 42),
+        ([2, 3, 2, 2], 1, 43),
+        ([1, 2, 8, 5], 2, 44),
+    ] {
+        let [n, _, h, w] = x_shape;
+        let img = random([n, guide_channels, h, w], seed, 0.0, 1.0);
+        let x = random(x_shape, seed + 1, 0.1, 4.0);
+        let quantised = (x.clone() * 2.0).round() / 2.0;
+        for x in [x, quantised] {
+            let fused = value_and_grads(|a, b| as_4d(edge_aware_smoothness(a, b)), &x, &img, 0);
+            let reference = value_and_grads(
+                |a, b| as_4d(edge_aware_smoothness_reference(a, b).0),
+                &x,
+                &img,
+                0,
+            );
+            assert_same(
+                &format!("{x_shape:?}"),
+                &fused,
+                &reference,
+                ["d/dx", "d/dimg"],
+            );
+        }
+    }
+    assert!(
+        cbwloss::kernels::fused_calls() >= calls + 8,
+        "the fused path was not taken"
+    );
+    // A guide that is data (the losses' frames) leaves the gradient of x as it is.
+    let x = random([2, 4, 5, 6], 45, 0.0, 2.0);
+    let img = random([2, 3, 5, 6], 46, 0.0, 1.0);
+    let x_grad = |img: Tensor<B, 4>| {
+        let x = x.clone().require_grad();
+        let grads = edge_aware_smoothness(x.clone(), img).backward();
+        to_vec(x.grad(&grads).expect("gradient of x"))
+    };
+    assert_eq!(x_grad(img.clone()), x_grad(img.require_grad()));
 }
 
 #[test]
@@ -198,9 +248,21 @@ fn fused_kernels_on_plain_flex_match_the_reference() {
     let pix = random([2, 8, 10, 2], 23, -1.0, 10.0);
     let d = rel_diff(
         &to_vec(bilinear_sample(to_inner(a.clone()), to_inner(pix.clone()))),
-        &to_vec(bilinear_sample_reference(to_inner(a), to_inner(pix))),
+        &to_vec(bilinear_sample_reference(
+            to_inner(a.clone()),
+            to_inner(pix),
+        )),
     );
     assert!(d < tol::FUSED_F32_REL, "sampling on Flex: {d:e}");
+    let x = random([2, 2, 8, 10], 24, 0.0, 3.0);
+    let d = rel_diff(
+        &to_vec(edge_aware_smoothness(
+            to_inner(x.clone()),
+            to_inner(a.clone()),
+        )),
+        &to_vec(edge_aware_smoothness_reference(to_inner(x), to_inner(a)).0),
+    );
+    assert!(d < tol::FUSED_F32_REL, "smoothness on Flex: {d:e}");
 }
 
 #[test]

@@ -8,7 +8,7 @@ use cbwloss::{
         occlusion::{occlusion_mask, valid_weight, OCCLUSION_ALPHA1, OCCLUSION_ALPHA2},
         photometric::{photometric_error, SSIM_WEIGHT},
         reduce::masked_mean,
-        smoothness::{edge_aware_smoothness, mean_normalised},
+        smoothness::{edge_aware_smoothness, edge_aware_smoothness_reference, mean_normalised},
         CbwLoss, LossInputs, LossOptions, LossWeights, Preset, SmoothnessOn, TermName, ERF_EPSILON,
     },
 };
@@ -111,10 +111,11 @@ fn smoothness_of_a_ramp_on_a_flat_image_is_its_slope() {
     let (h, w) = (4, 5);
     let ramp = tensor((0..h * w).map(|i| (i % w) as f32).collect(), [1, 1, h, w]);
     let flat = tensor(vec![0.5; 3 * h * w], [1, 3, h, w]);
-    let (v, map) = edge_aware_smoothness(ramp, flat.clone());
+    let (v, map) = edge_aware_smoothness_reference(ramp.clone(), flat.clone());
     assert!((scalar(v) - 1.0).abs() < 1e-6);
+    assert!((scalar(edge_aware_smoothness(ramp, flat.clone())) - 1.0).abs() < 1e-6);
     assert_eq!(map.dims(), [1, 1, h, w]);
-    let (zero, _) = edge_aware_smoothness(tensor(vec![3.0; h * w], [1, 1, h, w]), flat);
+    let zero = edge_aware_smoothness(tensor(vec![3.0; h * w], [1, 1, h, w]), flat);
     assert!(scalar(zero).abs() < 1e-9);
     // An image edge damps the penalty by e^{-|∂I|}.
     let mut edge_img = vec![0.0f32; 3 * h * w];
@@ -131,8 +132,11 @@ fn smoothness_of_a_ramp_on_a_flat_image_is_its_slope() {
             .collect(),
         [1, 1, h, w],
     );
-    let (damped, _) = edge_aware_smoothness(step, tensor(edge_img, [1, 3, h, w]));
+    let edge_img = tensor(edge_img, [1, 3, h, w]);
     let expected = (-1.0f64).exp() / (w - 1) as f64; // one unit step per row, weight e^-1
+    let damped = edge_aware_smoothness(step.clone(), edge_img.clone());
+    assert!((scalar(damped) - expected).abs() < 1e-6);
+    let (damped, _) = edge_aware_smoothness_reference(step, edge_img);
     assert!((scalar(damped) - expected).abs() < 1e-6);
     let norm = to_vec(mean_normalised(tensor(vec![1.0, 3.0], [1, 1, 1, 2])));
     assert_eq!(norm, vec![0.5, 1.5]);
