@@ -1047,6 +1047,7 @@ fn bench_kernels_times_each_fused_loss_kernel_at_the_steps_shapes() {
         ("cbw_bilinear_sample", [3, 2, 16, 40]),
         ("cbw_bilinear_sample", [3, 1, 16, 40]),
         ("cbw_bilinear_sample", [3, 64, 8, 20]),
+        ("cbw_feature_error", [3, 64, 8, 20]),
         ("cbw_edge_aware_smoothness", [3, 1, 16, 40]),
         ("cbw_edge_aware_smoothness", [3, 64, 8, 20]),
     ]

@@ -642,8 +642,8 @@ pub fn bench_kernels(
     iterations: usize,
 ) -> Vec<KernelBench> {
     use crate::kernels::{
-        flex_tensor as flex, photometric::Photometric, sample::Sample, smoothness::Smoothness,
-        BinaryKernel,
+        feature_error::FeatureError, flex_tensor as flex, photometric::Photometric, sample::Sample,
+        smoothness::Smoothness, BinaryKernel,
     };
     use burn::tensor::ops::FloatTensorOps;
     let mut out = Vec::new();
@@ -697,6 +697,25 @@ pub fn bench_kernels(
             }),
         });
     }
+    // The feature perception error of the stem features against their warped copy.
+    let df = [batch, 64, height / 2, width / 2];
+    let (f, warped) = (
+        flex(kernel_input(df.iter().product(), 9), df),
+        flex(kernel_input(df.iter().product(), 10), df),
+    );
+    let grad = flex(
+        kernel_input(batch * df[2] * df[3], 11),
+        [batch, 1, df[2], df[3]],
+    );
+    out.push(KernelBench {
+        kernel: "cbw_feature_error".into(),
+        shape: df,
+        role: "feature perception error of the stem features".into(),
+        forward: time_calls(warmup, iterations, || FeatureError::forward(&f, &warped)),
+        backward: time_calls(warmup, iterations, || {
+            FeatureError::backward(&f, &warped, &grad, [true, true])
+        }),
+    });
     // The smoothness of the depth (full size) and of the stem features (half size), guided by
     // the frame (data: no gradient).
     for (c, h, w, role) in [

@@ -64,8 +64,8 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 60)]
     profile_rows: usize,
     /// Instead of the training step, time the fused CPU loss kernels alone (photometric error,
-    /// bilinear sampling of the frame, flow, depth and stem features, edge-aware smoothness of
-    /// the depth and the stem features) at the shapes a step of
+    /// bilinear sampling of the frame, flow, depth and stem features, the feature perception
+    /// error, edge-aware smoothness of the depth and the stem features) at the shapes a step of
     /// `--size` and `--batch-size` gives them: forward and backward per call, over
     /// `--iterations` calls after `--warmup`. `--json` takes these rows.
     #[arg(long, conflicts_with_all = ["profile_ops", "no_fused"])]

@@ -8,7 +8,8 @@
 //! than their arithmetic. Here each is one node whose forward and backward are direct loops over
 //! the f32 buffers, parallel over images or image planes (rayon). [`smoothness`] does the same
 //! for the edge-aware smoothness of the depth and the stem features (its differences were
-//! slices whose backward zero-filled full-size buffers). [`adamw::FusedAdamW`] does
+//! slices whose backward zero-filled full-size buffers), [`feature_error`] for the feature
+//! perception error. [`adamw::FusedAdamW`] does
 //! the same for the optimiser step (one pass per parameter, in place). [`pad::reflection_pad1`] (the depth
 //! decoder's reflection padding: one pass each way instead of a zero buffer and five slice
 //! assignments forward and back) and [`batch_norm::batch_norm`] (the encoders' batch
@@ -29,6 +30,7 @@
 
 pub mod adamw;
 pub mod batch_norm;
+pub mod feature_error;
 pub mod pad;
 pub mod photometric;
 pub mod sample;
@@ -100,6 +102,18 @@ pub fn fused_calls() -> u64 {
 
 pub(crate) fn count_call() {
     CALLS.with(|c| c.set(c.get() + 1));
+}
+
+/// The sign, 0 at 0 (burn's `abs` backward).
+#[inline]
+pub(crate) fn sign(v: f32) -> f32 {
+    if v > 0.0 {
+        1.0
+    } else if v < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
 }
 
 /// Whether the backend types `B` and `T` are the same type.

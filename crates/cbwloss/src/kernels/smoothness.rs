@@ -20,7 +20,7 @@ use burn::tensor::{backend::Backend, DType, Tensor};
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
-use super::{dims4, flex_tensor, values};
+use super::{dims4, flex_tensor, sign, values};
 
 /// The fused per-pixel shares of the smoothness when `B` is a CPU backend this module serves,
 /// both inputs are f32, `H, W >= 2` and the guide matches `x`'s batch and size; otherwise the
@@ -162,18 +162,6 @@ fn mean_abs_differences(v: &[f32], [n, c, h, w]: [usize; 4]) -> (Vec<f32>, Vec<f
             rx.iter_mut().chain(ry.iter_mut()).for_each(|d| *d *= inv);
         });
     (ax, ay)
-}
-
-/// The sign, 0 at 0 (burn's `abs` backward).
-#[inline]
-fn sign(v: f32) -> f32 {
-    if v > 0.0 {
-        1.0
-    } else if v < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
 }
 
 /// The gradient of `Σ kx·|v(y, x) - v(y, x+1)| + ky·|v(y, x) - v(y+1, x)|` w.r.t. every value

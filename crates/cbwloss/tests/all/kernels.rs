@@ -7,6 +7,7 @@ use burn::tensor::Tensor;
 use cbwloss::{
     geometry::{bilinear_sample, bilinear_sample_reference},
     losses::{
+        feature_perception::{feature_error, feature_error_reference},
         photometric::{photometric_error, photometric_error_reference},
         smoothness::{edge_aware_smoothness, edge_aware_smoothness_reference},
     },
@@ -138,6 +139,36 @@ fn fused_smoothness_matches_the_composed_reference_in_value_and_gradients() {
         to_vec(x.grad(&grads).expect("gradient of x"))
     };
     assert_eq!(x_grad(img.clone()), x_grad(img.require_grad()));
+}
+
+#[test]
+fn fused_feature_error_matches_the_composed_reference_in_value_and_gradients() {
+    // One and many channels, and quantised features that tie with their warped copy (the
+    // sign of a zero difference is 0 on both paths).
+    let calls = cbwloss::kernels::fused_calls();
+    for (shape, seed) in [
+        ([2, 1, 3, 4], 51u64),
+        ([1, 9, 5, 6], 52),
+        ([2, 64, 2, 3], 53),
+    ] {
+        let f = random(shape, seed, -1.0, 2.0);
+        let warped = random(shape, seed + 1, -1.0, 2.0);
+        let q = |t: Tensor<B, 4>| (t * 2.0).round() / 2.0;
+        for (f, warped) in [(f.clone(), warped.clone()), (q(f), q(warped))] {
+            let fused = value_and_grads(feature_error, &f, &warped, seed + 2);
+            let reference = value_and_grads(feature_error_reference, &f, &warped, seed + 2);
+            assert_same(
+                &format!("{shape:?}"),
+                &fused,
+                &reference,
+                ["d/df", "d/dwarped"],
+            );
+        }
+    }
+    assert!(
+        cbwloss::kernels::fused_calls() >= calls + 6,
+        "the fused path was not taken"
+    );
 }
 
 #[test]
