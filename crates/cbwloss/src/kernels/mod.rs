@@ -14,7 +14,8 @@
 //! decoder's reflection padding: one pass each way instead of a zero buffer and five slice
 //! assignments forward and back) and [`batch_norm::batch_norm`] (the encoders' batch
 //! normalisation, with the ReLU that follows it where there is one: two passes each way instead
-//! of a dozen) do the same for the networks.
+//! of a dozen) and [`elu`] (the decoder's activation: one pass each way instead of five) do
+//! the same for the networks.
 //!
 //! **Dispatch.** The callers stay generic over `B: Backend`
 //! ([`crate::geometry::bilinear_sample`], [`crate::losses::photometric::photometric_error`]).
@@ -30,6 +31,7 @@
 
 pub mod adamw;
 pub mod batch_norm;
+pub mod elu;
 pub mod feature_error;
 pub mod pad;
 pub mod photometric;

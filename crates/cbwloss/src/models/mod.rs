@@ -160,7 +160,20 @@ pub fn non_finite_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::modu
 /// burn's `activation::elu` evaluates `exp(x)` everywhere and masks afterwards, so for an input
 /// above ~88 the forward value is right but the backward pass multiplies a zero gradient by
 /// `exp(x) = inf` and returns NaN. That is what stopped training once decoder activations grew.
+///
+/// On the CPU backends one fused op ([`crate::kernels::elu`]); [`elu_reference`] is the composed
+/// path every other backend takes.
 pub fn elu<B: burn::tensor::backend::Backend, const D: usize>(
+    x: burn::tensor::Tensor<B, D>,
+) -> burn::tensor::Tensor<B, D> {
+    match crate::kernels::elu::try_elu(x) {
+        Ok(y) => y,
+        Err(x) => elu_reference(x),
+    }
+}
+
+/// [`elu`] composed from burn's tensor ops (any backend).
+pub fn elu_reference<B: burn::tensor::backend::Backend, const D: usize>(
     x: burn::tensor::Tensor<B, D>,
 ) -> burn::tensor::Tensor<B, D> {
     burn::tensor::activation::relu(x.clone()) + x.clamp_max(0.0).exp() - 1.0

@@ -543,6 +543,50 @@ fn fused_adamw_matches_burns_adamw_over_several_steps() {
 }
 
 #[test]
+fn fused_elu_matches_the_composed_reference_in_value_and_gradient() {
+    use cbwloss::models::{elu, elu_reference};
+    // Values on both sides of 0 and exactly 0 (its gradient is 1 on both paths), large
+    // inputs (finite gradient 1, where burn's own elu gives NaN), ranks 4 and 2.
+    let mut v: Vec<f32> = pseudo_random(2 * 3 * 5 * 7, 61)
+        .into_iter()
+        .map(|u| (8.0 * u - 4.0) as f32)
+        .collect();
+    v[..4].copy_from_slice(&[0.0, 100.0, -100.0, -1e-8]);
+    let run = |f: &dyn Fn(Tensor<B, 4>) -> Tensor<B, 4>| {
+        let x = tensor(v.clone(), [2, 3, 5, 7]).require_grad();
+        let out = f(x.clone());
+        let weights = random(out.dims(), 62, -1.0, 1.0);
+        let grads = (out.clone() * weights).sum().backward();
+        (to_vec(out), to_vec(x.grad(&grads).expect("input gradient")))
+    };
+    let calls = cbwloss::kernels::fused_calls();
+    let fused = run(&|x| elu(x));
+    assert!(
+        cbwloss::kernels::fused_calls() > calls,
+        "the fused path was not taken"
+    );
+    let reference = run(&|x| elu_reference(x));
+    assert!(fused.1.iter().all(|g| g.is_finite()), "{:?}", fused.1);
+    for (what, f, r) in [
+        ("value", &fused.0, &reference.0),
+        ("gradient", &fused.1, &reference.1),
+    ] {
+        let d = rel_diff(f, r);
+        assert!(d < tol::FUSED_F32_REL, "elu {what}: {d:e}");
+    }
+    let x2 = tensor(v[..10].to_vec(), [2, 5]).require_grad();
+    let grads = elu(x2.clone()).sum().backward();
+    let g = to_vec(x2.grad(&grads).expect("gradient"));
+    assert_eq!(g[0], 1.0, "d/dx at 0");
+    assert_eq!(g[1], 1.0, "d/dx at 100");
+    // Plain Flex (inference).
+    let dev = Default::default();
+    let inner = Tensor::<Inner, 4>::from_data(tensor(v.clone(), [2, 3, 5, 7]).into_data(), &dev);
+    let d = rel_diff(&to_vec(elu(inner.clone())), &to_vec(elu_reference(inner)));
+    assert!(d < tol::FUSED_F32_REL, "elu on Flex: {d:e}");
+}
+
+#[test]
 fn fused_reflection_padding_matches_the_composed_reference_in_value_and_gradient() {
     use cbwloss::kernels::pad::{reflection_pad1, reflection_pad1_reference};
     // The smallest side the reflection allows (2), odd sizes, one and many channels.
