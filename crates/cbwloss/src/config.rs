@@ -147,6 +147,9 @@ pub struct LossConfig {
     /// start). Before it the loss runs without the auto-mask (nor `automask_dsc`), so CameraNet
     /// and the depth scale first learn from every pixel.
     pub automask_from: usize,
+    /// With `automask`: pixels whose rigid flow is below this many pixels are never
+    /// auto-masked (0: off; [`LossOptions::automask_min_flow`]).
+    pub automask_min_flow: f64,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references
     /// ([`LossOptions::min_reprojection`]).
     pub min_reprojection: bool,
@@ -179,6 +182,7 @@ impl Default for LossConfig {
             weights: None,
             automask: options.automask,
             automask_dsc: options.automask_dsc,
+            automask_min_flow: options.automask_min_flow,
             automask_from: 0,
             min_reprojection: options.min_reprojection,
             smoothness_on: options.smoothness_on,
@@ -202,6 +206,7 @@ impl LossConfig {
         LossOptions {
             automask: self.automask,
             automask_dsc: self.automask_dsc,
+            automask_min_flow: self.automask_min_flow,
             min_reprojection: self.min_reprojection,
             smoothness_on: self.smoothness_on,
             relative_dsc_epsilon: self.relative_dsc_epsilon,
@@ -224,6 +229,7 @@ impl LossConfig {
             let options = LossOptions {
                 automask: false,
                 automask_dsc: false,
+                automask_min_flow: 0.0,
                 ..self.options()
             };
             CbwLoss::with_options(self.resolved_weights(), options)
@@ -371,6 +377,19 @@ impl Config {
                 "loss.automask_from = {} is set without loss.automask: it says from which step \
                  the auto-mask applies, so it needs the auto-mask on",
                 self.loss.automask_from
+            )));
+        }
+        let min_flow = self.loss.automask_min_flow;
+        if !(min_flow.is_finite() && min_flow >= 0.0) {
+            return Err(invalid(format!(
+                "loss.automask_min_flow = {min_flow}: must be a finite number of pixels >= 0 \
+                 (0: off)"
+            )));
+        }
+        if min_flow > 0.0 && !self.loss.automask {
+            return Err(invalid(format!(
+                "loss.automask_min_flow = {min_flow} is set without loss.automask: it gates \
+                 the auto-mask, so it needs the auto-mask on"
             )));
         }
         if self.loss.relative_dsc_epsilon && self.loss.local_dsc_epsilon {

@@ -81,6 +81,11 @@ pub struct WorldAndBudget {
     /// without it, so CameraNet and the depth scale first learn from every pixel.
     #[arg(long, requires = "automask", default_value_t = 0, value_name = "STEP")]
     pub automask_from: usize,
+    /// With --automask: pixels whose rigid flow (from the predicted depth and pose) is below
+    /// this many pixels are never auto-masked, so far, barely moving scenery keeps its
+    /// photometric signal (0: off).
+    #[arg(long, requires = "automask", default_value_t = 0.0, value_name = "PX")]
+    pub automask_min_flow: f64,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references.
     #[arg(long)]
     pub min_reprojection: bool,
@@ -170,6 +175,7 @@ impl WorldAndBudget {
         config.loss.automask = self.automask;
         config.loss.automask_dsc = self.automask_dsc;
         config.loss.automask_from = self.automask_from;
+        config.loss.automask_min_flow = self.automask_min_flow;
         config.loss.min_reprojection = self.min_reprojection;
         config.loss.smoothness_on = self.smoothness_on;
         config.loss.relative_dsc_epsilon = self.relative_dsc_epsilon;

@@ -90,6 +90,11 @@ pub struct TrainArgs {
     /// without it, so CameraNet and the depth scale first learn from every pixel (default 0).
     #[arg(long, requires = "automask", value_name = "STEP")]
     automask_from: Option<usize>,
+    /// With --automask: pixels whose rigid flow (from the predicted depth and pose) is below
+    /// this many pixels are never auto-masked, so far, barely moving scenery keeps its
+    /// photometric signal (default 0: off).
+    #[arg(long, requires = "automask", value_name = "PX")]
+    automask_min_flow: Option<f64>,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references in the ref->tgt
     /// photometric term.
     #[arg(long)]
@@ -164,6 +169,7 @@ impl TrainArgs {
             || self.automask
             || self.automask_dsc
             || self.automask_from.is_some()
+            || self.automask_min_flow.is_some()
             || self.min_reprojection
             || self.smoothness_on.is_some()
             || self.relative_dsc_epsilon
@@ -230,6 +236,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.automask_from {
             c.loss.automask_from = v;
+        }
+        if let Some(v) = self.automask_min_flow {
+            c.loss.automask_min_flow = v;
         }
         if self.min_reprojection {
             c.loss.min_reprojection = true;

@@ -252,6 +252,13 @@ pub struct LossOptions {
     /// depth up with nothing to hold it, which ran the scale away (issue 15, Finding 2).
     #[serde(default)]
     pub automask_dsc: bool,
+    /// With `automask`: pixels whose rigid flow (the camera flow of the predicted depth and
+    /// pose) is below this many pixels are never auto-masked (0: off). Where the scene barely
+    /// moves (far depths) the warped and the unwarped reference look alike and the auto-mask
+    /// drops pixels the warp does explain, leaving their depth to the smoothness; the objects
+    /// that move with the camera, which the auto-mask is for, have a large rigid flow.
+    #[serde(default)]
+    pub automask_min_flow: f64,
     /// monodepth2's per-pixel minimum over the references in the ref->tgt photometric term:
     /// each target pixel takes the reference whose photometric error is smallest there (with
     /// that reference's occlusion and adaptive weights), instead of one mean per reference.
@@ -329,6 +336,9 @@ struct PhotoPieces<B: Backend> {
     raw: Tensor<B, 4>,
     /// In-view pixels, `[B, 1, H, W]`.
     valid: Tensor<B, 4>,
+    /// With the auto-mask: the identity error the warped error is compared with (raised out of
+    /// reach where the rigid flow is below `automask_min_flow`), `[B, 1, H, W]`, no gradient.
+    identity: Option<Tensor<B, 4>>,
 }
 
 /// 1 where a pixel's error is not among the `fraction` largest of its image (`[B, 1, H, W]`,
@@ -407,16 +417,12 @@ impl CbwLoss {
     }
 
     /// The ref->tgt photometric term over every reference: one masked mean per reference, or
-    /// (with `min_reprojection`) one masked mean of the per-pixel minimum. `identity`: the
-    /// unwarped photometric error per reference when auto-masking: where it is not above the
+    /// (with `min_reprojection`) one masked mean of the per-pixel minimum. Each piece's
+    /// `identity`: the unwarped photometric error when auto-masking: where it is not above the
     /// warped error, the pixel contributes the identity error (no gradient) instead, as in
     /// monodepth2, whose loss is the mean of `min(warped errors, identity errors)` over all
     /// pixels. Returns `[1]` (without λ).
-    fn reduce_photo<B: Backend>(
-        &self,
-        pieces: Vec<PhotoPieces<B>>,
-        identity: Option<&[Tensor<B, 4>]>,
-    ) -> Option<Tensor<B, 1>> {
+    fn reduce_photo<B: Backend>(&self, pieces: Vec<PhotoPieces<B>>) -> Option<Tensor<B, 1>> {
         let automasked = |weighted: Tensor<B, 4>, raw: Tensor<B, 4>, id: Tensor<B, 4>| {
             let keep = raw.lower(id.clone()).float().detach();
             weighted * keep.clone() + id * (-keep + 1.0)
@@ -433,10 +439,9 @@ impl CbwLoss {
         if !self.options.min_reprojection || pieces.len() < 2 {
             return pieces
                 .into_iter()
-                .enumerate()
-                .map(|(i, p)| {
-                    let weighted = match identity {
-                        Some(id) => automasked(p.weighted, p.raw.clone(), id[i].clone()),
+                .map(|p| {
+                    let weighted = match p.identity {
+                        Some(id) => automasked(p.weighted, p.raw.clone(), id),
                         None => p.weighted,
                     };
                     let (weighted, valid) = inliers(weighted, p.raw, p.valid);
@@ -469,8 +474,9 @@ impl CbwLoss {
             .lower_elem(OUT_OF_VIEW_ERROR * 0.5)
             .float()
             .detach();
-        if let Some(id) = identity {
-            let min_id = Tensor::cat(id.to_vec(), 1).min_dim(1);
+        let ids: Option<Vec<Tensor<B, 4>>> = pieces.iter().map(|p| p.identity.clone()).collect();
+        if let Some(ids) = ids {
+            let min_id = Tensor::cat(ids, 1).min_dim(1);
             weighted = automasked(weighted, min_raw.clone(), min_id);
         }
         let (weighted, valid) = inliers(weighted, min_raw, valid);
@@ -513,12 +519,13 @@ impl CbwLoss {
                 .map(|r| photometric_error(x.tgt_image.clone(), r.clone()).detach())
                 .collect()
         });
-        // The identity error of reference `i` when the auto-mask also masks the DSC.
-        let dsc_identity = |i: usize| {
-            identity
-                .as_ref()
-                .filter(|_| self.options.automask_dsc)
-                .map(|v| &v[i])
+        // The auto-mask of reference `i`'s directions.
+        let automask = |i: usize| {
+            identity.as_ref().map(|v| AutoMask {
+                identity: &v[i],
+                dsc: self.options.automask_dsc,
+                min_flow: self.options.automask_min_flow,
+            })
         };
         let smooth_input = |d: Tensor<B, 4>| match self.options.smoothness_on {
             SmoothnessOn::Depth => mean_normalised(d),
@@ -556,7 +563,7 @@ impl CbwLoss {
                         tgt_dir,
                         i,
                         DscEpsilon::of(&self.options),
-                        dsc_identity(i),
+                        automask(i),
                     );
                     tgt_photo.extend(r.photo);
                     acc.add_opt(TermName::DscTgt, r.dsc.map(|v| v / scales));
@@ -574,10 +581,9 @@ impl CbwLoss {
                         ref_dir,
                         i,
                         DscEpsilon::of(&self.options),
-                        dsc_identity(i),
+                        automask(i),
                     );
-                    let id = identity.as_ref().map(|v| &v[i..=i]);
-                    let photo = r.photo.and_then(|p| self.reduce_photo(vec![p], id));
+                    let photo = r.photo.and_then(|p| self.reduce_photo(vec![p]));
                     acc.add_opt(
                         TermName::PhotoRef,
                         photo.map(|v| v * (ref_dir.photo / scales)),
@@ -593,7 +599,7 @@ impl CbwLoss {
                     acc.add(TermName::SmoothDepthRef, v * (w.smooth_depth_ref / scales));
                 }
             }
-            let photo = self.reduce_photo(tgt_photo, identity.as_deref());
+            let photo = self.reduce_photo(tgt_photo);
             acc.add_opt(
                 TermName::PhotoTgt,
                 photo.map(|v| v * (tgt_dir.photo / scales)),
@@ -687,6 +693,17 @@ impl DscEpsilon {
     }
 }
 
+/// The auto-mask of one reference's directions.
+#[derive(Debug)]
+struct AutoMask<'a, B: Backend> {
+    /// The unwarped photometric error, `[B, 1, H, W]`, no gradient.
+    identity: &'a Tensor<B, 4>,
+    /// Whether the masked pixels leave the DSC too (`LossOptions::automask_dsc`).
+    dsc: bool,
+    /// `LossOptions::automask_min_flow`.
+    min_flow: f64,
+}
+
 /// The photometric and DSC terms of one direction, on the grid of `here`.
 ///
 /// `warp` maps this grid into the other frame; `other_warp` maps the other frame's grid back
@@ -701,8 +718,20 @@ fn direction<B: Backend>(
     l: DirectionWeights,
     reference: usize,
     epsilon: DscEpsilon,
-    identity: Option<&Tensor<B, 4>>,
+    automask: Option<AutoMask<'_, B>>,
 ) -> DirectionResult<B> {
+    // The identity error this direction's warped error is compared with: out of reach (so the
+    // pixel is kept) where the rigid flow is below the gate.
+    let identity = automask.as_ref().map(|a| {
+        if a.min_flow > 0.0 {
+            let speed2 = (warp.flow.clone() * warp.flow.clone()).sum_dim(1); // [B, 1, H, W]
+            let slow = speed2.lower_elem(a.min_flow * a.min_flow).float();
+            (a.identity.clone() + slow * OUT_OF_VIEW_ERROR).detach()
+        } else {
+            a.identity.clone()
+        }
+    });
+    let mask_dsc = automask.as_ref().is_some_and(|a| a.dsc);
     let needs_dd = (l.photo > 0.0 && l.aw > 0.0) || l.dsc > 0.0;
     let dd = needs_dd.then(|| {
         let d = depth_there.expect("the other frame's depth is needed by an active term");
@@ -746,7 +775,7 @@ fn direction<B: Backend>(
             weighted = weighted * aw.clone();
             maps.adaptive_weights = Some(aw);
         }
-        if let Some(id) = identity {
+        if let (true, Some(id)) = (mask_dsc, identity.as_ref()) {
             // The auto-mask's keep test (warped error below the identity error), here for
             // the DSC (`LossOptions::automask_dsc`).
             dsc_keep = Some(err.clone().lower(id.clone()).float().detach());
@@ -757,6 +786,7 @@ fn direction<B: Backend>(
             weighted,
             raw: err,
             valid: warp.valid.clone(),
+            identity: identity.clone(),
         }
     });
     let dsc = dd.as_ref().filter(|_| l.dsc > 0.0).map(|d| {

@@ -76,6 +76,13 @@ fn bad_values_are_rejected() {
         .to_string();
     assert!(e.contains("loss.automask_from"), "{e}");
     c.loss.automask_from = 0;
+    for (flow, automask) in [(1.0, false), (-1.0, true), (f64::NAN, true)] {
+        c.loss.automask_min_flow = flow;
+        c.loss.automask = automask;
+        let e = c.clone().resolve().expect_err("bad gate").to_string();
+        assert!(e.contains("loss.automask_min_flow"), "{e}");
+    }
+    (c.loss.automask_min_flow, c.loss.automask) = (0.0, false);
     c.loss.relative_dsc_epsilon = true;
     c.loss.local_dsc_epsilon = true;
     let e = c.clone().resolve().expect_err("two units of ε").to_string();

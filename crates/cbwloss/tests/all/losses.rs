@@ -309,6 +309,49 @@ fn automask_dsc_leaves_the_automasked_pixels_out_of_the_depth_structure_consiste
 }
 
 #[test]
+fn automask_min_flow_keeps_the_pixels_whose_rigid_flow_is_below_the_gate() {
+    // Identical frames, a sideways translation of 0.15 at depth 4 with fx = 8: every pixel's
+    // rigid flow is fx·tx/z = 0.3 px and its warped error is above the identity error, so the
+    // auto-mask takes every pixel. A gate above 0.3 px keeps them all (the loss without the
+    // auto-mask), a gate below it changes nothing (the plain auto-mask).
+    let mut x = static_inputs(6, 8, 4.0);
+    let shift = pose_vec_to_mat(tensor(vec![0.15, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]));
+    let back = pose_vec_to_mat(tensor(vec![-0.15, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]));
+    x.tgt_to_ref = vec![shift.clone(), shift];
+    x.ref_to_tgt = vec![back.clone(), back];
+    let with = |automask: bool, min_flow: f64| {
+        full_with(LossOptions {
+            automask,
+            automask_dsc: automask,
+            automask_min_flow: min_flow,
+            ..Default::default()
+        })
+    };
+    let (plain, masked) = (with(false, 0.0), with(true, 0.0));
+    let (above, below) = (with(true, 0.5), with(true, 0.2));
+    for t in [
+        TermName::PhotoTgt,
+        TermName::PhotoRef,
+        TermName::DscTgt,
+        TermName::DscRef,
+    ] {
+        let (p, m) = (term(&plain, &x, t), term(&masked, &x, t));
+        assert!(
+            (p - m).abs() > 1e-5,
+            "{t:?}: the auto-mask must change the term"
+        );
+        assert!(
+            (term(&above, &x, t) - p).abs() < tol::LOSS_F32,
+            "{t:?}: a gate above the flow keeps every pixel"
+        );
+        assert!(
+            (term(&below, &x, t) - m).abs() < tol::LOSS_F32,
+            "{t:?}: a gate below the flow changes nothing"
+        );
+    }
+}
+
+#[test]
 fn automask_dsc_counts_masked_pixels_as_zeros_of_the_mean_over_every_in_view_pixel() {
     // A textured target, two other textured references and a small sideways shift: the
     // auto-mask keeps part of the pixels. Only the DSC is weighted, one scale. The term must
