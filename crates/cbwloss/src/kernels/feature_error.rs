@@ -71,24 +71,39 @@ impl super::BinaryKernel for FeatureError {
         );
         let plane = h * w;
         let inv = 1.0 / c as f32;
-        // ∂/∂f per (image, channel) plane; ∂/∂f̂ is its negative.
-        let mut gf = vec![0f32; n * c * plane];
-        gf.par_chunks_mut(plane.max(1))
+        // ∂/∂f per (image, channel) plane, and ∂/∂f̂ (its negative) in the same pass.
+        let mut gf = vec![0f32; if need_f { n * c * plane } else { 0 }];
+        let mut gw = vec![0f32; if need_w { n * c * plane } else { 0 }];
+        planes(&mut gf, n * c, plane)
+            .into_par_iter()
+            .zip(planes(&mut gw, n * c, plane).into_par_iter())
             .enumerate()
-            .take(n * c)
-            .for_each(|(ic, o)| {
+            .for_each(|(ic, (mut of, mut ow))| {
                 let i = ic / c;
                 let off = ic * plane;
                 let g = &vg[i * plane..(i + 1) * plane];
                 let (a, b) = (&vf[off..off + plane], &vw[off..off + plane]);
-                for (((o, a), b), g) in o.iter_mut().zip(a).zip(b).zip(g) {
-                    *o = g * inv * sign(a - b);
+                for x in 0..plane {
+                    let v = g[x] * inv * sign(a[x] - b[x]);
+                    if let Some(of) = of.as_deref_mut() {
+                        of[x] = v;
+                    }
+                    if let Some(ow) = ow.as_deref_mut() {
+                        ow[x] = -v;
+                    }
                 }
             });
-        let gw = need_w.then(|| {
-            let neg: Vec<f32> = gf.par_iter().map(|v| -v).collect();
-            flex_tensor(neg, d)
-        });
+        let gw = need_w.then(|| flex_tensor(gw, d));
         (need_f.then(|| flex_tensor(gf, d)), gw)
+    }
+}
+
+/// `count` planes of `plane` values of `v`, or `count` `None`s when `v` is empty (a gradient
+/// that is not needed).
+fn planes(v: &mut [f32], count: usize, plane: usize) -> Vec<Option<&mut [f32]>> {
+    if v.is_empty() {
+        (0..count).map(|_| None).collect()
+    } else {
+        v.chunks_mut(plane.max(1)).map(Some).collect()
     }
 }
