@@ -39,7 +39,7 @@ pub struct WorldAndBudget {
     /// Where the world is generated (reused when it holds the same world).
     #[arg(long, default_value = "data/demo-world")]
     pub world: PathBuf,
-    /// Training steps (about 0.5-0.65 s each at the default size on 2 idle cores).
+    /// Training steps (about 0.4-0.5 s each at the default size on 2 idle cores).
     #[arg(long, default_value_t = 400)]
     pub steps: usize,
     /// Image size HxW of the world and the networks.
