@@ -3,8 +3,9 @@
 //!
 //! The composed form `relu(x) + exp(min(x, 0)) - 1` is five passes forward (a ReLU, a clamp, an
 //! exponential, an addition, a subtraction) and as many backward, where burn's exponential
-//! recomputes `e^x` from its input. Here the forward is one pass (the exponential only where
-//! `x <= 0`) and keeps its output `y`; the backward is one pass `dx = dy·(y > 0 ? 1 : y + 1)`,
+//! recomputes `e^x` from its input. Here the forward is one pass (the exponential, a
+//! vectorisable polynomial, [`exp_nonpositive`], only used where `x <= 0`) and keeps its
+//! output `y`; the backward is one pass `dx = dy·(y > 0 ? 1 : y + 1)`,
 //! `y + 1 = e^x` on the negative side. Both are split over rayon threads in fixed chunks, so
 //! the result does not depend on the thread count.
 
@@ -22,6 +23,30 @@ use crate::{CpuBackend, CpuTrainBackend};
 
 /// Elements per parallel task.
 const CHUNK: usize = 1 << 15;
+
+/// `e^x` for `x <= 0` without a library call, so a loop over it vectorises: Cephes' `expf`
+/// (range reduction `x = n·ln 2 + r` with `n` rounded by the 1.5·2²³ trick, a degree-5
+/// polynomial for `e^r` on `|r| <= ln 2 / 2`, `2^n` assembled in the exponent bits). Within
+/// 2 ulp of `f32::exp` on `[-87, 0]`; inputs below -87 give `e^-87` (~1.6e-38), whose
+/// `e^x - 1` is -1 in f32 as the exact value's is.
+#[inline(always)]
+pub(crate) fn exp_nonpositive(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23
+    const C1: f32 = 0.693_359_4;
+    const C2: f32 = -2.121_944_4e-4;
+    let x = x.clamp(-87.0, 0.0);
+    let n = (x * LOG2E + ROUND) - ROUND; // round(x / ln 2), an integer in [-126, 0]
+    let r = x - n * C1 - n * C2;
+    let p = 1.987_569_1e-4;
+    let p = p * r + 1.398_199_9e-3;
+    let p = p * r + 8.333_452e-3;
+    let p = p * r + 4.166_579_6e-2;
+    let p = p * r + 1.666_666_5e-1;
+    let p = p * r + 5.000_000_1e-1;
+    let e = p * r * r + r + 1.0;
+    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
 
 /// The fused ELU when `B` is a CPU backend this module serves and `x` holds f32; otherwise
 /// `x` comes back for the composed path. Any shape; differentiable.
@@ -62,7 +87,8 @@ fn forward(x: &FlexTensor) -> FlexTensor {
         .zip(v.par_chunks(CHUNK))
         .for_each(|(y, x)| {
             for (y, &x) in y.iter_mut().zip(x) {
-                *y = if x > 0.0 { x } else { x.exp() - 1.0 };
+                let e = exp_nonpositive(x) - 1.0;
+                *y = if x > 0.0 { x } else { e };
             }
         });
     FlexTensor::from_data(burn::tensor::TensorData::new(y, x.layout().shape().clone()))

@@ -584,6 +584,24 @@ fn fused_elu_matches_the_composed_reference_in_value_and_gradient() {
     let inner = Tensor::<Inner, 4>::from_data(tensor(v.clone(), [2, 3, 5, 7]).into_data(), &dev);
     let d = rel_diff(&to_vec(elu(inner.clone())), &to_vec(elu_reference(inner)));
     assert!(d < tol::FUSED_F32_REL, "elu on Flex: {d:e}");
+    // The negative side's exponential (a polynomial, not the library's) against f64 on a
+    // dense grid of [-90, 0], values and gradients: within a few f32 ulp of values in (-1, 0].
+    let n = 20_001;
+    let grid: Vec<f32> = (0..n).map(|i| -90.0 * i as f32 / (n - 1) as f32).collect();
+    let x = tensor(grid.clone(), [1, 1, 1, n]).require_grad();
+    let y = elu(x.clone());
+    let grads = y.clone().sum().backward();
+    let (y, g) = (to_vec(y), to_vec(x.grad(&grads).expect("gradient")));
+    for (i, &xi) in grid.iter().enumerate() {
+        let e = (xi as f64).exp();
+        assert!(
+            (y[i] - (e - 1.0)).abs() < 3e-7,
+            "elu({xi}) = {} vs {}",
+            y[i],
+            e - 1.0
+        );
+        assert!((g[i] - e).abs() < 3e-7, "elu'({xi}) = {} vs {e}", g[i]);
+    }
 }
 
 #[test]
