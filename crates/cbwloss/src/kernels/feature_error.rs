@@ -8,7 +8,7 @@ use burn::tensor::{backend::Backend, DType, Tensor};
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
-use super::{dims4, flex_tensor, sign, values};
+use super::{dims4, flex_tensor, optional_chunks, sign, values};
 
 /// The feature perception error `mean_c |f - f̂|` (paper eq. 13, the formula of
 /// [`crate::losses::feature_perception`]) as one fused op when `B` is a CPU backend this module
@@ -72,11 +72,11 @@ impl super::BinaryKernel for FeatureError {
         let plane = h * w;
         let inv = 1.0 / c as f32;
         // ∂/∂f per (image, channel) plane, and ∂/∂f̂ (its negative) in the same pass.
-        let mut gf = vec![0f32; if need_f { n * c * plane } else { 0 }];
-        let mut gw = vec![0f32; if need_w { n * c * plane } else { 0 }];
-        planes(&mut gf, n * c, plane)
+        let mut gf = need_f.then(|| vec![0f32; n * c * plane]);
+        let mut gw = need_w.then(|| vec![0f32; n * c * plane]);
+        optional_chunks(gf.as_mut(), n * c, plane)
             .into_par_iter()
-            .zip(planes(&mut gw, n * c, plane).into_par_iter())
+            .zip(optional_chunks(gw.as_mut(), n * c, plane).into_par_iter())
             .enumerate()
             .for_each(|(ic, (mut of, mut ow))| {
                 let i = ic / c;
@@ -93,17 +93,6 @@ impl super::BinaryKernel for FeatureError {
                     }
                 }
             });
-        let gw = need_w.then(|| flex_tensor(gw, d));
-        (need_f.then(|| flex_tensor(gf, d)), gw)
-    }
-}
-
-/// `count` planes of `plane` values of `v`, or `count` `None`s when `v` is empty (a gradient
-/// that is not needed).
-fn planes(v: &mut [f32], count: usize, plane: usize) -> Vec<Option<&mut [f32]>> {
-    if v.is_empty() {
-        (0..count).map(|_| None).collect()
-    } else {
-        v.chunks_mut(plane.max(1)).map(Some).collect()
+        (gf.map(|g| flex_tensor(g, d)), gw.map(|g| flex_tensor(g, d)))
     }
 }

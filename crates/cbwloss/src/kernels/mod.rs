@@ -118,6 +118,19 @@ pub(crate) fn sign(v: f32) -> f32 {
     }
 }
 
+/// A gradient buffer that may be skipped, split into `count` chunks of `len` values for a
+/// parallel loop: `Some` chunks of `v`, or `count` `None`s when the gradient is not needed.
+pub(crate) fn optional_chunks(
+    v: Option<&mut Vec<f32>>,
+    count: usize,
+    len: usize,
+) -> Vec<Option<&mut [f32]>> {
+    match v {
+        Some(v) => v.chunks_mut(len.max(1)).map(Some).collect(),
+        None => (0..count).map(|_| None).collect(),
+    }
+}
+
 /// Whether the backend types `B` and `T` are the same type.
 pub(crate) fn same<B: 'static, T: 'static>() -> bool {
     std::any::TypeId::of::<B>() == std::any::TypeId::of::<T>()

@@ -240,11 +240,7 @@ pub(crate) fn backward(
     let k_erf = (1.0 - alpha) / c as f32;
     let mut ga = need_a.then(|| vec![0f32; n * c * plane]);
     let mut gb = vec![0f32; n * c * plane];
-    let ga_planes: Vec<Option<&mut [f32]>> = match ga.as_mut() {
-        Some(ga) => ga.chunks_mut(plane.max(1)).map(Some).collect(),
-        None => (0..n * c).map(|_| None).collect(),
-    };
-    ga_planes
+    super::optional_chunks(ga.as_mut(), n * c, plane)
         .into_par_iter()
         .zip(gb.par_chunks_mut(plane.max(1)))
         .enumerate()

@@ -341,12 +341,8 @@ fn backward_inline(
     let (plane, out_plane) = (h * w, ho * wo);
     let mut gi = need_img.then(|| vec![0f32; n * c * plane]);
     let mut gp = vec![0f32; n * out_plane * 2];
-    let gi_images: Vec<Option<&mut [f32]>> = match gi.as_mut() {
-        Some(gi) => gi.chunks_mut((c * plane).max(1)).map(Some).collect(),
-        None => (0..n).map(|_| None).collect(),
-    };
     gp.par_chunks_mut((out_plane * 2).max(1))
-        .zip(gi_images.into_par_iter())
+        .zip(super::optional_chunks(gi.as_mut(), n, c * plane).into_par_iter())
         .enumerate()
         .take(n)
         .for_each(|(i, (gp, mut gi))| {
