@@ -91,7 +91,7 @@ if [ "${PROFILE:-0}" = 1 ]; then
 import json, sys
 out, sizes = sys.argv[1], sys.argv[2:]
 # Coarse groups both profilers can be mapped onto (PyTorch computes both convolution gradients
-# in one op; cbw's fused kernels (photometric error, sampling, padding, batch norm) are ops in
+# in one op; cbw's fused kernels (loss terms, sampling, padding, batch norm, ELU) are ops in
 # its profile and go with "every other op", like PyTorch's batch norm).
 CBW_GROUP = {"conv2d": "convolution forward", "conv2d_x_backward": "convolution gradients",
              "conv2d_weight_backward": "convolution gradients"}

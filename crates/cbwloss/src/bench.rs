@@ -388,7 +388,7 @@ pub struct OpProfile {
 pub fn op_category(op: &str) -> &'static str {
     match op {
         o if o.starts_with("cbw_") => {
-            "cbw's fused kernels (photometric error, sampling, padding, batch norm)"
+            "cbw's fused kernels (loss terms, sampling, padding, batch norm + ReLU, ELU)"
         }
         "conv2d" => "convolution forward",
         "conv2d_x_backward" => "convolution input gradient",

@@ -19,7 +19,10 @@ pub mod sample;
 pub mod se3;
 
 pub use camera::Intrinsics;
-pub use project::{backproject, camera_flow_warp, pixel_grid, project, transform_points, Warp};
+pub use project::{
+    backproject, camera_flow_warp, camera_flow_warp_reference, pixel_grid, project,
+    transform_points, Warp,
+};
 pub use sample::{bilinear_sample, bilinear_sample_reference, in_view_mask, pixels_to_grid};
 pub use se3::{invert_pose, pose_vec_to_mat, Se3};
 

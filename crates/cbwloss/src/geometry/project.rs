@@ -70,7 +70,21 @@ pub struct Warp<B: Backend> {
 ///
 /// `depth`: `[B, 1, H, W]`; `k`, `k_inv`: `[B, 3, 3]`; `pose_src_to_dst`: `[B, 3, 4]`.
 /// The destination image has the same size `(H, W)`.
+///
+/// On the CPU backends this is fused ops ([`crate::kernels::warp`]);
+/// [`camera_flow_warp_reference`] is the composed path every other backend takes.
 pub fn camera_flow_warp<B: Backend>(
+    depth: Tensor<B, 4>,
+    k: Tensor<B, 3>,
+    k_inv: Tensor<B, 3>,
+    pose_src_to_dst: Tensor<B, 3>,
+) -> Warp<B> {
+    crate::kernels::warp::try_camera_flow_warp(&depth, &k, &k_inv, &pose_src_to_dst)
+        .unwrap_or_else(|| camera_flow_warp_reference(depth, k, k_inv, pose_src_to_dst))
+}
+
+/// [`camera_flow_warp`] composed from burn's tensor ops (any backend).
+pub fn camera_flow_warp_reference<B: Backend>(
     depth: Tensor<B, 4>,
     k: Tensor<B, 3>,
     k_inv: Tensor<B, 3>,

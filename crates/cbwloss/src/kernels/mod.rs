@@ -9,7 +9,9 @@
 //! the f32 buffers, parallel over images or image planes (rayon). [`smoothness`] does the same
 //! for the edge-aware smoothness of the depth and the stem features (its differences were
 //! slices whose backward zero-filled full-size buffers), [`feature_error`] for the feature
-//! perception error. [`adamw::FusedAdamW`] does
+//! perception error, [`warp`] for the camera-flow warp (back-projection, rigid motion,
+//! projection and in-view mask: one node per result instead of 25-odd matmuls, narrows,
+//! permutes and comparisons per warp). [`adamw::FusedAdamW`] does
 //! the same for the optimiser step (one pass per parameter, in place). [`pad::reflection_pad1`] (the depth
 //! decoder's reflection padding: one pass each way instead of a zero buffer and five slice
 //! assignments forward and back) and [`batch_norm::batch_norm`] (the encoders' batch
@@ -37,6 +39,7 @@ pub mod pad;
 pub mod photometric;
 pub mod sample;
 pub mod smoothness;
+pub mod warp;
 
 use std::any::Any;
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -134,6 +137,11 @@ pub(crate) fn optional_chunks(
 /// Whether the backend types `B` and `T` are the same type.
 pub(crate) fn same<B: 'static, T: 'static>() -> bool {
     std::any::TypeId::of::<B>() == std::any::TypeId::of::<T>()
+}
+
+/// Whether `B` is a backend the fused kernels serve (the CPU training backend or plain Flex).
+pub(crate) fn serves<B: 'static>() -> bool {
+    same::<B, CpuTrainBackend>() || same::<B, CpuBackend>()
 }
 
 /// Moves `v` into type `T`; only called after [`same`] said that `S` is `T`.

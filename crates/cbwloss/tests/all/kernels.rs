@@ -750,3 +750,107 @@ fn fused_batch_norm_and_batch_norm_relu_match_burns_modules_in_value_gradients_a
         }
     }
 }
+
+/// Value and gradients (w.r.t. the depth and the pose) of the camera-flow warp on one path:
+/// every result's values, then `Σ w·pixels + Σ w·flow + Σ w·computed depth` differentiated.
+fn warp_value_and_grads(
+    warp: impl Fn(Tensor<B, 4>, Tensor<B, 3>, Tensor<B, 3>, Tensor<B, 3>) -> cbwloss::geometry::Warp<B>,
+    depth: &Tensor<B, 4>,
+    pose: &Tensor<B, 3>,
+    (k, k_inv): (&Tensor<B, 3>, &Tensor<B, 3>),
+    seed: u64,
+) -> [Vec<f64>; 6] {
+    let (depth, pose) = (depth.clone().require_grad(), pose.clone().require_grad());
+    let w = warp(depth.clone(), k.clone(), k_inv.clone(), pose.clone());
+    let weighted = |t: Tensor<B, 4>, s: u64| {
+        let weights = random(t.dims(), s, -1.0, 1.0);
+        (t * weights).sum()
+    };
+    let total = weighted(w.pixels.clone(), seed)
+        + weighted(w.flow.clone(), seed + 1)
+        + weighted(w.computed_depth.clone(), seed + 2);
+    let grads = total.backward();
+    let gd = depth.grad(&grads).expect("gradient of the depth");
+    let gp = pose.grad(&grads).expect("gradient of the pose");
+    [
+        to_vec(w.pixels),
+        to_vec(w.flow),
+        to_vec(w.computed_depth),
+        to_vec(w.valid),
+        to_vec(gd),
+        to_vec(gp),
+    ]
+}
+
+#[test]
+fn fused_camera_flow_warp_matches_the_composed_reference_in_every_result_and_gradient() {
+    use cbwloss::geometry::{
+        camera_flow_warp, camera_flow_warp_reference, pose_vec_to_mat, Intrinsics,
+    };
+    // Small and odd sizes; poses from a small motion (most pixels in view) to a large one that
+    // puts some points outside the image and some behind the camera (the clamp of z active).
+    let calls = cbwloss::kernels::fused_calls();
+    for (b, h, w, motion, seed) in [
+        (2usize, 5usize, 7usize, 0.05f64, 1u64),
+        (1, 16, 40, 0.2, 2),
+        (2, 3, 2, 0.1, 3),
+        (2, 9, 11, 3.0, 4),
+    ] {
+        let depth = random([b, 1, h, w], seed, 0.5, 20.0);
+        let vec6: Vec<f32> = pseudo_random(6 * b, seed + 10)
+            .iter()
+            .map(|v| (motion * (2.0 * v - 1.0)) as f32)
+            .collect();
+        let pose_vals: Vec<f32> = to_vec(pose_vec_to_mat(tensor(vec6, [b, 6])))
+            .iter()
+            .map(|v| *v as f32)
+            .collect();
+        let pose = tensor(pose_vals, [b, 3, 4]);
+        let intr = Intrinsics::new(
+            0.6 * w as f64,
+            0.9 * h as f64,
+            0.5 * w as f64,
+            0.45 * h as f64,
+        );
+        let (k, k_inv) = Intrinsics::batch_tensors::<B>(&vec![intr; b], &crate::common::dev());
+        let fused = warp_value_and_grads(camera_flow_warp, &depth, &pose, (&k, &k_inv), seed + 20);
+        let reference = warp_value_and_grads(
+            camera_flow_warp_reference,
+            &depth,
+            &pose,
+            (&k, &k_inv),
+            seed + 20,
+        );
+        let case = format!("{b}x{h}x{w}, motion {motion}");
+        for (what, f, r) in [
+            "pixels",
+            "flow",
+            "computed depth",
+            "valid",
+            "d/ddepth",
+            "d/dpose",
+        ]
+        .iter()
+        .zip(&fused)
+        .zip(&reference)
+        .map(|((w, f), r)| (w, f, r))
+        {
+            let d = rel_diff(f, r);
+            assert!(
+                d < tol::FUSED_F32_REL,
+                "{case} {what}: fused vs reference differ by {d:e} (relative)"
+            );
+        }
+        if motion > 1.0 {
+            let valid = &fused[3];
+            assert!(
+                valid.contains(&0.0) && valid.contains(&1.0),
+                "{case}: the large motion puts some pixels out of view and keeps some in"
+            );
+        }
+    }
+    assert!(
+        cbwloss::kernels::fused_calls() >= calls + 16,
+        "the fused path was not taken"
+    );
+}
