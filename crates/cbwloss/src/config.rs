@@ -150,6 +150,9 @@ pub struct LossConfig {
     /// With `automask`: pixels whose rigid flow is below this many pixels are never
     /// auto-masked (0: off; [`LossOptions::automask_min_flow`]).
     pub automask_min_flow: f64,
+    /// With `automask`: a pixel is masked only where its warped error exceeds `(1 + margin)`
+    /// times the identity error (0: monodepth2's test; [`LossOptions::automask_margin`]).
+    pub automask_margin: f64,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references
     /// ([`LossOptions::min_reprojection`]).
     pub min_reprojection: bool,
@@ -183,6 +186,7 @@ impl Default for LossConfig {
             automask: options.automask,
             automask_dsc: options.automask_dsc,
             automask_min_flow: options.automask_min_flow,
+            automask_margin: options.automask_margin,
             automask_from: 0,
             min_reprojection: options.min_reprojection,
             smoothness_on: options.smoothness_on,
@@ -207,6 +211,7 @@ impl LossConfig {
             automask: self.automask,
             automask_dsc: self.automask_dsc,
             automask_min_flow: self.automask_min_flow,
+            automask_margin: self.automask_margin,
             min_reprojection: self.min_reprojection,
             smoothness_on: self.smoothness_on,
             relative_dsc_epsilon: self.relative_dsc_epsilon,
@@ -230,6 +235,7 @@ impl LossConfig {
                 automask: false,
                 automask_dsc: false,
                 automask_min_flow: 0.0,
+                automask_margin: 0.0,
                 ..self.options()
             };
             CbwLoss::with_options(self.resolved_weights(), options)
@@ -390,6 +396,19 @@ impl Config {
             return Err(invalid(format!(
                 "loss.automask_min_flow = {min_flow} is set without loss.automask: it gates \
                  the auto-mask, so it needs the auto-mask on"
+            )));
+        }
+        let margin = self.loss.automask_margin;
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(invalid(format!(
+                "loss.automask_margin = {margin}: must be a finite relative margin >= 0 \
+                 (0: monodepth2's keep test)"
+            )));
+        }
+        if margin > 0.0 && !self.loss.automask {
+            return Err(invalid(format!(
+                "loss.automask_margin = {margin} is set without loss.automask: it widens \
+                 the auto-mask's keep test, so it needs the auto-mask on"
             )));
         }
         if self.loss.relative_dsc_epsilon && self.loss.local_dsc_epsilon {

@@ -86,6 +86,11 @@ pub struct WorldAndBudget {
     /// photometric signal (0: off).
     #[arg(long, requires = "automask", default_value_t = 0.0, value_name = "PX")]
     pub automask_min_flow: f64,
+    /// With --automask: a pixel is masked only where its warped error exceeds (1 + M) times
+    /// the unwarped reference's, so pixels the warp explains about as well (far, barely
+    /// moving scenery) keep their photometric signal (0: monodepth2's test).
+    #[arg(long, requires = "automask", default_value_t = 0.0, value_name = "M")]
+    pub automask_margin: f64,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references.
     #[arg(long)]
     pub min_reprojection: bool,
@@ -176,6 +181,7 @@ impl WorldAndBudget {
         config.loss.automask_dsc = self.automask_dsc;
         config.loss.automask_from = self.automask_from;
         config.loss.automask_min_flow = self.automask_min_flow;
+        config.loss.automask_margin = self.automask_margin;
         config.loss.min_reprojection = self.min_reprojection;
         config.loss.smoothness_on = self.smoothness_on;
         config.loss.relative_dsc_epsilon = self.relative_dsc_epsilon;

@@ -95,6 +95,11 @@ pub struct TrainArgs {
     /// photometric signal (default 0: off).
     #[arg(long, requires = "automask", value_name = "PX")]
     automask_min_flow: Option<f64>,
+    /// With --automask: a pixel is masked only where its warped error exceeds (1 + M) times
+    /// the unwarped reference's, so pixels the warp explains about as well (far, barely
+    /// moving scenery) keep their photometric signal (default 0: monodepth2's test).
+    #[arg(long, requires = "automask", value_name = "M")]
+    automask_margin: Option<f64>,
     /// Beyond the paper: monodepth2's per-pixel minimum over the references in the ref->tgt
     /// photometric term.
     #[arg(long)]
@@ -170,6 +175,7 @@ impl TrainArgs {
             || self.automask_dsc
             || self.automask_from.is_some()
             || self.automask_min_flow.is_some()
+            || self.automask_margin.is_some()
             || self.min_reprojection
             || self.smoothness_on.is_some()
             || self.relative_dsc_epsilon
@@ -239,6 +245,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.automask_min_flow {
             c.loss.automask_min_flow = v;
+        }
+        if let Some(v) = self.automask_margin {
+            c.loss.automask_margin = v;
         }
         if self.min_reprojection {
             c.loss.min_reprojection = true;

@@ -259,6 +259,14 @@ pub struct LossOptions {
     /// that move with the camera, which the auto-mask is for, have a large rigid flow.
     #[serde(default)]
     pub automask_min_flow: f64,
+    /// With `automask`: a relative margin on the keep test (0: monodepth2's). A pixel is
+    /// auto-masked only where its warped error exceeds `(1 + margin)` times the identity error,
+    /// so pixels the warp explains about as well as the unwarped reference (far, barely moving
+    /// scenery, where the two errors are alike) keep their photometric signal, and pixels the
+    /// identity explains clearly better (objects moving with the camera, a standing camera)
+    /// stay masked.
+    #[serde(default)]
+    pub automask_margin: f64,
     /// monodepth2's per-pixel minimum over the references in the ref->tgt photometric term:
     /// each target pixel takes the reference whose photometric error is smallest there (with
     /// that reference's occlusion and adaptive weights), instead of one mean per reference.
@@ -525,6 +533,7 @@ impl CbwLoss {
                 identity: &v[i],
                 dsc: self.options.automask_dsc,
                 min_flow: self.options.automask_min_flow,
+                margin: self.options.automask_margin,
             })
         };
         let smooth_input = |d: Tensor<B, 4>| match self.options.smoothness_on {
@@ -702,6 +711,8 @@ struct AutoMask<'a, B: Backend> {
     dsc: bool,
     /// `LossOptions::automask_min_flow`.
     min_flow: f64,
+    /// `LossOptions::automask_margin`.
+    margin: f64,
 }
 
 /// The photometric and DSC terms of one direction, on the grid of `here`.
@@ -720,15 +731,20 @@ fn direction<B: Backend>(
     epsilon: DscEpsilon,
     automask: Option<AutoMask<'_, B>>,
 ) -> DirectionResult<B> {
-    // The identity error this direction's warped error is compared with: out of reach (so the
-    // pixel is kept) where the rigid flow is below the gate.
+    // The identity error this direction's warped error is compared with: raised by the
+    // margin, and out of reach (so the pixel is kept) where the rigid flow is below the gate.
     let identity = automask.as_ref().map(|a| {
+        let id = if a.margin > 0.0 {
+            a.identity.clone() * (1.0 + a.margin)
+        } else {
+            a.identity.clone()
+        };
         if a.min_flow > 0.0 {
             let speed2 = (warp.flow.clone() * warp.flow.clone()).sum_dim(1); // [B, 1, H, W]
             let slow = speed2.lower_elem(a.min_flow * a.min_flow).float();
-            (a.identity.clone() + slow * OUT_OF_VIEW_ERROR).detach()
+            (id + slow * OUT_OF_VIEW_ERROR).detach()
         } else {
-            a.identity.clone()
+            id
         }
     });
     let mask_dsc = automask.as_ref().is_some_and(|a| a.dsc);

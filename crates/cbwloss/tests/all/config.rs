@@ -83,6 +83,13 @@ fn bad_values_are_rejected() {
         assert!(e.contains("loss.automask_min_flow"), "{e}");
     }
     (c.loss.automask_min_flow, c.loss.automask) = (0.0, false);
+    for (margin, automask) in [(0.1, false), (-0.1, true), (f64::INFINITY, true)] {
+        c.loss.automask_margin = margin;
+        c.loss.automask = automask;
+        let e = c.clone().resolve().expect_err("bad margin").to_string();
+        assert!(e.contains("loss.automask_margin"), "{e}");
+    }
+    (c.loss.automask_margin, c.loss.automask) = (0.0, false);
     c.loss.relative_dsc_epsilon = true;
     c.loss.local_dsc_epsilon = true;
     let e = c.clone().resolve().expect_err("two units of ε").to_string();

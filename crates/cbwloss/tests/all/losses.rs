@@ -352,6 +352,48 @@ fn automask_min_flow_keeps_the_pixels_whose_rigid_flow_is_below_the_gate() {
 }
 
 #[test]
+fn automask_margin_keeps_the_pixels_whose_warped_error_is_within_the_margin() {
+    // Unrelated textured frames: the identity error is well above 0 everywhere and the warped
+    // error is above it on part of the pixels, so the plain auto-mask masks those. A margin
+    // larger than any ratio of the two errors keeps every pixel (the loss without the
+    // auto-mask); a margin of 0 is the plain auto-mask; one in between masks fewer pixels.
+    let (h, w) = (8, 12);
+    let mut x = static_inputs(h, w, 3.0);
+    x.tgt_image = image(51, 1, h, w);
+    x.ref_images = vec![image(52, 1, h, w), image(53, 1, h, w)];
+    let shift = pose_vec_to_mat(tensor(vec![0.05, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]));
+    let back = pose_vec_to_mat(tensor(vec![-0.05, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]));
+    x.tgt_to_ref = vec![shift.clone(), shift];
+    x.ref_to_tgt = vec![back.clone(), back];
+    let with = |automask: bool, margin: f64| {
+        full_with(LossOptions {
+            automask,
+            automask_dsc: automask,
+            automask_margin: margin,
+            ..Default::default()
+        })
+    };
+    let (plain, masked) = (with(false, 0.0), with(true, 0.0));
+    let (wide, some) = (with(true, 1e6), with(true, 0.02));
+    for t in [TermName::PhotoTgt, TermName::PhotoRef, TermName::DscTgt] {
+        let (p, m) = (term(&plain, &x, t), term(&masked, &x, t));
+        assert!(
+            (p - m).abs() > 1e-5,
+            "{t:?}: the auto-mask must change the term"
+        );
+        assert!(
+            (term(&wide, &x, t) - p).abs() < tol::LOSS_F32,
+            "{t:?}: a margin above every error ratio keeps every pixel"
+        );
+        let between = term(&some, &x, t);
+        assert!(
+            (between - m).abs() > 1e-7 && (between - p).abs() > 1e-7,
+            "{t:?}: a margin of 0.02 keeps some of the masked pixels ({between} against {m} and {p})"
+        );
+    }
+}
+
+#[test]
 fn automask_dsc_counts_masked_pixels_as_zeros_of_the_mean_over_every_in_view_pixel() {
     // A textured target, two other textured references and a small sideways shift: the
     // auto-mask keeps part of the pixels. Only the DSC is weighted, one scale. The term must
