@@ -1050,6 +1050,9 @@ fn bench_kernels_times_each_fused_loss_kernel_at_the_steps_shapes() {
         ("cbw_feature_error", [3, 64, 8, 20]),
         ("cbw_edge_aware_smoothness", [3, 1, 16, 40]),
         ("cbw_edge_aware_smoothness", [3, 64, 8, 20]),
+        ("cbw_warp_pixels", [3, 1, 16, 40]),
+        ("cbw_warp_flow", [3, 1, 16, 40]),
+        ("cbw_warp_depth", [3, 1, 16, 40]),
     ]
     .into_iter()
     .map(|(k, s)| (k.to_string(), s.to_vec()))

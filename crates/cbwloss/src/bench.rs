@@ -571,7 +571,7 @@ pub fn profile_train_step<B: AutodiffBackend>(
 /// buffers, per call.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct KernelBench {
-    /// `cbw_photometric_error` or `cbw_bilinear_sample`.
+    /// The kernel's name in the op profile (`cbw_photometric_error`, `cbw_bilinear_sample`, ...).
     pub kernel: String,
     /// The first input's shape `[B, C, H, W]` (the image sampled, or the images compared).
     pub shape: [usize; 4],
@@ -733,6 +733,102 @@ pub fn bench_kernels(
             forward: time_calls(warmup, iterations, || Smoothness::forward(&x, &img)),
             backward: time_calls(warmup, iterations, || {
                 Smoothness::backward(&x, &img, &grad, [true, false])
+            }),
+        });
+    }
+    // The camera-flow warp's three results at full size: depth 1-20, a small forward motion
+    // with a little rotation, intrinsics of the image's size (the packed camera the node reads:
+    // [R | t], K, K⁻¹).
+    let dd = [batch, 1, height, width];
+    let depth = flex(
+        kernel_input(batch * height * width, 12)
+            .into_iter()
+            .map(|v| 1.0 + 19.0 * v)
+            .collect(),
+        dd,
+    );
+    let (fx, fy, cx, cy) = (
+        0.58 * width as f32,
+        1.92 * height as f32,
+        0.5 * width as f32,
+        0.5 * height as f32,
+    );
+    let (ca, sa) = (0.01f32.cos(), 0.01f32.sin());
+    let one: [f32; 30] = [
+        ca,
+        0.0,
+        sa,
+        0.01,
+        0.0,
+        1.0,
+        0.0,
+        -0.005,
+        -sa,
+        0.0,
+        ca,
+        0.1, // [R | t]
+        fx,
+        0.0,
+        cx,
+        0.0,
+        fy,
+        cy,
+        0.0,
+        0.0,
+        1.0, // K
+        1.0 / fx,
+        0.0,
+        -cx / fx,
+        0.0,
+        1.0 / fy,
+        -cy / fy,
+        0.0,
+        0.0,
+        1.0, // K⁻¹
+    ];
+    let camera = flex(one.repeat(batch), [batch, 1, 1, 30]);
+    {
+        use crate::kernels::warp::{DepthOut, FlowOut, PixelsOut, WarpOp};
+        let g2 = flex(
+            kernel_input(batch * 2 * height * width, 13),
+            [batch, height, width, 2],
+        );
+        let g2p = flex(
+            kernel_input(batch * 2 * height * width, 14),
+            [batch, 2, height, width],
+        );
+        let g1 = flex(kernel_input(batch * height * width, 15), dd);
+        out.push(KernelBench {
+            kernel: "cbw_warp_pixels".into(),
+            shape: dd,
+            role: "camera-flow warp: the sampling coordinates".into(),
+            forward: time_calls(warmup, iterations, || {
+                WarpOp::<PixelsOut>::forward(&depth, &camera)
+            }),
+            backward: time_calls(warmup, iterations, || {
+                WarpOp::<PixelsOut>::backward(&depth, &camera, &g2, [true, true])
+            }),
+        });
+        out.push(KernelBench {
+            kernel: "cbw_warp_flow".into(),
+            shape: dd,
+            role: "camera-flow warp: the camera flow".into(),
+            forward: time_calls(warmup, iterations, || {
+                WarpOp::<FlowOut>::forward(&depth, &camera)
+            }),
+            backward: time_calls(warmup, iterations, || {
+                WarpOp::<FlowOut>::backward(&depth, &camera, &g2p, [true, true])
+            }),
+        });
+        out.push(KernelBench {
+            kernel: "cbw_warp_depth".into(),
+            shape: dd,
+            role: "camera-flow warp: the computed depth".into(),
+            forward: time_calls(warmup, iterations, || {
+                WarpOp::<DepthOut>::forward(&depth, &camera)
+            }),
+            backward: time_calls(warmup, iterations, || {
+                WarpOp::<DepthOut>::backward(&depth, &camera, &g1, [true, true])
             }),
         });
     }

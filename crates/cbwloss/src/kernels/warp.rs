@@ -14,9 +14,12 @@
 //! `p̂ - p` `[B, 2, H, W]`, the computed depth `[B, 1, H, W]` and the in-view mask (no gradient).
 //! Each recomputes the few multiply-adds of its pixel instead of sharing a stored projection:
 //! that is cheaper than the slices a shared output would need, whose backward zero-fills a
-//! full-size buffer per slice. The backward of each gives the depth's gradient per pixel and
-//! the pose's, summed over the pixels in f64, per (image, row) first and then in row order, so
-//! it is the same on any number of threads. `K` and `K⁻¹` are data (the caller takes the
+//! full-size buffer per slice. Per image the camera is composed once (in f64) into
+//! `M = K·R·K⁻¹` and `K·t`, so that `c = d·(M·p) + K·t`, and along a row `M·p = a + x·b`:
+//! three multiply-adds and a division per result. The backward of each gives the depth's
+//! gradient per pixel (`∂c·(M·p)`) and the pose's from nine sums per (image, row) in f64
+//! (`Σ ∂c·d`, `Σ ∂c·d·x`, `Σ ∂c`), added in row order, so it is the same on any number of
+//! threads. `K` and `K⁻¹` are data (the caller takes the
 //! composed path when either is tracked); the camera's gradient holds zeros there.
 
 use burn::tensor::{backend::Backend, DType, Tensor};
@@ -127,127 +130,114 @@ warp_output!(FlowOut, "cbw_warp_flow", Output::Flow);
 warp_output!(DepthOut, "cbw_warp_depth", Output::Depth);
 warp_output!(ValidOut, "cbw_warp_valid", Output::Valid);
 
-/// One image's camera, unpacked.
+/// One image's camera, unpacked and composed: per pixel `c = d·(M·p) + K·t` with
+/// `M = K·R·K⁻¹`, and along a row `M·p = a + x·b` (`b` = `M`'s first column).
 #[derive(Debug, Clone, Copy)]
 struct Camera {
-    r: [[f32; 3]; 3],
-    t: [f32; 3],
-    k: [[f32; 3]; 3],
-    k_inv: [[f32; 3]; 3],
+    /// `K·R·K⁻¹`, row-major.
+    m: [[f32; 3]; 3],
+    /// `K·t`.
+    kt: [f32; 3],
+    /// `K`, for the pose's gradient.
+    k: [[f64; 3]; 3],
+    /// `K⁻¹`, for the rays of the pose's gradient.
+    k_inv: [[f64; 3]; 3],
 }
 
 impl Camera {
     /// Image `i`'s camera from the packed `[B, 1, 1, 30]` values.
     fn of(v: &[f32], i: usize) -> Self {
-        let v = &v[i * CAMERA..(i + 1) * CAMERA];
-        let m = |o: usize| {
+        let v: Vec<f64> = v[i * CAMERA..(i + 1) * CAMERA]
+            .iter()
+            .map(|&x| f64::from(x))
+            .collect();
+        let mat = |o: usize| {
             [
                 [v[o], v[o + 1], v[o + 2]],
                 [v[o + 3], v[o + 4], v[o + 5]],
                 [v[o + 6], v[o + 7], v[o + 8]],
             ]
         };
+        let r = [[v[0], v[1], v[2]], [v[4], v[5], v[6]], [v[8], v[9], v[10]]];
+        let t = [v[3], v[7], v[11]];
+        let (k, k_inv) = (mat(12), mat(21));
+        let mul = |a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]| {
+            let mut c = [[0f64; 3]; 3];
+            for (i, row) in c.iter_mut().enumerate() {
+                for (j, v) in row.iter_mut().enumerate() {
+                    *v = (0..3).map(|l| a[i][l] * b[l][j]).sum();
+                }
+            }
+            c
+        };
+        let m = mul(&mul(&k, &r), &k_inv);
+        let kt: [f64; 3] = std::array::from_fn(|i| (0..3).map(|l| k[i][l] * t[l]).sum());
         Camera {
-            r: [[v[0], v[1], v[2]], [v[4], v[5], v[6]], [v[8], v[9], v[10]]],
-            t: [v[3], v[7], v[11]],
-            k: m(12),
-            k_inv: m(21),
+            m: m.map(|row| row.map(|x| x as f32)),
+            kt: kt.map(|x| x as f32),
+            k,
+            k_inv,
         }
     }
 
-    /// The projection of pixel `(x, y)` at depth `d`.
-    #[inline]
-    fn project(&self, x: f32, y: f32, d: f32) -> Projection {
-        let (ki, r, k) = (&self.k_inv, &self.r, &self.k);
-        let ray = [
-            ki[0][0] * x + ki[0][1] * y + ki[0][2],
-            ki[1][0] * x + ki[1][1] * y + ki[1][2],
-            ki[2][0] * x + ki[2][1] * y + ki[2][2],
-        ];
-        let p = [ray[0] * d, ray[1] * d, ray[2] * d];
-        let m = [
-            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + self.t[0],
-            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + self.t[1],
-            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + self.t[2],
+    /// Row `y`'s `(a, b)`: `M·(x, y, 1) = a + x·b`.
+    fn row(&self, y: f32) -> Row {
+        let m = &self.m;
+        Row {
+            a: [
+                m[0][1] * y + m[0][2],
+                m[1][1] * y + m[1][2],
+                m[2][1] * y + m[2][2],
+            ],
+            b: [m[0][0], m[1][0], m[2][0]],
+            kt: self.kt,
+        }
+    }
+}
+
+/// One row of one image: see [`Camera::row`].
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    a: [f32; 3],
+    b: [f32; 3],
+    kt: [f32; 3],
+}
+
+impl Row {
+    /// `M·p` and `c = d·M·p + K·t` of pixel `x` of the row at depth `d`.
+    #[inline(always)]
+    fn project(&self, x: f32, d: f32) -> ([f32; 3], [f32; 3]) {
+        let q = [
+            self.a[0] + x * self.b[0],
+            self.a[1] + x * self.b[1],
+            self.a[2] + x * self.b[2],
         ];
         let c = [
-            k[0][0] * m[0] + k[0][1] * m[1] + k[0][2] * m[2],
-            k[1][0] * m[0] + k[1][1] * m[1] + k[1][2] * m[2],
-            k[2][0] * m[0] + k[2][1] * m[1] + k[2][2] * m[2],
+            d * q[0] + self.kt[0],
+            d * q[1] + self.kt[1],
+            d * q[2] + self.kt[2],
         ];
-        let z = c[2].max(MIN_PROJECTED_DEPTH);
-        Projection {
-            ray,
-            point: p,
-            c,
-            z,
-            x: c[0] / z,
-            y: c[1] / z,
-        }
+        (q, c)
     }
 }
 
-/// What [`Camera::project`] computes for one pixel.
-#[derive(Debug, Clone, Copy)]
-struct Projection {
-    ray: [f32; 3],
-    point: [f32; 3],
-    c: [f32; 3],
-    /// `max(c₂, 1e-3)`.
-    z: f32,
-    x: f32,
-    y: f32,
+/// `max(c₂, 1e-3)`: the depth `p̂` divides by.
+#[inline(always)]
+fn clamped(c2: f32) -> f32 {
+    c2.max(MIN_PROJECTED_DEPTH)
 }
 
-impl Projection {
-    /// Back through the projection from the gradients of `p̂` (`gx`, `gy`) and of `ẑ` (`gz`):
-    /// returns the depth's gradient and adds the pose's (`[R | t]` row-major) to `dpose`.
-    #[inline]
-    fn backward(&self, cam: &Camera, gx: f32, gy: f32, gz: f32, dpose: &mut [f64; 12]) -> f32 {
-        let inv = 1.0 / self.z;
-        let (k, r) = (&cam.k, &cam.r);
-        // The clamp passes its gradient where c₂ >= 1e-3 (burn's clamp_min).
-        let through = if self.c[2] >= MIN_PROJECTED_DEPTH {
-            -(gx * self.c[0] + gy * self.c[1]) * inv * inv
-        } else {
-            0.0
-        };
-        let dc = [gx * inv, gy * inv, gz + through];
-        let dm = [
-            k[0][0] * dc[0] + k[1][0] * dc[1] + k[2][0] * dc[2],
-            k[0][1] * dc[0] + k[1][1] * dc[1] + k[2][1] * dc[2],
-            k[0][2] * dc[0] + k[1][2] * dc[1] + k[2][2] * dc[2],
-        ];
-        for i in 0..3 {
-            for j in 0..3 {
-                dpose[4 * i + j] += f64::from(dm[i] * self.point[j]);
-            }
-            dpose[4 * i + 3] += f64::from(dm[i]);
-        }
-        let dp = [
-            r[0][0] * dm[0] + r[1][0] * dm[1] + r[2][0] * dm[2],
-            r[0][1] * dm[0] + r[1][1] * dm[1] + r[2][1] * dm[2],
-            r[0][2] * dm[0] + r[1][2] * dm[1] + r[2][2] * dm[2],
-        ];
-        dp[0] * self.ray[0] + dp[1] * self.ray[1] + dp[2] * self.ray[2]
-    }
-
-    /// Whether `p̂` lands inside the centre grid of an `(h, w)` image and in front of the
-    /// camera ([`crate::geometry::in_view_mask`]).
-    #[inline]
-    fn in_view(&self, h: usize, w: usize) -> bool {
-        let lo = -BORDER_TOLERANCE as f32;
-        let (hi_x, hi_y) = (
-            (w as f64 - 1.0 + BORDER_TOLERANCE) as f32,
-            (h as f64 - 1.0 + BORDER_TOLERANCE) as f32,
-        );
-        self.x >= lo
-            && self.x <= hi_x
-            && self.y >= lo
-            && self.y <= hi_y
-            && self.c[2] > MIN_PROJECTED_DEPTH
-    }
+/// Whether `(x, y)` lies inside the centre grid of an `(h, w)` image and `c₂` in front of the
+/// camera ([`crate::geometry::in_view_mask`]).
+#[inline(always)]
+fn in_view(x: f32, y: f32, c2: f32, hi_x: f32, hi_y: f32) -> bool {
+    let lo = -BORDER_TOLERANCE as f32;
+    x >= lo && x <= hi_x && y >= lo && y <= hi_y && c2 > MIN_PROJECTED_DEPTH
 }
+
+/// One forward task's output: image, row, the row (or the flow's x plane row) and the flow's y
+/// plane row.
+type OutputRow<'a> = (usize, usize, &'a mut [f32], Option<&'a mut [f32]>);
 
 /// The fused op of one of the warp's results for [`super::run_binary`]: `x` the depth
 /// `[B, 1, H, W]`, `y` the packed camera `[B, 1, 1, 30]`.
@@ -260,26 +250,27 @@ impl<O: WarpOutput> super::BinaryKernel for WarpOp<O> {
     fn forward(depth: &FlexTensor, camera: &FlexTensor) -> FlexTensor {
         let [n, _, h, w] = dims4(depth).expect("rank 4");
         let (vd, vc) = (values(depth).expect("f32"), values(camera).expect("f32"));
-        let channels = if O::OUTPUT == Output::Pixels || O::OUTPUT == Output::Flow {
-            2
-        } else {
-            1
-        };
-        let mut out = vec![0f32; n * channels * h * w];
-        // One task per (image, row): its `channels` output rows (interleaved pairs for the
-        // pixels, one row per channel plane otherwise).
-        let rows: Vec<(usize, usize, Vec<&mut [f32]>)> = match O::OUTPUT {
+        let cams: Vec<Camera> = (0..n).map(|i| Camera::of(&vc, i)).collect();
+        let (hi_x, hi_y) = (
+            (w as f64 - 1.0 + BORDER_TOLERANCE) as f32,
+            (h as f64 - 1.0 + BORDER_TOLERANCE) as f32,
+        );
+        let two = matches!(O::OUTPUT, Output::Pixels | Output::Flow);
+        let mut out = vec![0f32; n * if two { 2 } else { 1 } * h * w];
+        // One task per (image, row): its output rows (interleaved pairs for the pixels, one
+        // row per channel plane otherwise).
+        let rows: Vec<OutputRow<'_>> = match O::OUTPUT {
             Output::Pixels => out
                 .chunks_mut(2 * w)
                 .enumerate()
-                .map(|(k, row)| (k / h, k % h, vec![row]))
+                .map(|(k, row)| (k / h, k % h, row, None))
                 .collect(),
             Output::Flow => {
                 let mut rows = Vec::with_capacity(n * h);
                 for (i, image) in out.chunks_mut(2 * h * w).enumerate() {
                     let (px, py) = image.split_at_mut(h * w);
                     for (y, (rx, ry)) in px.chunks_mut(w).zip(py.chunks_mut(w)).enumerate() {
-                        rows.push((i, y, vec![rx, ry]));
+                        rows.push((i, y, rx, Some(ry)));
                     }
                 }
                 rows
@@ -287,26 +278,44 @@ impl<O: WarpOutput> super::BinaryKernel for WarpOp<O> {
             Output::Depth | Output::Valid => out
                 .chunks_mut(w)
                 .enumerate()
-                .map(|(k, row)| (k / h, k % h, vec![row]))
+                .map(|(k, row)| (k / h, k % h, row, None))
                 .collect(),
         };
-        rows.into_par_iter().for_each(|(i, y, mut row)| {
-            let cam = Camera::of(&vc, i);
-            let d = &vd[(i * h + y) * w..(i * h + y + 1) * w];
+        rows.into_par_iter().for_each(|(i, y, row, second)| {
             let yf = y as f32;
-            for (x, &dv) in d.iter().enumerate() {
-                let p = cam.project(x as f32, yf, dv);
-                match O::OUTPUT {
-                    Output::Pixels => {
-                        row[0][2 * x] = p.x;
-                        row[0][2 * x + 1] = p.y;
+            let r = cams[i].row(yf);
+            let d = &vd[(i * h + y) * w..(i * h + y + 1) * w];
+            match O::OUTPUT {
+                Output::Pixels => {
+                    for (x, (&dv, o)) in d.iter().zip(row.chunks_exact_mut(2)).enumerate() {
+                        let (_, c) = r.project(x as f32, dv);
+                        let z = clamped(c[2]);
+                        o[0] = c[0] / z;
+                        o[1] = c[1] / z;
                     }
-                    Output::Flow => {
-                        row[0][x] = p.x - x as f32;
-                        row[1][x] = p.y - yf;
+                }
+                Output::Flow => {
+                    let ry = second.expect("the flow's second plane");
+                    for (x, ((&dv, ox), oy)) in d.iter().zip(row).zip(ry).enumerate() {
+                        let xf = x as f32;
+                        let (_, c) = r.project(xf, dv);
+                        let z = clamped(c[2]);
+                        *ox = c[0] / z - xf;
+                        *oy = c[1] / z - yf;
                     }
-                    Output::Depth => row[0][x] = p.c[2],
-                    Output::Valid => row[0][x] = if p.in_view(h, w) { 1.0 } else { 0.0 },
+                }
+                Output::Depth => {
+                    for (x, (&dv, o)) in d.iter().zip(row).enumerate() {
+                        *o = r.project(x as f32, dv).1[2];
+                    }
+                }
+                Output::Valid => {
+                    for (x, (&dv, o)) in d.iter().zip(row).enumerate() {
+                        let (_, c) = r.project(x as f32, dv);
+                        let z = clamped(c[2]);
+                        let inside = in_view(c[0] / z, c[1] / z, c[2], hi_x, hi_y);
+                        *o = if inside { 1.0 } else { 0.0 };
+                    }
                 }
             }
         });
@@ -338,47 +347,85 @@ impl<O: WarpOutput> super::BinaryKernel for WarpOp<O> {
             values(camera).expect("f32"),
             values(grad).expect("f32"),
         );
+        let cams: Vec<Camera> = (0..n).map(|i| Camera::of(&vc, i)).collect();
         let plane = h * w;
         let mut gd = need_depth.then(|| vec![0f32; n * plane]);
-        let mut partials = vec![[0f64; 12]; n * h];
+        // Per (image, row): Σ dc·d, Σ dc·d·x and Σ dc, the sums the pose's gradient is made of.
+        let mut partials = vec![[0f64; 9]; n * h];
         optional_chunks(gd.as_mut(), n * h, w)
             .into_par_iter()
             .zip(partials.par_iter_mut())
             .enumerate()
-            .for_each(|(k, (mut gd_row, dpose))| {
+            .for_each(|(k, (mut gd_row, sums))| {
                 let (i, y) = (k / h, k % h);
-                let cam = Camera::of(&vc, i);
+                let r = cams[i].row(y as f32);
                 let d = &vd[(i * h + y) * w..(i * h + y + 1) * w];
+                let grad_at = |x: usize| match O::OUTPUT {
+                    Output::Pixels => {
+                        let o = (i * plane + y * w + x) * 2;
+                        (vg[o], vg[o + 1], 0.0)
+                    }
+                    Output::Flow => {
+                        let o = i * 2 * plane + y * w + x;
+                        (vg[o], vg[o + plane], 0.0)
+                    }
+                    Output::Depth | Output::Valid => (0.0, 0.0, vg[i * plane + y * w + x]),
+                };
+                let mut acc = [0f64; 9];
                 for (x, &dv) in d.iter().enumerate() {
-                    let (gx, gy, gz) = match O::OUTPUT {
-                        Output::Pixels => {
-                            let o = (i * plane + y * w + x) * 2;
-                            (vg[o], vg[o + 1], 0.0)
-                        }
-                        Output::Flow => {
-                            let o = i * 2 * plane + y * w + x;
-                            (vg[o], vg[o + plane], 0.0)
-                        }
-                        Output::Depth | Output::Valid => (0.0, 0.0, vg[i * plane + y * w + x]),
+                    let (gx, gy, gz) = grad_at(x);
+                    let xf = x as f32;
+                    let (q, c) = r.project(xf, dv);
+                    let z = clamped(c[2]);
+                    let inv = 1.0 / z;
+                    // The clamp passes its gradient where c₂ >= 1e-3 (burn's clamp_min).
+                    let through = if c[2] >= MIN_PROJECTED_DEPTH {
+                        -(gx * c[0] + gy * c[1]) * inv * inv
+                    } else {
+                        0.0
                     };
-                    let p = cam.project(x as f32, y as f32, dv);
-                    let dd = p.backward(&cam, gx, gy, gz, dpose);
+                    let dc = [gx * inv, gy * inv, gz + through];
                     if let Some(row) = gd_row.as_deref_mut() {
-                        row[x] = dd;
+                        row[x] = dc[0] * q[0] + dc[1] * q[1] + dc[2] * q[2];
+                    }
+                    for l in 0..3 {
+                        let v = f64::from(dc[l]);
+                        let vd = v * f64::from(dv);
+                        acc[l] += vd;
+                        acc[3 + l] += vd * f64::from(xf);
+                        acc[6 + l] += v;
                     }
                 }
+                *sums = acc;
             });
         let gc = need_camera.then(|| {
             let mut gc = vec![0f32; n * CAMERA];
-            for i in 0..n {
-                let mut sum = [0f64; 12];
-                for part in &partials[i * h..(i + 1) * h] {
-                    for (s, v) in sum.iter_mut().zip(part) {
-                        *s += v;
+            for (i, cam) in cams.iter().enumerate() {
+                // Over the rows, in row order: A_l = Σ dc_l·d, Y_l = Σ dc_l·d·y,
+                // X_l = Σ dc_l·d·x, s_l = Σ dc_l.
+                let (mut a, mut yy, mut xx, mut s) = ([0f64; 3], [0f64; 3], [0f64; 3], [0f64; 3]);
+                for (y, part) in partials[i * h..(i + 1) * h].iter().enumerate() {
+                    for l in 0..3 {
+                        a[l] += part[l];
+                        yy[l] += part[l] * y as f64;
+                        xx[l] += part[3 + l];
+                        s[l] += part[6 + l];
                     }
                 }
-                for (g, s) in gc[i * CAMERA..i * CAMERA + 12].iter_mut().zip(sum) {
-                    *g = s as f32;
+                // With the ray r = K⁻¹(x, y, 1): S_lj = Σ dc_l·d·r_j, then through c = K·X':
+                // ∂R_kj = Σ_l K_lk·S_lj and ∂t_k = Σ_l K_lk·s_l.
+                let ki = &cam.k_inv;
+                let big_s: [[f64; 3]; 3] = std::array::from_fn(|l| {
+                    std::array::from_fn(|j| ki[j][0] * xx[l] + ki[j][1] * yy[l] + ki[j][2] * a[l])
+                });
+                let g = &mut gc[i * CAMERA..i * CAMERA + 12];
+                for kk in 0..3 {
+                    for j in 0..3 {
+                        let v: f64 = (0..3).map(|l| cam.k[l][kk] * big_s[l][j]).sum();
+                        g[4 * kk + j] = v as f32;
+                    }
+                    let v: f64 = (0..3).map(|l| cam.k[l][kk] * s[l]).sum();
+                    g[4 * kk + 3] = v as f32;
                 }
             }
             flex_tensor(gc, [n, 1, 1, CAMERA])
