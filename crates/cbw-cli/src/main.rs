@@ -66,6 +66,9 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .with_target(false)
         .init();
+    if cbwloss::memory::keep_freed_memory() {
+        tracing::debug!("malloc keeps freed memory (mmap threshold 1 GiB, no trimming)");
+    }
     let result = match cli.command {
         Command::Demo(a) => commands::demo::run(a),
         Command::Ablate(a) => commands::ablate::run(a),

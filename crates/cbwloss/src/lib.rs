@@ -22,6 +22,7 @@ pub mod interop;
 pub mod io;
 pub mod kernels;
 pub mod losses;
+pub mod memory;
 pub mod models;
 pub mod train;
 pub mod viz;

@@ -854,3 +854,10 @@ fn fused_camera_flow_warp_matches_the_composed_reference_in_every_result_and_gra
         "the fused path was not taken"
     );
 }
+
+#[test]
+fn the_allocator_keeps_freed_memory_on_glibc_unless_the_user_tuned_malloc() {
+    let tuned = std::env::var("GLIBC_TUNABLES").is_ok_and(|v| v.contains("glibc.malloc."));
+    let glibc = cfg!(all(target_os = "linux", target_env = "gnu"));
+    assert_eq!(cbwloss::memory::keep_freed_memory(), glibc && !tuned);
+}
