@@ -788,7 +788,7 @@ pub fn bench_kernels(
     ];
     let camera = flex(one.repeat(batch), [batch, 1, 1, 30]);
     {
-        use crate::kernels::warp::{DepthOut, FlowOut, PixelsOut, WarpOp};
+        use crate::kernels::warp::{DepthOut, FlowOut, PixelsOut};
         let g2 = flex(
             kernel_input(batch * 2 * height * width, 13),
             [batch, height, width, 2],
@@ -798,39 +798,49 @@ pub fn bench_kernels(
             [batch, 2, height, width],
         );
         let g1 = flex(kernel_input(batch * height * width, 15), dd);
-        out.push(KernelBench {
-            kernel: "cbw_warp_pixels".into(),
-            shape: dd,
-            role: "camera-flow warp: the sampling coordinates".into(),
-            forward: time_calls(warmup, iterations, || {
-                WarpOp::<PixelsOut>::forward(&depth, &camera)
-            }),
-            backward: time_calls(warmup, iterations, || {
-                WarpOp::<PixelsOut>::backward(&depth, &camera, &g2, [true, true])
-            }),
-        });
-        out.push(KernelBench {
-            kernel: "cbw_warp_flow".into(),
-            shape: dd,
-            role: "camera-flow warp: the camera flow".into(),
-            forward: time_calls(warmup, iterations, || {
-                WarpOp::<FlowOut>::forward(&depth, &camera)
-            }),
-            backward: time_calls(warmup, iterations, || {
-                WarpOp::<FlowOut>::backward(&depth, &camera, &g2p, [true, true])
-            }),
-        });
-        out.push(KernelBench {
-            kernel: "cbw_warp_depth".into(),
-            shape: dd,
-            role: "camera-flow warp: the computed depth".into(),
-            forward: time_calls(warmup, iterations, || {
-                WarpOp::<DepthOut>::forward(&depth, &camera)
-            }),
-            backward: time_calls(warmup, iterations, || {
-                WarpOp::<DepthOut>::backward(&depth, &camera, &g1, [true, true])
-            }),
-        });
+        let timed = (warmup, iterations);
+        out.push(bench_warp::<PixelsOut>(
+            "the sampling coordinates",
+            &depth,
+            &camera,
+            &g2,
+            timed,
+        ));
+        out.push(bench_warp::<FlowOut>(
+            "the camera flow",
+            &depth,
+            &camera,
+            &g2p,
+            timed,
+        ));
+        out.push(bench_warp::<DepthOut>(
+            "the computed depth",
+            &depth,
+            &camera,
+            &g1,
+            timed,
+        ));
     }
     out
+}
+
+/// One camera-flow warp result's node timed alone: forward, and backward with `grad` (the
+/// result's shape) into both the depth `[B, 1, H, W]` and the packed camera `[B, 1, 1, 30]`.
+fn bench_warp<O: crate::kernels::warp::WarpOutput>(
+    what: &str,
+    depth: &burn_flex::FlexTensor,
+    camera: &burn_flex::FlexTensor,
+    grad: &burn_flex::FlexTensor,
+    (warmup, iterations): (usize, usize),
+) -> KernelBench {
+    use crate::kernels::{warp::WarpOp, BinaryKernel};
+    KernelBench {
+        kernel: O::NAME.into(),
+        shape: crate::kernels::dims4(depth).unwrap_or_default(),
+        role: format!("camera-flow warp: {what}"),
+        forward: time_calls(warmup, iterations, || WarpOp::<O>::forward(depth, camera)),
+        backward: time_calls(warmup, iterations, || {
+            WarpOp::<O>::backward(depth, camera, grad, [true, true])
+        }),
+    }
 }

@@ -76,21 +76,21 @@ pub fn try_camera_flow_warp<B: Backend>(
         1,
     )
     .reshape([b, 1, 1, CAMERA]);
-    let run = |kind: Output, d: Tensor<B, 4>, cam: Tensor<B, 4>| {
-        let out = match kind {
-            Output::Pixels => super::run_binary::<B, WarpOp<PixelsOut>>(true, d, cam),
-            Output::Flow => super::run_binary::<B, WarpOp<FlowOut>>(true, d, cam),
-            Output::Depth => super::run_binary::<B, WarpOp<DepthOut>>(true, d, cam),
-            Output::Valid => super::run_binary::<B, WarpOp<ValidOut>>(true, d, cam),
-        };
-        out.ok()
-    };
     Some(Warp {
-        pixels: run(Output::Pixels, depth.clone(), camera.clone())?,
-        flow: run(Output::Flow, depth.clone(), camera.clone())?,
-        computed_depth: run(Output::Depth, depth.clone(), camera.clone())?,
-        valid: run(Output::Valid, depth.clone().detach(), camera.detach())?,
+        pixels: node::<B, PixelsOut>(depth.clone(), camera.clone())?,
+        flow: node::<B, FlowOut>(depth.clone(), camera.clone())?,
+        computed_depth: node::<B, DepthOut>(depth.clone(), camera.clone())?,
+        valid: node::<B, ValidOut>(depth.clone().detach(), camera.detach())?,
     })
+}
+
+/// One of the warp's results as one node over `depth` `[B, 1, H, W]` and the packed camera
+/// `[B, 1, 1, 30]`; `None` when `B` is not a backend the kernels serve.
+fn node<B: Backend, O: WarpOutput>(
+    depth: Tensor<B, 4>,
+    camera: Tensor<B, 4>,
+) -> Option<Tensor<B, 4>> {
+    super::run_binary::<B, WarpOp<O>>(true, depth, camera).ok()
 }
 
 /// Which of the warp's results a node computes.
@@ -350,7 +350,8 @@ impl<O: WarpOutput> super::BinaryKernel for WarpOp<O> {
         let cams: Vec<Camera> = (0..n).map(|i| Camera::of(&vc, i)).collect();
         let plane = h * w;
         let mut gd = need_depth.then(|| vec![0f32; n * plane]);
-        // Per (image, row): Σ dc·d, Σ dc·d·x and Σ dc, the sums the pose's gradient is made of.
+        // Per (image, row): Σ dc·d, Σ dc·d·x and Σ dc, the sums the pose's gradient is made of
+        // (left at zero when the camera takes no gradient).
         let mut partials = vec![[0f64; 9]; n * h];
         optional_chunks(gd.as_mut(), n * h, w)
             .into_par_iter()
@@ -387,6 +388,9 @@ impl<O: WarpOutput> super::BinaryKernel for WarpOp<O> {
                     let dc = [gx * inv, gy * inv, gz + through];
                     if let Some(row) = gd_row.as_deref_mut() {
                         row[x] = dc[0] * q[0] + dc[1] * q[1] + dc[2] * q[2];
+                    }
+                    if !need_camera {
+                        continue;
                     }
                     for l in 0..3 {
                         let v = f64::from(dc[l]);
