@@ -283,6 +283,12 @@ pub struct TrainConfig {
     pub lr_decay_factor: f64,
     /// Write TensorBoard event files into `RUN/tb/` as the run goes.
     pub tensorboard: bool,
+    /// Before each validation and test evaluation and at the end of the run, re-estimate the
+    /// BatchNorm running statistics with the current weights as the plain average over the
+    /// last this many training batches ([`crate::train::recalibrate_batch_norm`]); the final
+    /// checkpoint keeps them. 0 (the paper, and PyTorch's practice): the exponential average
+    /// training leaves (momentum 0.1, i.e. mostly the last ~10 batches, at earlier weights).
+    pub bn_recalibration: usize,
 }
 
 impl TrainConfig {
@@ -320,6 +326,7 @@ impl Default for TrainConfig {
             lr_decay_at: None,
             lr_decay_factor: 0.1,
             tensorboard: true,
+            bn_recalibration: 0,
         }
     }
 }

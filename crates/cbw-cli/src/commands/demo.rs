@@ -137,6 +137,11 @@ pub struct WorldAndBudget {
     /// Clip each parameter's gradient to this L2 norm (0 = no clipping).
     #[arg(long, default_value_t = 0.0)]
     pub grad_clip: f64,
+    /// Re-estimate BatchNorm's running statistics with the current weights over the last N
+    /// training batches before each evaluation and at the end (0: the exponential average
+    /// training leaves).
+    #[arg(long, default_value_t = 0)]
+    pub bn_recalibration: usize,
     /// Frames per training snippet (3, or 5 as in the paper's main setting: twice the
     /// references, about twice the time per step).
     #[arg(long, default_value_t = 3)]
@@ -196,6 +201,7 @@ impl WorldAndBudget {
         config.train.batch_size = self.batch_size;
         config.train.warmup_steps = self.warmup_steps;
         config.train.grad_clip_norm = (self.grad_clip > 0.0).then_some(self.grad_clip);
+        config.train.bn_recalibration = self.bn_recalibration;
         config.data.snippet_length = self.snippet_length;
         config.train.seed = self.seed;
         config.data.augment.enabled = !self.no_augment;

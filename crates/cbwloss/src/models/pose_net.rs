@@ -202,6 +202,14 @@ pub struct CameraNet<B: Backend> {
 }
 
 impl<B: Backend> CameraNet<B> {
+    /// The BatchNorms of the RN18 pose encoder (none for PN7 and PN7*).
+    pub fn batch_norms_mut(&mut self) -> Vec<&mut burn::nn::BatchNorm<B>> {
+        self.encoder
+            .as_mut()
+            .map(|e| e.batch_norms_mut())
+            .unwrap_or_default()
+    }
+
     /// Number of reference frames this network predicts poses for.
     pub fn num_refs(&self) -> usize {
         self.num_refs

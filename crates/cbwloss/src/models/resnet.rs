@@ -120,6 +120,14 @@ impl<B: Backend> Block<B> {
         }
     }
 
+    /// The block's BatchNorms, in order.
+    fn batch_norms_mut(&mut self) -> Vec<&mut BatchNorm<B>> {
+        let mut out = vec![&mut self.bn1, &mut self.bn2];
+        out.extend(self.bn3.as_mut());
+        out.extend(self.downsample.as_mut().map(|d| &mut d.bn));
+        out
+    }
+
     fn forward(&self, x: Tensor<B, 4>) -> Tensor<B, 4> {
         let identity = match &self.downsample {
             Some(d) => bn(&d.bn, d.conv.forward(x.clone())),
@@ -186,6 +194,22 @@ pub struct ResNet<B: Backend> {
 }
 
 impl<B: Backend> ResNet<B> {
+    /// Every BatchNorm of the encoder (the stem's, then each block's), for code that changes
+    /// their running statistics ([`crate::train::recalibrate_batch_norm`]).
+    pub fn batch_norms_mut(&mut self) -> Vec<&mut BatchNorm<B>> {
+        let mut out = vec![&mut self.bn1];
+        for block in self
+            .layer1
+            .iter_mut()
+            .chain(self.layer2.iter_mut())
+            .chain(self.layer3.iter_mut())
+            .chain(self.layer4.iter_mut())
+        {
+            out.extend(block.batch_norms_mut());
+        }
+        out
+    }
+
     /// The five feature maps: the stem (1/2), layer1 (1/4), layer2 (1/8), layer3 (1/16),
     /// layer4 (1/32). `x`: `[B, C_in, H, W]`; channels per [`Backbone::channels`].
     pub fn forward(&self, x: Tensor<B, 4>) -> [Tensor<B, 4>; 5] {

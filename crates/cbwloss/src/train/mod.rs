@@ -9,7 +9,8 @@ pub mod tensorboard;
 pub mod trainer;
 
 pub use model::{
-    forward_loss, forward_loss_given_poses, predict_poses, CbwModel, ForwardPass, PoseOutput,
+    forward_loss, forward_loss_given_poses, predict_poses, recalibrate_batch_norm, CbwModel,
+    ForwardPass, PoseOutput,
 };
 pub use trainer::{
     NoopObserver, Probe, StepReport, TrainObserver, TrainSummary, Trainer, ValidationReport,

@@ -1,8 +1,12 @@
 //! The jointly trained model (DepthNet + CameraNet) and the forward pass of the loss.
 
 use burn::{
-    module::Module,
-    tensor::{backend::Backend, Device, Tensor},
+    module::{Module, ModuleVisitor, Param, RunningState},
+    nn::BatchNorm,
+    tensor::{
+        backend::{AutodiffBackend, Backend},
+        Device, Tensor,
+    },
 };
 
 use crate::{
@@ -22,6 +26,15 @@ pub struct CbwModel<B: Backend> {
     pub camera: CameraNet<B>,
 }
 
+/// Reads every float parameter, which makes burn draw the lazily initialised ones.
+struct DrawNow;
+
+impl<B: Backend> ModuleVisitor<B> for DrawNow {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<B, D>>) {
+        let _ = param.val();
+    }
+}
+
 /// Serialises seeded initialisations: burn's backend RNG is global, so two models initialised
 /// at once (threads, parallel tests) would otherwise interleave their draws.
 static SEEDED_INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -32,7 +45,14 @@ impl<B: Backend> CbwModel<B> {
     pub fn init_seeded(config: &Config, device: &Device<B>, seed: u64) -> Self {
         let _guard = SEEDED_INIT.lock().unwrap_or_else(|e| e.into_inner());
         B::seed(device, seed);
-        Self::init(config, device)
+        let model = Self::init(config, device);
+        // burn draws a parameter's initial values when it is first read, not when the module
+        // is built; read every one now, under the lock and right after seeding, so that the
+        // weights depend on the seed alone (not on what else draws from the RNG before the
+        // first forward pass), and so that clones share the weights rather than each drawing
+        // its own.
+        model.visit(&mut DrawNow);
+        model
     }
 
     /// Fresh networks for a configuration (from the backend RNG's current state).
@@ -50,6 +70,60 @@ impl<B: Backend> CbwModel<B> {
             .init(device),
         }
     }
+}
+
+impl<B: Backend> CbwModel<B> {
+    /// Every BatchNorm of both networks: DepthNet's encoder, then CameraNet's (RN18 only).
+    pub fn batch_norms_mut(&mut self) -> Vec<&mut BatchNorm<B>> {
+        let mut out = self.depth.encoder.batch_norms_mut();
+        out.extend(self.camera.batch_norms_mut());
+        out
+    }
+}
+
+/// A copy of `model` whose BatchNorm running statistics are re-estimated with its current
+/// weights: the plain average of the batch statistics over `batches` (each batch's network
+/// input through DepthNet, all its frames at once as in training, and through CameraNet),
+/// instead of the exponential average that training leaves, taken over earlier weights
+/// ("precise BN", Wu & Johnson 2021). `model` itself, whose running statistics the copy no
+/// longer shares, is unchanged. Needs an autodiff backend (BatchNorm uses batch statistics
+/// only there); with no batches, or no BatchNorm, the copy keeps the statistics it had.
+pub fn recalibrate_batch_norm<B: AutodiffBackend>(
+    model: &CbwModel<B>,
+    batches: &[DeviceBatch<B>],
+    inverse: InversePose,
+) -> CbwModel<B> {
+    let mut copy = model.clone();
+    let momenta: Vec<f64> = copy
+        .batch_norms_mut()
+        .iter()
+        .map(|bn| bn.momentum)
+        .collect();
+    if batches.is_empty() || momenta.is_empty() {
+        return copy;
+    }
+    for bn in copy.batch_norms_mut() {
+        // A clone shares its running statistics' storage: give the copy its own.
+        bn.running_mean = RunningState::from_record(bn.running_mean.clone().into_record());
+        bn.running_var = RunningState::from_record(bn.running_var.clone().into_record());
+    }
+    for (k, batch) in batches.iter().enumerate() {
+        // Momentum 1/(k+1): after batch k the statistic is the mean over batches 0..=k.
+        for bn in copy.batch_norms_mut() {
+            bn.momentum = 1.0 / (k + 1) as f64;
+        }
+        let (tgt, refs) = batch.network_input();
+        let mut all = vec![tgt.clone()];
+        all.extend(refs.iter().cloned());
+        let _ = copy.depth.forward(Tensor::cat(all, 0));
+        if !copy.camera.batch_norms_mut().is_empty() {
+            let _ = predict_poses(&copy.camera, tgt, refs, inverse);
+        }
+    }
+    for (bn, m) in copy.batch_norms_mut().into_iter().zip(momenta) {
+        bn.momentum = m;
+    }
+    copy
 }
 
 /// The poses of a batch in both directions.

@@ -2,6 +2,7 @@
 //! validation every epoch, atomic checkpoints, clean stop on request, NaN/Inf detection.
 
 use std::{
+    collections::VecDeque,
     path::{Path, PathBuf},
     sync::{atomic::AtomicBool, atomic::Ordering, mpsc},
     time::Instant,
@@ -25,7 +26,7 @@ use crate::viz::Picture;
 use super::{
     checkpoint::{self, TrainState},
     metrics_log::{LogRecord, MetricsLog},
-    model::{forward_loss, CbwModel},
+    model::{forward_loss, recalibrate_batch_norm, CbwModel},
 };
 use crate::{
     config::{Config, RESOLVED_CONFIG_FILE},
@@ -577,6 +578,9 @@ impl<B: AutodiffBackend> Trainer<B> {
             .ok_or_else(|| CbwError::Invalid("trainer has no model".into()))?;
         let mut optim = self.optim.clone();
         let mut state = self.state;
+        // The last training batches, for the BatchNorm recalibration before evaluations.
+        let keep = self.config.train.bn_recalibration;
+        let mut recent: VecDeque<HostBatch> = VecDeque::with_capacity(keep + 1);
         while state.step < total {
             let lr = self.config.train.learning_rate_at(state.step, total);
             if stop.load(Ordering::SeqCst) {
@@ -591,6 +595,12 @@ impl<B: AutodiffBackend> Trainer<B> {
             let data_ms = t0.elapsed().as_secs_f64() * 1e3;
             let t1 = Instant::now();
             let batch = host.to_device::<B>(&self.device);
+            if keep > 0 {
+                recent.push_back(host);
+                if recent.len() > keep {
+                    recent.pop_front();
+                }
+            }
             let loss = self.loss_at(state.step);
             let pass = forward_loss(&model, &batch, loss, self.config.model.inverse_pose);
             let values = pass.loss.breakdown.values();
@@ -697,8 +707,21 @@ impl<B: AutodiffBackend> Trainer<B> {
                 step_ms,
             });
             summary.last = Some(values);
+            let at_end = state.step == total;
+            let probing = probe
+                .as_deref()
+                .is_some_and(|p| state.step.is_multiple_of(p.every.max(1)) || at_end);
+            let validating = end_of_epoch && self.val.is_some();
+            // With `bn_recalibration`, evaluations see statistics re-estimated with the current
+            // weights; at the end the model keeps them (the final checkpoint, the caller).
+            if keep > 0 && at_end {
+                model = self.recalibrated(&model, &recent);
+            }
+            let recalibrated = (keep > 0 && !at_end && (probing || validating))
+                .then(|| self.recalibrated(&model, &recent));
+            let eval_model = recalibrated.as_ref().unwrap_or(&model);
             if end_of_epoch {
-                if let Some(report) = self.validate(&model, epoch, state.step)? {
+                if let Some(report) = self.validate(eval_model, epoch, state.step)? {
                     log.write(&LogRecord::Validation {
                         step: report.step,
                         epoch: report.epoch,
@@ -713,8 +736,8 @@ impl<B: AutodiffBackend> Trainer<B> {
                 }
             }
             if let Some(p) = probe.as_deref_mut() {
-                if state.step.is_multiple_of(p.every.max(1)) || state.step == total {
-                    let record = (p.call)(state.step, &model.valid())?;
+                if probing {
+                    let record = (p.call)(state.step, &eval_model.valid())?;
                     if let (Some(tb), LogRecord::Test { step, depth, ate }) = (tb.as_mut(), &record)
                     {
                         write_test_events(tb, *step, depth, ate)?;
@@ -732,6 +755,16 @@ impl<B: AutodiffBackend> Trainer<B> {
             }
         }
         Ok((model, optim, state))
+    }
+
+    /// `model` with its BatchNorm statistics re-estimated over `recent` (the last training
+    /// batches; see [`recalibrate_batch_norm`]).
+    fn recalibrated(&self, model: &CbwModel<B>, recent: &VecDeque<HostBatch>) -> CbwModel<B> {
+        let batches: Vec<_> = recent
+            .iter()
+            .map(|h| h.to_device::<B>(&self.device))
+            .collect();
+        recalibrate_batch_norm(model, &batches, self.config.model.inverse_pose)
     }
 
     /// Writes a checkpoint of the current position and reports it.

@@ -36,6 +36,9 @@ pub mod tol {
     pub const CONV_F64_REL: f64 = 1e-12;
     /// Evaluation results vs the NumPy golden file (relative; inputs are f32, sums in f64).
     pub const EVAL_GOLDEN_REL: f64 = 1e-6;
+    /// A BatchNorm statistic recalibrated over two batches against the mean of each batch's
+    /// (f32 running averages), relative to 1 + |value|.
+    pub const BN_RECALIBRATION: f64 = 1e-5;
     /// Fused CPU kernels vs their composed reference, both f32 (relative to the largest value):
     /// the sums run in a different order.
     pub const FUSED_F32_REL: f64 = 2e-5;

@@ -350,3 +350,149 @@ fn a_run_writes_tensorboard_events() {
     std::fs::write(&files[0], bytes).expect("writes");
     assert!(read_events(&files[0]).is_err());
 }
+
+#[test]
+fn batch_norm_recalibration_averages_the_batch_statistics_of_the_current_weights() {
+    use cbwloss::train::CbwModel;
+    use cbwloss::{bench::synthetic_batch, config::Config, train::recalibrate_batch_norm};
+    let mut config = Config::default();
+    config.data.height = 64;
+    config.data.width = 128;
+    config.model.pose_net = "resnet18".parse().expect("pose net");
+    let config = config.resolve().expect("valid config");
+    let device = dev();
+    let inverse = config.model.inverse_pose;
+    let batch = |seed| synthetic_batch(&config, seed).to_device::<B>(&device);
+    let (a, b) = (batch(3), batch(4));
+    // Every running statistic of both networks, in module order.
+    let stats = |m: &CbwModel<B>| -> Vec<Vec<f64>> {
+        let mut m = m.clone();
+        m.batch_norms_mut()
+            .into_iter()
+            .flat_map(|bn| {
+                [
+                    to_vec(bn.running_mean.value_sync()),
+                    to_vec(bn.running_var.value_sync()),
+                ]
+            })
+            .collect()
+    };
+    let momenta = |m: &CbwModel<B>| -> Vec<f64> {
+        m.clone()
+            .batch_norms_mut()
+            .iter()
+            .map(|bn| bn.momentum)
+            .collect()
+    };
+    let model = CbwModel::<B>::init_seeded(&config, &device, 7);
+    // The same weights (the same seed) with the running statistics a training pass moved.
+    let moved = CbwModel::<B>::init_seeded(&config, &device, 7);
+    let _ = cbwloss::train::forward_loss(&moved, &batch(5), &config.loss.build(), inverse);
+    let before = stats(&model);
+    assert_ne!(
+        before,
+        stats(&moved),
+        "the statistics moved by a training pass"
+    );
+
+    let ab = recalibrate_batch_norm(&model, &[a.clone(), b.clone()], inverse);
+    let only_a = recalibrate_batch_norm(&model, std::slice::from_ref(&a), inverse);
+    let only_b = recalibrate_batch_norm(&model, std::slice::from_ref(&b), inverse);
+    let from_moved = recalibrate_batch_norm(&moved, &[a.clone(), b.clone()], inverse);
+    assert_eq!(
+        stats(&model),
+        before,
+        "the model itself keeps its statistics"
+    );
+    assert_eq!(momenta(&ab), momenta(&model), "the momentum is restored");
+    let n = before.len();
+    assert!(
+        n >= 2 * 20 * 2,
+        "DepthNet's and the RN18 pose net's BatchNorms: {n} statistics"
+    );
+    let (s_ab, s_a, s_b, s_moved) = (
+        stats(&ab),
+        stats(&only_a),
+        stats(&only_b),
+        stats(&from_moved),
+    );
+    for i in 0..n {
+        assert_ne!(s_a[i], s_b[i], "two batches differ in statistic {i}");
+        for j in 0..s_ab[i].len() {
+            let mean = 0.5 * (s_a[i][j] + s_b[i][j]);
+            let scale = 1.0 + mean.abs();
+            assert!(
+                (s_ab[i][j] - mean).abs() <= tol::BN_RECALIBRATION * scale,
+                "statistic {i}[{j}]: over two batches {} against the mean of each {mean}",
+                s_ab[i][j]
+            );
+            assert!(
+                (s_moved[i][j] - s_ab[i][j]).abs() <= tol::BN_RECALIBRATION * scale,
+                "statistic {i}[{j}] depends on the statistics training left"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_seeded_model_has_its_weights_at_once_whatever_draws_from_the_rng_later() {
+    use burn::{
+        module::{Module, ModuleVisitor, Param},
+        tensor::{Distribution, Tensor},
+    };
+    use cbwloss::train::CbwModel;
+    struct Values(Vec<Vec<f64>>);
+    impl ModuleVisitor<B> for Values {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<B, D>>) {
+            self.0.push(to_vec(param.val()));
+        }
+    }
+    let values = |m: &CbwModel<B>| {
+        let mut v = Values(Vec::new());
+        m.visit(&mut v);
+        v.0
+    };
+    let c = cbwloss::config::Config::default()
+        .resolve()
+        .expect("valid config");
+    let first = CbwModel::<B>::init_seeded(&c, &dev(), 11);
+    let copy = first.clone();
+    // Something else draws from the backend's global RNG before either is read.
+    let _ = Tensor::<B, 1>::random([1000], Distribution::Default, &dev());
+    let second = CbwModel::<B>::init_seeded(&c, &dev(), 11);
+    let (v1, v2) = (values(&first), values(&second));
+    assert!(v1.len() > 100, "both networks' parameters: {}", v1.len());
+    assert!(v1 == v2, "the same seed gives the same weights");
+    assert!(values(&copy) == v1, "a clone shares the weights");
+    let other = CbwModel::<B>::init_seeded(&c, &dev(), 12);
+    assert!(values(&other) != v1, "another seed gives other weights");
+}
+
+#[test]
+fn batch_norm_recalibration_changes_the_evaluations_not_the_training() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let run = |keep: usize, name: &str| {
+        let mut c = tiny_config(&world, 3);
+        c.train.bn_recalibration = keep;
+        Trainer::<B>::new(c, &tmp.path().join(name), dev(), false)
+            .expect("trainer")
+            .run(&AtomicBool::new(false), &NoopObserver)
+            .expect("trains")
+    };
+    let (plain, recal) = (run(0, "plain"), run(2, "recal"));
+    assert_eq!(plain.losses, recal.losses, "the same training");
+    assert_eq!(plain.validation.len(), recal.validation.len());
+    let abs_rel = |s: &cbwloss::train::TrainSummary| -> Vec<f64> {
+        s.validation
+            .iter()
+            .map(|v| v.depth.as_ref().expect("depth metrics").abs_rel)
+            .collect()
+    };
+    let (a, b) = (abs_rel(&plain), abs_rel(&recal));
+    assert!(
+        a.iter().zip(&b).all(|(x, y)| x != y),
+        "every validation sees other statistics: {a:?} against {b:?}"
+    );
+}
