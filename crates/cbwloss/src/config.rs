@@ -289,6 +289,11 @@ pub struct TrainConfig {
     /// checkpoint keeps them. 0 (the paper, and PyTorch's practice): the exponential average
     /// training leaves (momentum 0.1, i.e. mostly the last ~10 batches, at earlier weights).
     pub bn_recalibration: usize,
+    /// Evaluate an exponential moving average of the weights with this decay, in [0, 1)
+    /// ([`crate::train::WeightAverage`]: about the last 1/(1 - decay) steps): validation, the
+    /// demo's test points and the end of the run, whose final checkpoint holds the average.
+    /// Training itself is unchanged. 0 (the paper): the weights of the last step.
+    pub weight_average: f64,
 }
 
 impl TrainConfig {
@@ -327,6 +332,7 @@ impl Default for TrainConfig {
             lr_decay_factor: 0.1,
             tensorboard: true,
             bn_recalibration: 0,
+            weight_average: 0.0,
         }
     }
 }
@@ -507,6 +513,7 @@ impl Config {
         finite_in("weight_decay", t.weight_decay, 0.0, 1.0, false)?;
         finite_in("beta1", t.beta1, 0.0, 1.0, true)?;
         finite_in("beta2", t.beta2, 0.0, 1.0, true)?;
+        finite_in("weight_average", t.weight_average, 0.0, 1.0, true)?;
         if !(t.adam_epsilon > 0.0 && t.adam_epsilon < 1.0) {
             return Err(invalid(format!(
                 "train.adam_epsilon = {} must be in (0, 1)",

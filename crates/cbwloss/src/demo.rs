@@ -250,7 +250,7 @@ pub fn run_demo<B: AutodiffBackend>(
 
     let t2 = Instant::now();
     let model = trainer
-        .model()
+        .evaluation_model()
         .ok_or_else(|| CbwError::Invalid("the trainer lost its model".into()))?
         .valid();
     let (h, w) = (config.data.height, config.data.width);

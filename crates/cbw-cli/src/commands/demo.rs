@@ -142,6 +142,10 @@ pub struct WorldAndBudget {
     /// training leaves).
     #[arg(long, default_value_t = 0)]
     pub bn_recalibration: usize,
+    /// Evaluate (and keep at the end) an exponential moving average of the weights with this
+    /// decay (0.99: about the last 100 steps; 0: the last step's weights).
+    #[arg(long, default_value_t = 0.0)]
+    pub weight_average: f64,
     /// Frames per training snippet (3, or 5 as in the paper's main setting: twice the
     /// references, about twice the time per step).
     #[arg(long, default_value_t = 3)]
@@ -202,6 +206,7 @@ impl WorldAndBudget {
         config.train.warmup_steps = self.warmup_steps;
         config.train.grad_clip_norm = (self.grad_clip > 0.0).then_some(self.grad_clip);
         config.train.bn_recalibration = self.bn_recalibration;
+        config.train.weight_average = self.weight_average;
         config.data.snippet_length = self.snippet_length;
         config.train.seed = self.seed;
         config.data.augment.enabled = !self.no_augment;

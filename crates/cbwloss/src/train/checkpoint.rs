@@ -6,7 +6,8 @@
 //! checkpoints/step-00000123/{model.mpk, optimizer.mpk, state.json, config.toml, manifest.json}
 //! checkpoints/latest            the name of the newest complete checkpoint
 //! ```
-//! (A checkpoint written by `cbw import`, [`save_model_only`], has no `optimizer.mpk`.)
+//! (A checkpoint written by `cbw import`, [`save_model_only`], has no `optimizer.mpk`; one of a run
+//! with a weight average, [`save_with_average`], also holds `average.mpk`.)
 //! The guarantees:
 //! - A checkpoint is written into `checkpoints/.tmp-step-…`, every file fsync'ed, the folder
 //!   fsync'ed, renamed into place (the parent fsync'ed), and only then named in `latest`
@@ -97,6 +98,7 @@ const TMP_PREFIX: &str = ".tmp-";
 const LATEST_TMP: &str = ".latest.tmp";
 const MODEL_FILE: &str = "model.mpk";
 const OPTIMIZER_FILE: &str = "optimizer.mpk";
+const AVERAGE_FILE: &str = "average.mpk";
 const STATE_FILE: &str = "state.json";
 
 fn recorder() -> NamedMpkBytesRecorder<FullPrecisionSettings> {
@@ -225,11 +227,60 @@ where
     M: AutodiffModule<B>,
     O: Optimizer<M, B>,
 {
+    save_with_average(run_dir, model, optim, None, state, config_toml, keep)
+}
+
+/// [`save`], plus the run's weight average ([`crate::train::WeightAverage`]) in
+/// `average.mpk` when there is one, so that a resumed run goes on with the same average.
+pub fn save_with_average<B, M, O>(
+    run_dir: &Path,
+    model: &M,
+    optim: &O,
+    average: Option<&M::InnerModule>,
+    state: TrainState,
+    config_toml: &str,
+    keep: usize,
+) -> Result<PathBuf>
+where
+    B: AutodiffBackend,
+    M: AutodiffModule<B>,
+    O: Optimizer<M, B>,
+{
     commit(run_dir, state, keep, |tmp| {
         let optim_bytes = Recorder::<B>::record(&recorder(), optim.to_record(), ())
             .map_err(|e| ckpt_err(&tmp.join(OPTIMIZER_FILE), e))?;
-        write_folder(tmp, model, Some(optim_bytes), state, config_toml)
+        let mut extra = vec![(OPTIMIZER_FILE, optim_bytes)];
+        if let Some(avg) = average {
+            let bytes =
+                Recorder::<B::InnerBackend>::record(&recorder(), avg.clone().into_record(), ())
+                    .map_err(|e| ckpt_err(&tmp.join(AVERAGE_FILE), e))?;
+            extra.push((AVERAGE_FILE, bytes));
+        }
+        write_folder(tmp, model, extra, state, config_toml)
     })
+}
+
+/// The weight average a checkpoint folder holds (`average.mpk`, written by
+/// [`save_with_average`]), verified against the manifest and loaded into `model`; `None` when
+/// the checkpoint has none.
+pub fn load_average<B: Backend, M: Module<B>>(
+    dir: &Path,
+    model: M,
+    device: &Device<B>,
+) -> Result<Option<M>> {
+    let manifest = read_manifest(dir)?;
+    if !manifest
+        .as_ref()
+        .is_some_and(|m| m.files.contains_key(AVERAGE_FILE))
+    {
+        return Ok(None);
+    }
+    let path = dir.join(AVERAGE_FILE);
+    let bytes = read_verified(dir, AVERAGE_FILE, manifest.as_ref())?;
+    let record = Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| model.load_record(record)))
+        .map(Some)
+        .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))
 }
 
 /// Writes a checkpoint that holds a model and no optimizer state — weights that come from
@@ -248,7 +299,7 @@ where
     M: Module<B>,
 {
     commit(run_dir, state, 1, |tmp| {
-        write_folder(tmp, model, None, state, config_toml)
+        write_folder(tmp, model, Vec::new(), state, config_toml)
     })
 }
 
@@ -302,7 +353,7 @@ fn commit(
 fn write_folder<B, M>(
     tmp: &Path,
     model: &M,
-    optim_bytes: Option<Vec<u8>>,
+    extra: Vec<(&str, Vec<u8>)>,
     state: TrainState,
     config_toml: &str,
 ) -> Result<()>
@@ -314,8 +365,8 @@ where
         .map_err(|e| ckpt_err(&tmp.join(MODEL_FILE), e))?;
     let state_text = serde_json::to_string_pretty(&state).map_err(|e| ckpt_err(tmp, e))?;
     let mut files: Vec<(&str, &[u8])> = vec![(MODEL_FILE, &model_bytes)];
-    if let Some(bytes) = &optim_bytes {
-        files.push((OPTIMIZER_FILE, bytes));
+    for (name, bytes) in &extra {
+        files.push((name, bytes));
     }
     files.push((STATE_FILE, state_text.as_bytes()));
     files.push((crate::config::RESOLVED_CONFIG_FILE, config_toml.as_bytes()));
@@ -492,7 +543,8 @@ pub fn load_model<B: Backend, M: Module<B>>(dir: &Path, model: M, device: &Devic
 }
 
 /// The model of a run directory's newest checkpoint, with the run's resolved configuration
-/// (so inference and evaluation never repeat training flags).
+/// (so inference and evaluation never repeat training flags): its weight average when the
+/// checkpoint holds one (`train.weight_average`), else its trained weights.
 pub fn load_run<B: Backend>(
     run_dir: &Path,
     device: &Device<B>,
@@ -501,6 +553,14 @@ pub fn load_run<B: Backend>(
     let dir = latest(run_dir)?
         .ok_or_else(|| ckpt_err(run_dir, "the run directory has no checkpoint yet"))?;
     let model = load_model(&dir, crate::train::CbwModel::init(&config, device), device)?;
+    // A run that keeps a weight average is evaluated (and so run) with it.
+    let model = match load_average(&dir, model.clone(), device)? {
+        Some(avg) => {
+            tracing::info!("{}: the run's weight average (average.mpk)", dir.display());
+            avg
+        }
+        None => model,
+    };
     Ok((config, model))
 }
 

@@ -1,6 +1,7 @@
 //! Training (SPEC §7): the joint model, the loss forward pass, the optimisation loop with
 //! validation, checkpoints (atomic, resumable), the metrics log and run directories.
 
+pub mod average;
 pub mod checkpoint;
 pub mod lock;
 pub mod metrics_log;
@@ -8,6 +9,7 @@ pub mod model;
 pub mod tensorboard;
 pub mod trainer;
 
+pub use average::WeightAverage;
 pub use model::{
     forward_loss, forward_loss_given_poses, predict_poses, recalibrate_batch_norm, CbwModel,
     ForwardPass, PoseOutput,

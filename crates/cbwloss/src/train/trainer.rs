@@ -24,6 +24,7 @@ use crate::train::tensorboard::{EventWriter, TB_DIR};
 use crate::viz::Picture;
 
 use super::{
+    average::WeightAverage,
     checkpoint::{self, TrainState},
     metrics_log::{LogRecord, MetricsLog},
     model::{forward_loss, recalibrate_batch_norm, CbwModel},
@@ -233,6 +234,8 @@ pub struct Trainer<B: AutodiffBackend> {
     train: SnippetDataset,
     val: Option<SnippetDataset>,
     model: Option<CbwModel<B>>,
+    /// The weight average evaluations use (`train.weight_average` > 0).
+    average: Option<WeightAverage<B>>,
     optim: Optim<B>,
     state: TrainState,
     loss: CbwLoss,
@@ -240,6 +243,10 @@ pub struct Trainer<B: AutodiffBackend> {
     warmup_loss: Option<CbwLoss>,
     _lock: super::lock::RunLock,
 }
+
+/// Where a training loop left off: the model, the optimizer, the position and the weight
+/// average.
+type Position<B> = (CbwModel<B>, Optim<B>, TrainState, Option<WeightAverage<B>>);
 
 /// Validation targets shown in each epoch's `pictures/val_epoch_NNN.png`.
 const VAL_PANEL_ROWS: usize = 4;
@@ -363,6 +370,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         }
         let mut optim = optimizer::<B>(&config);
         let mut state = TrainState::default();
+        let mut resumed_average = None;
         let newest = checkpoint::latest(run_dir)?;
         if resume {
             let ckpt = newest.ok_or_else(|| CbwError::Checkpoint {
@@ -372,6 +380,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                     .into(),
             })?;
             let (m, o, s) = checkpoint::load(&ckpt, model, optim, &device)?;
+            resumed_average = checkpoint::load_average(&ckpt, m.valid(), &device)?;
             s.validate(steps_per_epoch)
                 .map_err(|message| CbwError::Checkpoint {
                     path: ckpt.join("state.json"),
@@ -405,6 +414,13 @@ impl<B: AutodiffBackend> Trainer<B> {
         }
         let loss = config.loss.build();
         let warmup_loss = config.loss.build_warmup();
+        let decay = config.train.weight_average;
+        // A run resumed from a checkpoint without an average (one that started without it)
+        // starts its average at the resumed weights.
+        let average = (decay > 0.0).then(|| match resumed_average {
+            Some(avg) => WeightAverage::resume(avg, decay),
+            None => WeightAverage::start(&model, decay),
+        });
         Ok(Self {
             config,
             run_dir: run_dir.to_path_buf(),
@@ -412,6 +428,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             train,
             val,
             model: Some(model),
+            average,
             optim,
             state,
             loss,
@@ -441,6 +458,15 @@ impl<B: AutodiffBackend> Trainer<B> {
     /// The current model.
     pub fn model(&self) -> Option<&CbwModel<B>> {
         self.model.as_ref()
+    }
+
+    /// The networks evaluations score: the weight average when the run keeps one
+    /// (`train.weight_average`), else the trained model.
+    pub fn evaluation_model(&self) -> Option<CbwModel<B>> {
+        match &self.average {
+            Some(avg) => Some(avg.autodiff_model()),
+            None => self.model.clone(),
+        }
     }
 
     /// Batches per epoch (the last partial batch is dropped, so every batch has the same size).
@@ -550,8 +576,9 @@ impl<B: AutodiffBackend> Trainer<B> {
                 probe.as_mut(),
             )
         });
-        let (model, optim, state) = result?;
+        let (model, optim, state, average) = result?;
         self.model = Some(model);
+        self.average = average;
         self.optim = optim;
         self.state = state;
         summary.steps = state.step;
@@ -571,12 +598,13 @@ impl<B: AutodiffBackend> Trainer<B> {
         tb: &mut Option<EventWriter>,
         summary: &mut TrainSummary,
         mut probe: Option<&mut Probe<'_, B>>,
-    ) -> Result<(CbwModel<B>, Optim<B>, TrainState)> {
+    ) -> Result<Position<B>> {
         let mut model = self
             .model
             .clone()
             .ok_or_else(|| CbwError::Invalid("trainer has no model".into()))?;
         let mut optim = self.optim.clone();
+        let mut average = self.average.clone();
         let mut state = self.state;
         // The last training batches, for the BatchNorm recalibration before evaluations.
         let keep = self.config.train.bn_recalibration;
@@ -584,7 +612,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         while state.step < total {
             let lr = self.config.train.learning_rate_at(state.step, total);
             if stop.load(Ordering::SeqCst) {
-                self.checkpoint(&model, &optim, state, observer, summary)?;
+                self.checkpoint(&model, &optim, average.as_ref(), state, observer, summary)?;
                 summary.stopped = true;
                 break;
             }
@@ -650,6 +678,9 @@ impl<B: AutodiffBackend> Trainer<B> {
                     });
                 }
             }
+            if let Some(avg) = average.as_mut() {
+                avg.update(&model, state.step);
+            }
             let step_ms = t1.elapsed().as_secs_f64() * 1e3;
             let epoch = state.epoch;
             state.step += 1;
@@ -712,14 +743,22 @@ impl<B: AutodiffBackend> Trainer<B> {
                 .as_deref()
                 .is_some_and(|p| state.step.is_multiple_of(p.every.max(1)) || at_end);
             let validating = end_of_epoch && self.val.is_some();
-            // With `bn_recalibration`, evaluations see statistics re-estimated with the current
-            // weights; at the end the model keeps them (the final checkpoint, the caller).
-            if keep > 0 && at_end {
-                model = self.recalibrated(&model, &recent);
-            }
-            let recalibrated = (keep > 0 && !at_end && (probing || validating))
-                .then(|| self.recalibrated(&model, &recent));
-            let eval_model = recalibrated.as_ref().unwrap_or(&model);
+            // Evaluations see the weight average (`weight_average`) and statistics
+            // re-estimated with the weights they score (`bn_recalibration`). At the end those
+            // statistics are kept (in the average when there is one, else in the model) for
+            // the final checkpoint and the caller; the trained weights stay as they are.
+            let transformed = keep > 0 || average.is_some();
+            let evaluated = (transformed && (probing || validating || at_end)).then(|| {
+                let m = self.for_evaluation(&model, average.as_ref(), &recent);
+                if at_end && keep > 0 {
+                    match average.as_mut() {
+                        Some(avg) => avg.model = m.valid(),
+                        None => model = m.clone(),
+                    }
+                }
+                m
+            });
+            let eval_model = evaluated.as_ref().unwrap_or(&model);
             if end_of_epoch {
                 if let Some(report) = self.validate(eval_model, epoch, state.step)? {
                     log.write(&LogRecord::Validation {
@@ -751,20 +790,33 @@ impl<B: AutodiffBackend> Trainer<B> {
                 || end_of_epoch
                 || state.step == total
             {
-                self.checkpoint(&model, &optim, state, observer, summary)?;
+                self.checkpoint(&model, &optim, average.as_ref(), state, observer, summary)?;
             }
         }
-        Ok((model, optim, state))
+        Ok((model, optim, state, average))
     }
 
-    /// `model` with its BatchNorm statistics re-estimated over `recent` (the last training
-    /// batches; see [`recalibrate_batch_norm`]).
-    fn recalibrated(&self, model: &CbwModel<B>, recent: &VecDeque<HostBatch>) -> CbwModel<B> {
+    /// The model evaluations score: the weight average when there is one (else `model`), its
+    /// BatchNorm statistics re-estimated over `recent` (the last training batches; see
+    /// [`recalibrate_batch_norm`]) when `bn_recalibration` is set.
+    fn for_evaluation(
+        &self,
+        model: &CbwModel<B>,
+        average: Option<&WeightAverage<B>>,
+        recent: &VecDeque<HostBatch>,
+    ) -> CbwModel<B> {
+        let base = match average {
+            Some(avg) => avg.autodiff_model(),
+            None => model.clone(),
+        };
+        if recent.is_empty() {
+            return base;
+        }
         let batches: Vec<_> = recent
             .iter()
             .map(|h| h.to_device::<B>(&self.device))
             .collect();
-        recalibrate_batch_norm(model, &batches, self.config.model.inverse_pose)
+        recalibrate_batch_norm(&base, &batches, self.config.model.inverse_pose)
     }
 
     /// Writes a checkpoint of the current position and reports it.
@@ -772,14 +824,16 @@ impl<B: AutodiffBackend> Trainer<B> {
         &self,
         model: &CbwModel<B>,
         optim: &Optim<B>,
+        average: Option<&WeightAverage<B>>,
         state: TrainState,
         observer: &dyn TrainObserver,
         summary: &mut TrainSummary,
     ) -> Result<()> {
-        let dir = checkpoint::save(
+        let dir = checkpoint::save_with_average(
             &self.run_dir,
             model,
             optim,
+            average.map(|a| &a.model),
             state,
             &self.config.to_toml(),
             self.config.train.keep_checkpoints,

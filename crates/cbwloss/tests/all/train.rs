@@ -496,3 +496,112 @@ fn batch_norm_recalibration_changes_the_evaluations_not_the_training() {
         "every validation sees other statistics: {a:?} against {b:?}"
     );
 }
+
+#[test]
+fn the_weight_average_blends_each_update_in_with_its_decay() {
+    use burn::module::{Module, ModuleVisitor, Param};
+    use burn::tensor::Tensor;
+    use cbwloss::train::{CbwModel, WeightAverage};
+    struct Values(Vec<Vec<f64>>);
+    impl<BK: burn::tensor::backend::Backend> ModuleVisitor<BK> for Values {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<BK, D>>) {
+            self.0.push(to_vec(param.val()));
+        }
+    }
+    fn values<BK: burn::tensor::backend::Backend>(m: &CbwModel<BK>) -> Vec<Vec<f64>> {
+        let mut v = Values(Vec::new());
+        m.visit(&mut v);
+        v.0
+    }
+    let c = cbwloss::config::Config::default()
+        .resolve()
+        .expect("valid config");
+    let a = CbwModel::<B>::init_seeded(&c, &dev(), 1);
+    // The same parameters (ids) holding other values: 0.5 - a.
+    struct Other;
+    impl burn::module::ModuleMapper<B> for Other {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<B, D>>) -> Param<Tensor<B, D>> {
+            let (id, t, mapper) = param.consume();
+            Param::from_mapped_value(id, t.neg().add_scalar(0.5), mapper)
+        }
+    }
+    let b = a.clone().map(&mut Other);
+    let mut avg = WeightAverage::start(&a, 0.99);
+    assert_eq!(avg.decay_at(0), 0.1, "(1 + t) / (10 + t) early on");
+    assert_eq!(avg.decay_at(10_000), 0.99, "the decay later");
+    avg.update(&b, 0);
+    avg.update(&b, 1);
+    // After two updates with b: d0·d1·a + (1 - d0·d1)·b, d0 = 1/10, d1 = 2/11.
+    let w = 0.1 * 2.0 / 11.0;
+    let (va, vb, got) = (values(&a), values(&b), values(&avg.model));
+    assert_eq!(got.len(), va.len());
+    let mut differing = 0;
+    for ((x, y), g) in va.iter().zip(&vb).zip(&got) {
+        for ((x, y), g) in x.iter().zip(y).zip(g) {
+            let want = w * x + (1.0 - w) * y;
+            assert!(
+                (g - want).abs() <= tol::POSE_F32 * (1.0 + want.abs()),
+                "{g} against {want}"
+            );
+            differing += usize::from(x != y);
+        }
+    }
+    assert!(
+        differing > 1000,
+        "the two models differ ({differing} values)"
+    );
+    assert_eq!(values(&a), va, "the trained model is not touched");
+}
+
+#[test]
+fn the_weight_average_changes_the_evaluations_not_the_training_and_resumes() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let config = |steps: usize, decay: f64| {
+        let mut c = tiny_config(&world, steps);
+        c.train.weight_average = decay;
+        c.train.checkpoint_every = 2;
+        c
+    };
+    let run = |c, name: &str, resume: bool| {
+        Trainer::<B>::new(c, &tmp.path().join(name), dev(), resume)
+            .expect("trainer")
+            .run(&AtomicBool::new(false), &NoopObserver)
+            .expect("trains")
+    };
+    let abs_rel = |s: &cbwloss::train::TrainSummary| -> Vec<f64> {
+        s.validation
+            .iter()
+            .map(|v| v.depth.as_ref().expect("depth metrics").abs_rel)
+            .collect()
+    };
+    let plain = run(config(4, 0.0), "plain", false);
+    let averaged = run(config(4, 0.9), "avg", false);
+    assert_eq!(plain.losses, averaged.losses, "the same training");
+    let (a, b) = (abs_rel(&plain), abs_rel(&averaged));
+    assert!(
+        a.iter().zip(&b).all(|(x, y)| x != y),
+        "every validation scores the average: {a:?} against {b:?}"
+    );
+    let ckpt = checkpoint::latest(&tmp.path().join("avg"))
+        .expect("reads")
+        .expect("a checkpoint");
+    assert!(
+        ckpt.join("average.mpk").exists(),
+        "the checkpoint holds the average"
+    );
+    // Stopped after 2 steps and resumed: the same average, so the same last validation.
+    let _ = run(config(2, 0.9), "halves", false);
+    let resumed = run(config(4, 0.9), "halves", true);
+    assert_eq!(
+        resumed.losses,
+        averaged.losses[2..],
+        "the same training after the resume"
+    );
+    assert_eq!(
+        abs_rel(&resumed).last(),
+        b.last(),
+        "the resumed run scores the same average"
+    );
+}
