@@ -164,3 +164,38 @@ fn step_flex<const D: usize>(
     });
     (from_primitive(p), state)
 }
+
+/// `avg·d + w·(1 - d)`, the weight average's update ([`crate::train::WeightAverage`]): on Flex
+/// with f32 tensors one parallel pass written into `avg`'s buffer when it is not shared (a copy
+/// otherwise); burn's composed ops elsewhere. `avg`, `w`: the same shape.
+pub fn blend<B: Backend, const D: usize>(
+    avg: Tensor<B, D>,
+    w: Tensor<B, D>,
+    d: f64,
+) -> Tensor<B, D> {
+    let usable = super::enabled()
+        && same::<B, CpuBackend>()
+        && avg.dtype() == DType::F32
+        && w.dtype() == DType::F32
+        && avg.shape() == w.shape();
+    if !usable {
+        return avg.mul_scalar(d) + w.mul_scalar(1.0 - d);
+    }
+    super::count_call();
+    let n = avg.shape().num_elements();
+    let mut a = writable(primitive(conv::<_, Tensor<CpuBackend, D>>(avg)));
+    let w = primitive(conv::<_, Tensor<CpuBackend, D>>(w));
+    let wv = values(&w).expect("f32 checked above");
+    let (d, e) = (d as f32, (1.0 - d) as f32);
+    const CHUNK: usize = 1 << 14;
+    let av = a.try_storage_mut::<f32>().expect("writable");
+    av[..n]
+        .par_chunks_mut(CHUNK)
+        .zip(wv[..n].par_chunks(CHUNK))
+        .for_each(|(a, w)| {
+            for (a, &w) in a.iter_mut().zip(w) {
+                *a = *a * d + w * e;
+            }
+        });
+    conv(from_primitive::<CpuBackend, D>(a))
+}

@@ -21,8 +21,8 @@ use super::CbwModel;
 /// [`super::recalibrate_batch_norm`]).
 #[derive(Debug, Clone)]
 pub struct WeightAverage<B: AutodiffBackend> {
-    /// The averaged networks (without autodiff).
-    pub model: CbwModel<B::InnerBackend>,
+    /// The averaged networks (without autodiff); `None` only inside [`WeightAverage::update`].
+    model: Option<CbwModel<B::InnerBackend>>,
     decay: f64,
 }
 
@@ -30,14 +30,17 @@ impl<B: AutodiffBackend> WeightAverage<B> {
     /// An average that starts at `model`'s current weights.
     pub fn start(model: &CbwModel<B>, decay: f64) -> Self {
         Self {
-            model: model.valid(),
+            model: Some(model.valid()),
             decay,
         }
     }
 
     /// An average loaded from a checkpoint (`average.mpk`).
     pub fn resume(model: CbwModel<B::InnerBackend>, decay: f64) -> Self {
-        Self { model, decay }
+        Self {
+            model: Some(model),
+            decay,
+        }
     }
 
     /// The decay of update `t` (0-based).
@@ -50,16 +53,32 @@ impl<B: AutodiffBackend> WeightAverage<B> {
         let mut current = Collect::<B::InnerBackend>(HashMap::new());
         model.visit(&mut current);
         let d = self.decay_at(t);
-        self.model = self.model.clone().map(&mut Blend {
-            current: current.0,
-            d,
-        });
+        // Taken out, so that the average's buffers are not shared and the blend writes into
+        // them.
+        if let Some(avg) = self.model.take() {
+            self.model = Some(avg.map(&mut Blend {
+                current: current.0,
+                d,
+            }));
+        }
+    }
+
+    /// The averaged networks.
+    pub fn model(&self) -> &CbwModel<B::InnerBackend> {
+        self.model
+            .as_ref()
+            .expect("the average is only taken out during an update")
+    }
+
+    /// Replaces the averaged networks (e.g. with their BatchNorm statistics re-estimated).
+    pub fn set_model(&mut self, model: CbwModel<B::InnerBackend>) {
+        self.model = Some(model);
     }
 
     /// The averaged networks on the autodiff backend (e.g. for
     /// [`super::recalibrate_batch_norm`]).
     pub fn autodiff_model(&self) -> CbwModel<B> {
-        CbwModel::from_inner(self.model.clone())
+        CbwModel::from_inner(self.model().clone())
     }
 }
 
@@ -86,7 +105,7 @@ impl<I: Backend> ModuleMapper<I> for Blend<I> {
         let value = match self.current.get(&id) {
             Some(w) => {
                 let w = w.clone().reshape(avg.dims());
-                avg.mul_scalar(self.d) + w.mul_scalar(1.0 - self.d)
+                crate::kernels::adamw::blend(avg, w, self.d)
             }
             None => avg,
         };

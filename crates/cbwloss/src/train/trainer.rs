@@ -752,7 +752,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                 let m = self.for_evaluation(&model, average.as_ref(), &recent);
                 if at_end && keep > 0 {
                     match average.as_mut() {
-                        Some(avg) => avg.model = m.valid(),
+                        Some(avg) => avg.set_model(m.valid()),
                         None => model = m.clone(),
                     }
                 }
@@ -833,7 +833,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             &self.run_dir,
             model,
             optim,
-            average.map(|a| &a.model),
+            average.map(|a| a.model()),
             state,
             &self.config.to_toml(),
             self.config.train.keep_checkpoints,

@@ -533,7 +533,7 @@ fn the_weight_average_blends_each_update_in_with_its_decay() {
     avg.update(&b, 1);
     // After two updates with b: d0·d1·a + (1 - d0·d1)·b, d0 = 1/10, d1 = 2/11.
     let w = 0.1 * 2.0 / 11.0;
-    let (va, vb, got) = (values(&a), values(&b), values(&avg.model));
+    let (va, vb, got) = (values(&a), values(&b), values(avg.model()));
     assert_eq!(got.len(), va.len());
     let mut differing = 0;
     for ((x, y), g) in va.iter().zip(&vb).zip(&got) {
