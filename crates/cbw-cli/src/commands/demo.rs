@@ -39,8 +39,9 @@ pub struct WorldAndBudget {
     /// Where the world is generated (reused when it holds the same world).
     #[arg(long, default_value = "data/demo-world")]
     pub world: PathBuf,
-    /// Training steps (about 0.4-0.5 s each at the default size on 2 idle cores).
-    #[arg(long, default_value_t = 400)]
+    /// Training steps (about 0.4-0.5 s each at the default size on 2 idle cores: the default
+    /// trains in about 9-10 minutes).
+    #[arg(long, default_value_t = 1200)]
     pub steps: usize,
     /// Image size HxW of the world and the networks.
     #[arg(long, default_value = "64x160", value_parser = parse_size)]
@@ -137,14 +138,14 @@ pub struct WorldAndBudget {
     /// Clip each parameter's gradient to this L2 norm (0 = no clipping).
     #[arg(long, default_value_t = 0.0)]
     pub grad_clip: f64,
-    /// Re-estimate BatchNorm's running statistics with the current weights over the last N
-    /// training batches before each evaluation and at the end (0: the exponential average
-    /// training leaves).
-    #[arg(long, default_value_t = 0)]
+    /// Re-estimate BatchNorm's running statistics with the weights an evaluation scores, over
+    /// the last N training batches, before each evaluation and at the end (0: the exponential
+    /// average training leaves).
+    #[arg(long, default_value_t = 16)]
     pub bn_recalibration: usize,
     /// Evaluate (and keep at the end) an exponential moving average of the weights with this
-    /// decay (0.99: about the last 100 steps; 0: the last step's weights).
-    #[arg(long, default_value_t = 0.0)]
+    /// decay (0.99: about the last 100 steps; 0: the last step's weights, as the paper).
+    #[arg(long, default_value_t = 0.99)]
     pub weight_average: f64,
     /// Frames per training snippet (3, or 5 as in the paper's main setting: twice the
     /// references, about twice the time per step).
@@ -152,7 +153,7 @@ pub struct WorldAndBudget {
     pub snippet_length: usize,
     /// Score the model on the test sequences every N steps (the learning curve in the report
     /// and pictures/learning_curve.png; about 5 s each; 0: only at the end).
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 200)]
     pub eval_every: usize,
     /// Train without augmentation (by default the demo, like `cbw train`, uses SPEC §7's
     /// random zoom + crop, flip and colour jitter).
