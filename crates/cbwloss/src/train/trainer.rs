@@ -608,7 +608,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         let mut state = self.state;
         // The last training batches, for the BatchNorm recalibration before evaluations.
         let keep = self.config.train.bn_recalibration;
-        let mut recent: VecDeque<HostBatch> = VecDeque::with_capacity(keep + 1);
+        let mut recent: VecDeque<HostBatch> = VecDeque::new();
         while state.step < total {
             let lr = self.config.train.learning_rate_at(state.step, total);
             if stop.load(Ordering::SeqCst) {
