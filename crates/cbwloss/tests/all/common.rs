@@ -129,3 +129,18 @@ pub fn tiny_config(data: &std::path::Path, steps: usize) -> Config {
     c.train.val_max_snippets = Some(2);
     c
 }
+
+/// Every float tensor of a module (parameters and BatchNorm statistics), in visiting order.
+pub fn float_values<BK: burn::tensor::backend::Backend, M: burn::module::Module<BK>>(
+    m: &M,
+) -> Vec<Vec<f64>> {
+    struct Values(Vec<Vec<f64>>);
+    impl<BK: burn::tensor::backend::Backend> burn::module::ModuleVisitor<BK> for Values {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<BK, D>>) {
+            self.0.push(to_vec(param.val()));
+        }
+    }
+    let mut v = Values(Vec::new());
+    m.visit(&mut v);
+    v.0
+}

@@ -436,22 +436,9 @@ fn batch_norm_recalibration_averages_the_batch_statistics_of_the_current_weights
 
 #[test]
 fn a_seeded_model_has_its_weights_at_once_whatever_draws_from_the_rng_later() {
-    use burn::{
-        module::{Module, ModuleVisitor, Param},
-        tensor::{Distribution, Tensor},
-    };
+    use burn::tensor::{Distribution, Tensor};
     use cbwloss::train::CbwModel;
-    struct Values(Vec<Vec<f64>>);
-    impl ModuleVisitor<B> for Values {
-        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<B, D>>) {
-            self.0.push(to_vec(param.val()));
-        }
-    }
-    let values = |m: &CbwModel<B>| {
-        let mut v = Values(Vec::new());
-        m.visit(&mut v);
-        v.0
-    };
+    let values = |m: &CbwModel<B>| float_values(m);
     let c = cbwloss::config::Config::default()
         .resolve()
         .expect("valid config");
@@ -499,19 +486,11 @@ fn batch_norm_recalibration_changes_the_evaluations_not_the_training() {
 
 #[test]
 fn the_weight_average_blends_each_update_in_with_its_decay() {
-    use burn::module::{Module, ModuleVisitor, Param};
+    use burn::module::{Module, Param};
     use burn::tensor::Tensor;
     use cbwloss::train::{CbwModel, WeightAverage};
-    struct Values(Vec<Vec<f64>>);
-    impl<BK: burn::tensor::backend::Backend> ModuleVisitor<BK> for Values {
-        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<BK, D>>) {
-            self.0.push(to_vec(param.val()));
-        }
-    }
     fn values<BK: burn::tensor::backend::Backend>(m: &CbwModel<BK>) -> Vec<Vec<f64>> {
-        let mut v = Values(Vec::new());
-        m.visit(&mut v);
-        v.0
+        float_values(m)
     }
     let c = cbwloss::config::Config::default()
         .resolve()
