@@ -9,6 +9,11 @@
 #   bash bench/side_by_side.sh                # sizes 128x416 256x832, all cores
 #   SIZES=128x416 ITER=5 bash bench/side_by_side.sh
 #   PROFILE=1 SIZES=128x416 bash bench/side_by_side.sh   # also both op profiles, side by side
+#   BACKBONE=resnet50 SIZES=256x832 COMPOSED=0 bash bench/side_by_side.sh   # the ResNet-50 row
+#
+# BACKBONE (resnet18, the default, or resnet50) is DepthNet's encoder on both sides; files and
+# rows of another encoder than ResNet-18 are tagged SIZE-BACKBONE. COMPOSED=0 skips the
+# `--no-fused` run (slow at large sizes; its columns then read "-").
 #
 # With PROFILE=1, after the timing, each size is profiled op by op on both sides (`cbw bench
 # --profile-ops`, torch.profiler): $OUT/cbw-ops-SIZE.md and $OUT/torch-ops-SIZE.md list every op
@@ -27,6 +32,12 @@ ITER=${ITER:-3}
 WARMUP=${WARMUP:-1}
 THREADS=${THREADS:-$(nproc)}
 VENV=${VENV:-bench/reference/.venv}
+BACKBONE=${BACKBONE:-resnet18}
+COMPOSED=${COMPOSED:-1}
+case $BACKBONE in resnet18|resnet50) ;; *) echo "side_by_side: BACKBONE must be resnet18 or resnet50, not $BACKBONE" >&2; exit 2;; esac
+tag() { if [ "$BACKBONE" = resnet18 ]; then echo "$1"; else echo "$1-$BACKBONE"; fi; }
+TAGS=""
+for size in $SIZES; do TAGS="$TAGS $(tag "$size")"; done
 OUT=${OUT:-bench/out}
 mkdir -p "$OUT"
 if [ ! -x "$VENV/bin/python" ]; then
@@ -35,21 +46,26 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 cargo build --release -p cbw-cli
 for size in $SIZES; do
-  echo "== $size: cbw" >&2
-  RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --inverse-pose both \
-    --warmup "$WARMUP" --iterations "$ITER" --json "$OUT/cbw-$size.json" >&2
-  echo "== $size: cbw, memory of the reference's configuration alone" >&2
-  RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --inverse-pose computed \
-    --warmup "$WARMUP" --iterations 1 --json "$OUT/cbw-memory-$size.json" >&2
-  echo "== $size: cbw --no-fused" >&2
-  RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --inverse-pose computed \
-    --no-fused --warmup "$WARMUP" --iterations "$ITER" --json "$OUT/cbw-composed-$size.json" >&2
-  echo "== $size: PyTorch" >&2
-  "$VENV/bin/python" bench/reference/cbw_reference.py --size "$size" --threads "$THREADS" \
-    --warmup "$WARMUP" --iterations "$ITER" > "$OUT/torch-$size.json"
+  t=$(tag "$size")
+  echo "== $t: cbw" >&2
+  RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --backbone "$BACKBONE" \
+    --inverse-pose both --warmup "$WARMUP" --iterations "$ITER" --json "$OUT/cbw-$t.json" >&2
+  echo "== $t: cbw, memory of the reference's configuration alone" >&2
+  RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --backbone "$BACKBONE" \
+    --inverse-pose computed --warmup "$WARMUP" --iterations 1 --json "$OUT/cbw-memory-$t.json" >&2
+  rm -f "$OUT/cbw-composed-$t.json"
+  if [ "$COMPOSED" = 1 ]; then
+    echo "== $t: cbw --no-fused" >&2
+    RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --backbone "$BACKBONE" \
+      --inverse-pose computed --no-fused --warmup "$WARMUP" --iterations "$ITER" \
+      --json "$OUT/cbw-composed-$t.json" >&2
+  fi
+  echo "== $t: PyTorch" >&2
+  "$VENV/bin/python" bench/reference/cbw_reference.py --size "$size" --backbone "$BACKBONE" \
+    --threads "$THREADS" --warmup "$WARMUP" --iterations "$ITER" > "$OUT/torch-$t.json"
 done
-python3 - "$OUT" $SIZES <<'PY' | tee "$OUT/side_by_side.md"
-import json, sys
+python3 - "$OUT" $TAGS <<'PY' | tee "$OUT/side_by_side.md"
+import json, os, sys
 out, sizes = sys.argv[1], sys.argv[2:]
 print("| size | what | PyTorch ms | cbw ms | cbw / PyTorch | cbw --no-fused ms | ratio |")
 print("|---|---|---|---|---|---|---|")
@@ -57,37 +73,43 @@ ratios = []
 for s in sizes:
     both = json.load(open(f"{out}/cbw-{s}.json"))
     c, p = both[0], both[1]
-    u = json.load(open(f"{out}/cbw-composed-{s}.json"))[0]
+    composed = f"{out}/cbw-composed-{s}.json"
+    u = json.load(open(composed))[0] if os.path.exists(composed) else None
     ratios.append((s, c["total"]["median_ms"] / p["total"]["median_ms"]))
     t = json.load(open(f"{out}/torch-{s}.json"))
     keys = [("training step", "total", "total"), ("  forward", "forward", "forward"),
             ("  backward", "backward", "backward"), ("  optimizer", "optimizer", "optimizer"),
             ("DepthNet inference (1 frame)", "depth_inference_ms", "depth_inference")]
     for name, tk, ck in keys:
-        tm, cm, um = t[tk], c[ck]["median_ms"], u[ck]["median_ms"]
-        print(f"| {s} | {name} | {tm:.1f} | {cm:.1f} | {cm / tm:.2f} | {um:.1f} | {um / tm:.2f} |")
+        tm, cm = t[tk], c[ck]["median_ms"]
+        uc = f"{u[ck]['median_ms']:.1f} | {u[ck]['median_ms'] / tm:.2f}" if u else "- | -"
+        print(f"| {s} | {name} | {tm:.1f} | {cm:.1f} | {cm / tm:.2f} | {uc} |")
     cm = json.load(open(f"{out}/cbw-memory-{s}.json"))[0].get("memory")
-    tm, um = t.get("memory"), u.get("memory")
+    tm, um = t.get("memory"), (u or {}).get("memory")
     if c.get("cpu_percent") is not None and t.get("cpu_percent") is not None:
-        up = f"{u['cpu_percent']:.0f} | -" if u.get("cpu_percent") is not None else "- | -"
+        up = f"{u['cpu_percent']:.0f} | -" if u and u.get("cpu_percent") is not None else "- | -"
         print(f"| {s} | CPU use during a step, % of one core | {t['cpu_percent']:.0f} | {c['cpu_percent']:.0f} | - | {up} |")
     if cm and tm:
         un = f"{um['peak_mib']:.0f} | {um['peak_mib'] / tm['peak_mib']:.2f}" if um else "- | -"
         print(f"| {s} | peak resident memory of a step, MiB | {tm['peak_mib']:.0f} | {cm['peak_mib']:.0f} "
               f"| {cm['peak_mib'] / tm['peak_mib']:.2f} | {un} |")
-print(f"\nPyTorch {t['torch']}, {t['threads']} threads, batch {t['batch']}, {t['snippet']}-frame snippets.")
+print(f"\nPyTorch {t['torch']}, {t['threads']} threads, batch {t['batch']}, {t['snippet']}-frame snippets, "
+      f"DepthNet encoder {t.get('backbone', 'resnet18')}.")
 print("cbw Cinv / Pinv training-step time (paper: Cinv saves the second CameraNet pass): "
       + ", ".join(f"{s} {r:.3f}" for s, r in ratios))
 PY
 if [ "${PROFILE:-0}" = 1 ]; then
   for size in $SIZES; do
-    echo "== $size: op profiles" >&2
-    RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --inverse-pose computed \
-      --warmup "$WARMUP" --iterations "$ITER" --profile-ops "$OUT/cbw-ops-$size.md" >&2
-    "$VENV/bin/python" bench/reference/cbw_reference.py --size "$size" --threads "$THREADS" \
-      --warmup "$WARMUP" --iterations "$ITER" --profile "$OUT/torch-ops-$size.md" > /dev/null
+    t=$(tag "$size")
+    echo "== $t: op profiles" >&2
+    RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --backbone "$BACKBONE" \
+      --inverse-pose computed --warmup "$WARMUP" --iterations "$ITER" \
+      --profile-ops "$OUT/cbw-ops-$t.md" >&2
+    "$VENV/bin/python" bench/reference/cbw_reference.py --size "$size" --backbone "$BACKBONE" \
+      --threads "$THREADS" --warmup "$WARMUP" --iterations "$ITER" \
+      --profile "$OUT/torch-ops-$t.md" > /dev/null
   done
-  python3 - "$OUT" $SIZES <<'PY' | tee "$OUT/ops_side_by_side.md"
+  python3 - "$OUT" $TAGS <<'PY' | tee "$OUT/ops_side_by_side.md"
 import json, sys
 out, sizes = sys.argv[1], sys.argv[2:]
 # Coarse groups both profilers can be mapped onto (PyTorch computes both convolution gradients

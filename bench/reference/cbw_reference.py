@@ -1,6 +1,6 @@
 """PyTorch reference of cbw's networks and loss, for timing side by side with `cbw bench`.
 
-Same networks (ResNet-18 U-Net DepthNet with monodepth2's decoder, PN7 CameraNet), same input
+Same networks (ResNet-18 or, with `--backbone resnet50`, ResNet-50 U-Net DepthNet with monodepth2's decoder, PN7 CameraNet), same input
 normalisation, same full CbwLoss terms as `crates/cbwloss/src/losses/cbw.rs` (bidirectional
 photometric loss with SSIM 3x3 + Charbonnier, camera-flow occlusion masks, depth-structure
 difference, adaptive weights, DSC, feature perception on the stem features, edge-aware depth and
@@ -47,19 +47,56 @@ class BasicBlock(nn.Module):
         return F.relu(y + (x if self.down is None else self.down(x)))
 
 
-class Encoder(nn.Module):
-    """ResNet-18 without the FC layer; five feature maps (1/2 .. 1/32)."""
+class Bottleneck(nn.Module):
+    """torchvision's v1.5 bottleneck (the stride on the 3x3 conv), expansion 4, as cbw's ResNet-50."""
 
-    def __init__(self):
+    def __init__(self, cin, planes, stride):
         super().__init__()
+        cout = planes * 4
+        self.conv1 = nn.Conv2d(cin, planes, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(planes)
+        self.conv2 = nn.Conv2d(planes, planes, 3, stride, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(planes)
+        self.conv3 = nn.Conv2d(planes, cout, 1, bias=False)
+        self.bn3 = nn.BatchNorm2d(cout)
+        self.down = None
+        if stride != 1 or cin != cout:
+            self.down = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x):
+        y = F.relu(self.bn1(self.conv1(x)))
+        y = F.relu(self.bn2(self.conv2(y)))
+        y = self.bn3(self.conv3(y))
+        return F.relu(y + (x if self.down is None else self.down(x)))
+
+
+# Blocks per stage and the five feature maps' channels (stem, stages 1-4) of each encoder.
+BACKBONES = {
+    "resnet18": (BasicBlock, 1, (2, 2, 2, 2), (64, 64, 128, 256, 512)),
+    "resnet50": (Bottleneck, 4, (3, 4, 6, 3), (64, 256, 512, 1024, 2048)),
+}
+
+
+class Encoder(nn.Module):
+    """ResNet-18 or ResNet-50 without the FC layer; five feature maps (1/2 .. 1/32)."""
+
+    def __init__(self, backbone="resnet18"):
+        super().__init__()
+        block, expansion, blocks, self.channels = BACKBONES[backbone]
         self.conv1 = nn.Conv2d(3, 64, 7, 2, 3, bias=False)
         self.bn1 = nn.BatchNorm2d(64)
-        chans = [64, 64, 128, 256, 512]
         self.layers = nn.ModuleList()
-        for i in range(1, 5):
-            stride = 1 if i == 1 else 2
-            self.layers.append(nn.Sequential(BasicBlock(chans[i - 1], chans[i], stride),
-                                             BasicBlock(chans[i], chans[i], 1)))
+        cin = 64
+        for i, (planes, n) in enumerate(zip((64, 128, 256, 512), blocks)):
+            stride = 1 if i == 0 else 2
+            stage = []
+            for j in range(n):
+                if block is BasicBlock:
+                    stage.append(BasicBlock(cin, planes, stride if j == 0 else 1))
+                else:
+                    stage.append(Bottleneck(cin, planes, stride if j == 0 else 1))
+                cin = planes * expansion
+            self.layers.append(nn.Sequential(*stage))
 
     def forward(self, x):
         x = (x - 0.45) / 0.225
@@ -108,9 +145,10 @@ class Decoder(nn.Module):
 
 
 class DepthNet(nn.Module):
-    def __init__(self):
+    def __init__(self, backbone="resnet18"):
         super().__init__()
-        self.encoder, self.decoder = Encoder(), Decoder()
+        self.encoder = Encoder(backbone)
+        self.decoder = Decoder(self.encoder.channels)
 
     def forward(self, x):
         """Depths at the input resolution (disparities upsampled bilinearly first), stem features."""
@@ -294,6 +332,8 @@ def main():
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--iterations", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--backbone", choices=sorted(BACKBONES), default="resnet18",
+                    help="DepthNet encoder, as `cbw bench --backbone`")
     ap.add_argument("--profile", metavar="FILE.md",
                     help="after the timing, profile --iterations more steps and inferences with torch.profiler "
                          "and write the ops by self time (and by kind of work) here as Markdown")
@@ -303,7 +343,7 @@ def main():
     torch.manual_seed(0)
     h, w = (int(v) for v in a.size.lower().split("x"))
     n = a.snippet - 1
-    depth, pose = DepthNet(), PoseNet(n)
+    depth, pose = DepthNet(a.backbone), PoseNet(n)
     opt = torch.optim.AdamW(list(depth.parameters()) + list(pose.parameters()), lr=1e-4)
     frames = [torch.rand(a.batch, 3, h, w) for _ in range(a.snippet)]
     tgt, refs = frames[n // 2], frames[:n // 2] + frames[n // 2 + 1:]
@@ -354,7 +394,7 @@ def main():
     out["depth_inference_ms"] = statistics.median(inf)
     out["memory"] = memory
     out["cpu_percent"] = statistics.median(cpu) if cpu else None
-    out.update(size=a.size, batch=a.batch, snippet=a.snippet, threads=a.threads, torch=torch.__version__)
+    out.update(size=a.size, backbone=a.backbone, batch=a.batch, snippet=a.snippet, threads=a.threads, torch=torch.__version__)
     print(json.dumps(out))
     if a.profile:
         depth.train()
