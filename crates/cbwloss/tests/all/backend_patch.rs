@@ -24,7 +24,7 @@ type Case = (
     usize,
 );
 
-const CASES: [Case; 14] = [
+const CASES: [Case; 16] = [
     (2, 3, 4, 9, 11, 3, 1, 1, 1, 1),
     (1, 3, 5, 13, 12, 7, 2, 3, 1, 1),
     (2, 4, 6, 8, 9, 3, 2, 1, 1, 2),
@@ -36,13 +36,16 @@ const CASES: [Case; 14] = [
     (1, 3, 2, 6, 6, 3, 1, 3, 1, 1),
     // Many row tiles (c_in * 9 * out_w * rows > the 2^18-element tile).
     (1, 64, 2, 6, 500, 3, 1, 1, 1, 1),
-    // The batched path (one gemm over all images: batch > 1, output channels per group >= the
-    // output plane): stride 1 (whose input gradient, a flipped convolution, is batched too),
+    // The batched path (one gemm over all images: output channels per group >= the output
+    // plane): stride 1 (whose input gradient, a flipped convolution, is batched too),
     // stride 1 with a tiled input gradient, stride 2 with groups, and a strided 1x1.
     (2, 16, 12, 3, 3, 3, 1, 1, 1, 1),
     (3, 8, 16, 3, 4, 3, 1, 1, 1, 1),
     (2, 8, 24, 5, 5, 3, 2, 1, 1, 2),
     (3, 8, 16, 6, 6, 1, 2, 0, 1, 1),
+    // One image on the batched path (inference of a deep layer: output channels >= plane).
+    (1, 8, 16, 3, 4, 3, 1, 1, 1, 1),
+    (1, 8, 24, 5, 5, 3, 2, 1, 1, 2),
 ];
 
 struct Naive {
