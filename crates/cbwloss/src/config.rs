@@ -275,6 +275,14 @@ pub struct TrainConfig {
     pub warmup_steps: usize,
     /// Clip each parameter's gradient to this L2 norm (the paper: unset, no clipping).
     pub grad_clip_norm: Option<f64>,
+    /// Beyond the paper: clip the L2 norm of all the gradients together to this value
+    /// (PyTorch's `clip_grad_norm_`; [`crate::train::clip`]). Unset: off.
+    pub grad_clip_global: Option<f64>,
+    /// Beyond the paper: clip the global gradient norm to this many times (>= 1) its running
+    /// average over about the last 50 steps (of the clipped norms, so a spike does not raise
+    /// the bar; [`crate::train::clip`]). Guards against the one-batch collapses of long runs.
+    /// Unset: off.
+    pub grad_clip_relative: Option<f64>,
     /// Step decay: after this fraction of the run's steps (in (0, 1)), the learning rate is
     /// multiplied by `lr_decay_factor` (monodepth2: 0.75 of the run, ×0.1). Unset: constant
     /// (the paper).
@@ -297,6 +305,14 @@ pub struct TrainConfig {
 }
 
 impl TrainConfig {
+    /// The run's global gradient-norm clipping.
+    pub fn global_clip(&self) -> crate::train::clip::GlobalClip {
+        crate::train::clip::GlobalClip {
+            max_norm: self.grad_clip_global,
+            relative: self.grad_clip_relative,
+        }
+    }
+
     /// The learning rate of step `step` (0-based) of a run of `total` steps: the linear
     /// warm-up, then the base rate, then the decayed rate.
     pub fn learning_rate_at(&self, step: usize, total: usize) -> f64 {
@@ -328,6 +344,8 @@ impl Default for TrainConfig {
             val_max_snippets: None,
             warmup_steps: 0,
             grad_clip_norm: None,
+            grad_clip_global: None,
+            grad_clip_relative: None,
             lr_decay_at: None,
             lr_decay_factor: 0.1,
             tensorboard: true,
@@ -523,6 +541,19 @@ impl Config {
         if let Some(n) = t.grad_clip_norm {
             if !(n > 0.0 && n.is_finite()) {
                 return Err(invalid(format!("train.grad_clip_norm = {n} must be > 0")));
+            }
+        }
+        if let Some(n) = t.grad_clip_global {
+            if !(n > 0.0 && n.is_finite()) {
+                return Err(invalid(format!("train.grad_clip_global = {n} must be > 0")));
+            }
+        }
+        if let Some(k) = t.grad_clip_relative {
+            if !(k >= 1.0 && k.is_finite()) {
+                return Err(invalid(format!(
+                    "train.grad_clip_relative = {k} must be at least 1 (a bar below the running \
+                     average would shrink every step's gradient towards zero)"
+                )));
             }
         }
         if t.val_max_snippets == Some(0) {

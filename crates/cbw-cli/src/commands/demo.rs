@@ -138,6 +138,15 @@ pub struct WorldAndBudget {
     /// Clip each parameter's gradient to this L2 norm (0 = no clipping).
     #[arg(long, default_value_t = 0.0)]
     pub grad_clip: f64,
+    /// Beyond the paper: clip the L2 norm of all the gradients together to this value
+    /// (PyTorch's clip_grad_norm_; 0 = off).
+    #[arg(long, default_value_t = 0.0, value_name = "NORM")]
+    pub grad_clip_global: f64,
+    /// Beyond the paper: clip the global gradient norm to K (>= 1) times its running average
+    /// over about the last 50 steps, so one unusual batch moves the weights no more than an
+    /// ordinary one (0 = off).
+    #[arg(long, default_value_t = 0.0, value_name = "K")]
+    pub grad_clip_relative: f64,
     /// Re-estimate BatchNorm's running statistics with the weights an evaluation scores, over
     /// the last N training batches, before each evaluation and at the end (0: the exponential
     /// average training leaves).
@@ -206,6 +215,10 @@ impl WorldAndBudget {
         config.train.batch_size = self.batch_size;
         config.train.warmup_steps = self.warmup_steps;
         config.train.grad_clip_norm = (self.grad_clip > 0.0).then_some(self.grad_clip);
+        config.train.grad_clip_global =
+            (self.grad_clip_global > 0.0).then_some(self.grad_clip_global);
+        config.train.grad_clip_relative =
+            (self.grad_clip_relative > 0.0).then_some(self.grad_clip_relative);
         config.train.bn_recalibration = self.bn_recalibration;
         config.train.weight_average = self.weight_average;
         config.data.snippet_length = self.snippet_length;

@@ -155,6 +155,62 @@ pub fn non_finite_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::modu
         .collect()
 }
 
+/// The L2 norm of all of `module`'s gradients in `grads` taken together (one read from the
+/// device). `None` when there is none or the norm is not finite.
+pub fn global_grad_norm<B: burn::tensor::backend::AutodiffBackend, M: burn::module::Module<B>>(
+    module: &M,
+    grads: &burn::optim::GradientsParams,
+) -> Option<f64> {
+    type Sum<B> =
+        burn::tensor::Tensor<<B as burn::tensor::backend::AutodiffBackend>::InnerBackend, 1>;
+    struct Squares<'a, B: burn::tensor::backend::AutodiffBackend> {
+        grads: &'a burn::optim::GradientsParams,
+        total: Option<Sum<B>>,
+    }
+    impl<B: burn::tensor::backend::AutodiffBackend> burn::module::ModuleVisitor<B> for Squares<'_, B> {
+        fn visit_float<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<B, D>>,
+        ) {
+            if let Some(g) = self.grads.get::<B::InnerBackend, D>(param.id) {
+                let s = (g.clone() * g).sum();
+                self.total = Some(match self.total.take() {
+                    Some(t) => t + s,
+                    None => s,
+                });
+            }
+        }
+    }
+    let mut v = Squares::<B> { grads, total: None };
+    module.visit(&mut v);
+    let squares = crate::host_values(v.total?).ok()?.first().copied()?;
+    let norm = f64::from(squares).sqrt();
+    norm.is_finite().then_some(norm)
+}
+
+/// Multiplies every one of `module`'s gradients in `grads` by `factor`.
+pub fn scale_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::module::Module<B>>(
+    module: &M,
+    grads: &mut burn::optim::GradientsParams,
+    factor: f32,
+) {
+    struct Scale<'a> {
+        grads: &'a mut burn::optim::GradientsParams,
+        factor: f32,
+    }
+    impl<B: burn::tensor::backend::AutodiffBackend> burn::module::ModuleVisitor<B> for Scale<'_> {
+        fn visit_float<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<B, D>>,
+        ) {
+            if let Some(g) = self.grads.remove::<B::InnerBackend, D>(param.id) {
+                self.grads.register(param.id, g.mul_scalar(self.factor));
+            }
+        }
+    }
+    module.visit(&mut Scale { grads, factor });
+}
+
 /// ELU (α = 1) with a gradient that stays finite for large inputs: `relu(x) + exp(min(x, 0)) - 1`.
 ///
 /// burn's `activation::elu` evaluates `exp(x)` everywhere and masks afterwards, so for an input

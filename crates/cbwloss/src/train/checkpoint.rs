@@ -41,7 +41,7 @@ use sha2::{Digest, Sha256};
 use crate::error::{CbwError, Result};
 
 /// Where the loop stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct TrainState {
     /// Optimisation steps done.
     pub step: usize,
@@ -55,6 +55,10 @@ pub struct TrainState {
     /// Consecutive skipped updates just before this point.
     #[serde(default)]
     pub skipped_in_a_row: usize,
+    /// The running average of the clipped global gradient norm
+    /// ([`crate::train::clip::GlobalClip`]); none before the first step.
+    #[serde(default)]
+    pub grad_norm_average: Option<f64>,
 }
 
 impl TrainState {

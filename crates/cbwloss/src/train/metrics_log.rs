@@ -44,6 +44,12 @@ pub enum LogRecord {
         /// Mean translation length of CameraNet's poses in the batch (same units as the depth).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         translation_mean: Option<f32>,
+        /// L2 norm of all the gradients together, before any clipping.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        grad_norm: Option<f32>,
+        /// The factor the global clipping multiplied the gradients by, where it clipped.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        grad_clip_factor: Option<f32>,
     },
     /// Validation at the end of an epoch.
     Validation {

@@ -3,6 +3,7 @@
 
 pub mod average;
 pub mod checkpoint;
+pub mod clip;
 pub mod lock;
 pub mod metrics_log;
 pub mod model;

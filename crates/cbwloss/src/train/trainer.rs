@@ -609,6 +609,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         // The last training batches, for the BatchNorm recalibration before evaluations.
         let keep = self.config.train.bn_recalibration;
         let mut recent: VecDeque<HostBatch> = VecDeque::new();
+        let clip = self.config.train.global_clip();
         while state.step < total {
             let lr = self.config.train.learning_rate_at(state.step, total);
             if stop.load(Ordering::SeqCst) {
@@ -651,12 +652,23 @@ impl<B: AutodiffBackend> Trainer<B> {
                 );
             }
             let grads = pass.loss.breakdown.total.backward();
-            let grads = GradientsParams::from_grads(grads, &model);
+            let mut grads = GradientsParams::from_grads(grads, &model);
             // A finite loss can still have a non-finite gradient (an overflow somewhere in the
             // backward pass); applying it would poison every weight. Skip such an update and
             // say so; the run stops only if it keeps happening.
             let bad = crate::models::non_finite_grads(&model, &grads);
+            let mut grad_norm = None;
+            let mut grad_clip_factor = None;
             if bad.is_empty() {
+                grad_norm = crate::models::global_grad_norm(&model, &grads);
+                if let Some(norm) = grad_norm {
+                    let d = clip.apply(norm, state.grad_norm_average);
+                    state.grad_norm_average = Some(d.running);
+                    if d.factor < 1.0 {
+                        crate::models::scale_grads(&model, &mut grads, d.factor as f32);
+                        grad_clip_factor = Some(d.factor as f32);
+                    }
+                }
                 model = optim.step(lr, model, grads);
                 state.skipped_in_a_row = 0;
             } else {
@@ -703,6 +715,8 @@ impl<B: AutodiffBackend> Trainer<B> {
                 step_ms,
                 depth_mean,
                 translation_mean,
+                grad_norm: grad_norm.map(|v| v as f32),
+                grad_clip_factor,
             })?;
             if let Some(tb) = tb.as_mut() {
                 let mut scalars: Vec<(String, f32)> = vec![("loss/total".into(), values.total)];
@@ -722,6 +736,11 @@ impl<B: AutodiffBackend> Trainer<B> {
                 ]);
                 scalars.extend(depth_mean.map(|v| ("train/depth_mean".into(), v)));
                 scalars.extend(translation_mean.map(|v| ("train/translation_mean".into(), v)));
+                scalars.extend(grad_norm.map(|v| ("train/grad_norm".into(), v as f32)));
+                if clip.enabled() {
+                    let f = grad_clip_factor.unwrap_or(1.0);
+                    scalars.push(("train/grad_clip_factor".into(), f));
+                }
                 let refs: Vec<(&str, f32)> =
                     scalars.iter().map(|(t, v)| (t.as_str(), *v)).collect();
                 tb.scalars(state.step - 1, &refs)?;

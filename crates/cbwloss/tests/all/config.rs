@@ -97,6 +97,24 @@ fn bad_values_are_rejected() {
     c.loss.relative_dsc_epsilon = false;
     assert!(c.clone().resolve().is_ok());
     c.loss.local_dsc_epsilon = false;
+    for k in [0.5, 0.0, f64::NAN, f64::INFINITY] {
+        c.train.grad_clip_relative = Some(k);
+        let e = c
+            .clone()
+            .resolve()
+            .expect_err("bad relative bar")
+            .to_string();
+        assert!(e.contains("train.grad_clip_relative"), "{e}");
+    }
+    c.train.grad_clip_relative = Some(1.0);
+    for n in [0.0, -1.0, f64::NAN] {
+        c.train.grad_clip_global = Some(n);
+        let e = c.clone().resolve().expect_err("bad global bar").to_string();
+        assert!(e.contains("train.grad_clip_global"), "{e}");
+    }
+    c.train.grad_clip_global = Some(5.0);
+    assert!(c.clone().resolve().is_ok());
+    (c.train.grad_clip_global, c.train.grad_clip_relative) = (None, None);
     let mut w = Preset::Full.weights();
     w.photo_tgt = -1.0;
     c.loss.weights = Some(w);

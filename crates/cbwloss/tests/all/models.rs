@@ -247,6 +247,30 @@ fn non_finite_gradients_are_found_and_named() {
     assert_eq!(names.len(), 1, "{names:?}"); // the weight's gradient holds inf; the bias's is 1
 }
 
+/// d(sum(W x + b))/dW holds x in each of W's 2 columns and d/db is 1 per output, so with
+/// x = (1, 2, 3) the global norm is sqrt(2 (1 + 4 + 9) + 2) = sqrt(30); scaling by 1/2 halves it.
+#[test]
+fn the_global_gradient_norm_takes_every_tensor_and_scaling_scales_them_all() {
+    use burn::{nn::LinearConfig, optim::GradientsParams};
+    let lin = LinearConfig::new(3, 2).init::<crate::common::B>(&crate::common::dev());
+    let x = crate::common::tensor(vec![1.0, 2.0, 3.0], [1, 3]);
+    let mut grads = GradientsParams::from_grads(lin.forward(x).sum().backward(), &lin);
+    let norm = cbwloss::models::global_grad_norm(&lin, &grads).expect("a finite norm");
+    assert!((norm - 30f64.sqrt()).abs() < 1e-5, "{norm}");
+    cbwloss::models::scale_grads(&lin, &mut grads, 0.5);
+    let half = cbwloss::models::global_grad_norm(&lin, &grads).expect("a finite norm");
+    assert!((half - 30f64.sqrt() / 2.0).abs() < 1e-5, "{half}");
+    let bias = grads
+        .get::<crate::common::Inner, 1>(lin.bias.as_ref().expect("a bias").id)
+        .expect("the bias's gradient");
+    assert_eq!(crate::common::to_vec(bias), vec![0.5, 0.5]);
+    assert_eq!(
+        cbwloss::models::global_grad_norm(&lin, &GradientsParams::new()),
+        None,
+        "no gradient, no norm"
+    );
+}
+
 #[test]
 fn pn7_xavier_init_has_zero_biases_and_xavier_bounded_weights() {
     use cbwloss::models::PoseInit;

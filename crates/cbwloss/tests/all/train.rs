@@ -141,6 +141,8 @@ fn resuming_drops_log_records_after_the_checkpoint() {
             step_ms: 1.0,
             depth_mean: None,
             translation_mean: None,
+            grad_norm: None,
+            grad_clip_factor: None,
         })
         .unwrap();
         if step == 2 || step == 4 {
@@ -583,4 +585,99 @@ fn the_weight_average_changes_the_evaluations_not_the_training_and_resumes() {
         b.last(),
         "the resumed run scores the same average"
     );
+}
+
+/// The relative bar: K times the previous running average, which then takes the clipped norm
+/// (so a spike does not raise the bar); with a fixed bar too, the lower one holds.
+#[test]
+fn the_relative_clip_caps_a_spike_at_k_times_the_running_norm() {
+    use cbwloss::train::clip::{GlobalClip, RUNNING_NORM_DECAY as D};
+    let k2 = GlobalClip {
+        max_norm: None,
+        relative: Some(2.0),
+    };
+    let first = k2.apply(10.0, None);
+    assert_eq!(
+        (first.factor, first.running),
+        (1.0, 10.0),
+        "nothing to compare with"
+    );
+    let spike = k2.apply(10.0, Some(1.0));
+    assert!((spike.factor - 0.2).abs() < 1e-12, "{spike:?}");
+    assert!(
+        (spike.running - (D + (1.0 - D) * 2.0)).abs() < 1e-12,
+        "{spike:?}"
+    );
+    let usual = k2.apply(1.5, Some(1.0));
+    assert_eq!(usual.factor, 1.0);
+    assert!((usual.running - (D + (1.0 - D) * 1.5)).abs() < 1e-12);
+    let both = GlobalClip {
+        max_norm: Some(3.0),
+        ..k2
+    };
+    assert_eq!(both.bar(Some(1.0)), Some(2.0));
+    assert_eq!(both.bar(Some(4.0)), Some(3.0));
+    assert_eq!(both.bar(None), Some(3.0));
+    assert!(!GlobalClip::default().enabled() && GlobalClip::default().bar(Some(1.0)).is_none());
+}
+
+/// A run with the relative bar at K = 1 (clip whenever the norm exceeds the running average)
+/// logs the norm of every step and a factor below 1 where it clipped, never at step 0; and a
+/// resumed run continues with the saved running average, so its updates are the same.
+#[test]
+fn relative_clipping_logs_every_norm_and_resumes_with_its_running_average() {
+    use cbwloss::train::metrics_log::LogRecord;
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let config = |steps: usize| {
+        let mut c = tiny_config(&world, steps);
+        c.train.learning_rate = 5e-4;
+        c.train.grad_clip_relative = Some(1.0);
+        c.train.checkpoint_every = 2;
+        c
+    };
+    let run = |c, name: &str, resume: bool| {
+        Trainer::<B>::new(c, &tmp.path().join(name), dev(), resume)
+            .expect("trainer")
+            .run(&AtomicBool::new(false), &NoopObserver)
+            .expect("trains")
+    };
+    let records = |name: &str| -> Vec<(usize, Option<f32>, Option<f32>)> {
+        std::fs::read_to_string(tmp.path().join(name).join("metrics.jsonl"))
+            .expect("a metrics log")
+            .lines()
+            .filter_map(|l| match serde_json::from_str(l).expect("a record") {
+                LogRecord::Train {
+                    step,
+                    grad_norm,
+                    grad_clip_factor,
+                    ..
+                } => Some((step, grad_norm, grad_clip_factor)),
+                _ => None,
+            })
+            .collect()
+    };
+    let whole = run(config(8), "whole", false);
+    let logged = records("whole");
+    assert_eq!(logged.len(), 8);
+    assert!(logged.iter().all(|(_, n, _)| n.is_some_and(|v| v > 0.0)));
+    assert_eq!(
+        logged[0].2, None,
+        "step 0 has no running average to clip to"
+    );
+    assert!(
+        logged[2..]
+            .iter()
+            .any(|(_, _, f)| f.is_some_and(|v| v < 1.0)),
+        "K = 1 clips some step after the checkpoint at 2: {logged:?}"
+    );
+    let _ = run(config(2), "halves", false);
+    let resumed = run(config(8), "halves", true);
+    assert_eq!(
+        resumed.losses,
+        whole.losses[2..],
+        "the same updates after the resume"
+    );
+    assert_eq!(records("halves"), logged, "the same norms and clips");
 }
