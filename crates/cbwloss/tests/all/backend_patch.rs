@@ -24,7 +24,7 @@ type Case = (
     usize,
 );
 
-const CASES: [Case; 16] = [
+const CASES: [Case; 19] = [
     (2, 3, 4, 9, 11, 3, 1, 1, 1, 1),
     (1, 3, 5, 13, 12, 7, 2, 3, 1, 1),
     (2, 4, 6, 8, 9, 3, 2, 1, 1, 2),
@@ -46,6 +46,11 @@ const CASES: [Case; 16] = [
     // One image on the batched path (inference of a deep layer: output channels >= plane).
     (1, 8, 16, 3, 4, 3, 1, 1, 1, 1),
     (1, 8, 24, 5, 5, 3, 2, 1, 1, 2),
+    // Strided or padded 1x1 kernels (a ResNet's shortcut projection) on the im2col path, one
+    // image: tiled, batched, and padded.
+    (1, 4, 6, 9, 10, 1, 2, 0, 1, 1),
+    (1, 8, 16, 6, 6, 1, 2, 0, 1, 1),
+    (2, 3, 5, 4, 5, 1, 1, 1, 1, 1),
 ];
 
 struct Naive {
