@@ -101,23 +101,20 @@ pub fn first_non_finite_param<B: burn::tensor::backend::Backend, M: burn::module
     f.found
 }
 
-/// The module paths of the parameters whose gradient holds a NaN or an infinity.
-///
-/// Runs every step, so it reads one number back from the device when all is well: the sum of
-/// every gradient's sum (non-finite exactly when some element is, barring an overflow past
-/// f32::MAX); only then are the per-parameter sums read to name the culprits.
-pub fn non_finite_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::module::Module<B>>(
+/// One 1-element reduction of each of `module`'s gradients in `grads` (flattened to 1-D), with
+/// the parameter's module path, in visiting order; nothing is read from the device.
+fn grad_reductions<B: burn::tensor::backend::AutodiffBackend, M: burn::module::Module<B>>(
     module: &M,
     grads: &burn::optim::GradientsParams,
-) -> Vec<String> {
-    type Sum<B> =
-        burn::tensor::Tensor<<B as burn::tensor::backend::AutodiffBackend>::InnerBackend, 1>;
-    struct Find<'a, B: burn::tensor::backend::AutodiffBackend> {
+    reduce: fn(GradVector<B>) -> GradVector<B>,
+) -> Vec<(String, GradVector<B>)> {
+    struct Reduce<'a, B: burn::tensor::backend::AutodiffBackend> {
         path: Vec<String>,
         grads: &'a burn::optim::GradientsParams,
-        sums: Vec<(String, Sum<B>)>,
+        reduce: fn(GradVector<B>) -> GradVector<B>,
+        out: Vec<(String, GradVector<B>)>,
     }
-    impl<B: burn::tensor::backend::AutodiffBackend> burn::module::ModuleVisitor<B> for Find<'_, B> {
+    impl<B: burn::tensor::backend::AutodiffBackend> burn::module::ModuleVisitor<B> for Reduce<'_, B> {
         fn enter_module(&mut self, name: &str, _container: &str) {
             self.path.push(name.to_string());
         }
@@ -129,61 +126,64 @@ pub fn non_finite_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::modu
             param: &burn::module::Param<burn::tensor::Tensor<B, D>>,
         ) {
             if let Some(g) = self.grads.get::<B::InnerBackend, D>(param.id) {
-                self.sums.push((self.path.join("."), g.sum()));
+                let flat: GradVector<B> = g.reshape([-1]);
+                self.out.push((self.path.join("."), (self.reduce)(flat)));
             }
         }
     }
-    let finite = |t: Sum<B>| {
+    let mut r = Reduce::<B> {
+        path: Vec::new(),
+        grads,
+        reduce,
+        out: Vec::new(),
+    };
+    module.visit(&mut r);
+    r.out
+}
+
+/// A gradient flattened to 1-D, or a reduction of one, on the inner backend.
+type GradVector<B> =
+    burn::tensor::Tensor<<B as burn::tensor::backend::AutodiffBackend>::InnerBackend, 1>;
+
+/// The module paths of the parameters whose gradient holds a NaN or an infinity.
+///
+/// Reads one number back from the device when all is well: the sum of every gradient's sum
+/// (non-finite exactly when some element is, barring an overflow past f32::MAX); only then are
+/// the per-parameter sums read to name the culprits. The trainer calls it only when
+/// [`global_grad_norm`] found no finite norm.
+pub fn non_finite_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::module::Module<B>>(
+    module: &M,
+    grads: &burn::optim::GradientsParams,
+) -> Vec<String> {
+    let finite = |t: GradVector<B>| {
         crate::host_values(t)
             .map(|v| v.first().is_some_and(|x| x.is_finite()))
             .unwrap_or(false)
     };
-    let mut f = Find::<B> {
-        path: Vec::new(),
-        grads,
-        sums: Vec::new(),
-    };
-    module.visit(&mut f);
-    let total = f.sums.iter().map(|(_, s)| s.clone()).reduce(|a, b| a + b);
+    let sums = grad_reductions(module, grads, |g| g.sum());
+    let total = sums.iter().map(|(_, s)| s.clone()).reduce(|a, b| a + b);
     if total.is_none_or(finite) {
         return Vec::new();
     }
-    f.sums
-        .into_iter()
+    sums.into_iter()
         .filter(|(_, s)| !finite(s.clone()))
         .map(|(p, _)| p)
         .collect()
 }
 
 /// The L2 norm of all of `module`'s gradients in `grads` taken together (one read from the
-/// device). `None` when there is none or the norm is not finite.
+/// device). `None` when there is none or the norm is not finite. A finite norm means every
+/// element is finite and, since each element is then below sqrt(f32::MAX), that no sum of
+/// [`non_finite_grads`] overflows either: it would find nothing.
 pub fn global_grad_norm<B: burn::tensor::backend::AutodiffBackend, M: burn::module::Module<B>>(
     module: &M,
     grads: &burn::optim::GradientsParams,
 ) -> Option<f64> {
-    type Sum<B> =
-        burn::tensor::Tensor<<B as burn::tensor::backend::AutodiffBackend>::InnerBackend, 1>;
-    struct Squares<'a, B: burn::tensor::backend::AutodiffBackend> {
-        grads: &'a burn::optim::GradientsParams,
-        total: Option<Sum<B>>,
-    }
-    impl<B: burn::tensor::backend::AutodiffBackend> burn::module::ModuleVisitor<B> for Squares<'_, B> {
-        fn visit_float<const D: usize>(
-            &mut self,
-            param: &burn::module::Param<burn::tensor::Tensor<B, D>>,
-        ) {
-            if let Some(g) = self.grads.get::<B::InnerBackend, D>(param.id) {
-                let s = (g.clone() * g).sum();
-                self.total = Some(match self.total.take() {
-                    Some(t) => t + s,
-                    None => s,
-                });
-            }
-        }
-    }
-    let mut v = Squares::<B> { grads, total: None };
-    module.visit(&mut v);
-    let squares = crate::host_values(v.total?).ok()?.first().copied()?;
+    let total = grad_reductions(module, grads, |g| (g.clone() * g).sum())
+        .into_iter()
+        .map(|(_, s)| s)
+        .reduce(|a, b| a + b)?;
+    let squares = crate::host_values(total).ok()?.first().copied()?;
     let norm = f64::from(squares).sqrt();
     norm.is_finite().then_some(norm)
 }

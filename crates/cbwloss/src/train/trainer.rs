@@ -656,11 +656,15 @@ impl<B: AutodiffBackend> Trainer<B> {
             // A finite loss can still have a non-finite gradient (an overflow somewhere in the
             // backward pass); applying it would poison every weight. Skip such an update and
             // say so; the run stops only if it keeps happening.
-            let bad = crate::models::non_finite_grads(&model, &grads);
-            let mut grad_norm = None;
+            // One read of the norm per step; only when it is not finite are the gradients
+            // searched for the culprits.
+            let grad_norm = crate::models::global_grad_norm(&model, &grads);
+            let bad = match grad_norm {
+                Some(_) => Vec::new(),
+                None => crate::models::non_finite_grads(&model, &grads),
+            };
             let mut grad_clip_factor = None;
             if bad.is_empty() {
-                grad_norm = crate::models::global_grad_norm(&model, &grads);
                 if let Some(norm) = grad_norm {
                     let d = clip.apply(norm, state.grad_norm_average);
                     state.grad_norm_average = Some(d.running);

@@ -545,12 +545,7 @@ fn the_weight_average_changes_the_evaluations_not_the_training_and_resumes() {
         c.train.checkpoint_every = 2;
         c
     };
-    let run = |c, name: &str, resume: bool| {
-        Trainer::<B>::new(c, &tmp.path().join(name), dev(), resume)
-            .expect("trainer")
-            .run(&AtomicBool::new(false), &NoopObserver)
-            .expect("trains")
-    };
+    let run = |c, name: &str, resume: bool| train_in(tmp.path(), c, name, resume);
     let abs_rel = |s: &cbwloss::train::TrainSummary| -> Vec<f64> {
         s.validation
             .iter()
@@ -637,12 +632,7 @@ fn relative_clipping_logs_every_norm_and_resumes_with_its_running_average() {
         c.train.checkpoint_every = 2;
         c
     };
-    let run = |c, name: &str, resume: bool| {
-        Trainer::<B>::new(c, &tmp.path().join(name), dev(), resume)
-            .expect("trainer")
-            .run(&AtomicBool::new(false), &NoopObserver)
-            .expect("trains")
-    };
+    let run = |c, name: &str, resume: bool| train_in(tmp.path(), c, name, resume);
     let records = |name: &str| -> Vec<(usize, Option<f32>, Option<f32>)> {
         std::fs::read_to_string(tmp.path().join(name).join("metrics.jsonl"))
             .expect("a metrics log")
@@ -680,4 +670,17 @@ fn relative_clipping_logs_every_norm_and_resumes_with_its_running_average() {
         "the same updates after the resume"
     );
     assert_eq!(records("halves"), logged, "the same norms and clips");
+}
+
+/// Trains `config` in `dir/name` (resuming from its newest checkpoint when `resume`).
+fn train_in(
+    dir: &std::path::Path,
+    config: cbwloss::config::Config,
+    name: &str,
+    resume: bool,
+) -> cbwloss::train::TrainSummary {
+    Trainer::<B>::new(config, &dir.join(name), dev(), resume)
+        .expect("trainer")
+        .run(&AtomicBool::new(false), &NoopObserver)
+        .expect("trains")
 }
