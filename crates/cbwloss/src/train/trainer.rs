@@ -655,9 +655,8 @@ impl<B: AutodiffBackend> Trainer<B> {
             let mut grads = GradientsParams::from_grads(grads, &model);
             // A finite loss can still have a non-finite gradient (an overflow somewhere in the
             // backward pass); applying it would poison every weight. Skip such an update and
-            // say so; the run stops only if it keeps happening.
-            // One read of the norm per step; only when it is not finite are the gradients
-            // searched for the culprits.
+            // say so; the run stops only if it keeps happening. The global norm is one read
+            // per step; only when it is not finite are the gradients searched for culprits.
             let grad_norm = crate::models::global_grad_norm(&model, &grads);
             let bad = match grad_norm {
                 Some(_) => Vec::new(),
