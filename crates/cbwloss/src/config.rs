@@ -147,6 +147,11 @@ pub struct LossConfig {
     /// start). Before it the loss runs without the auto-mask (nor `automask_dsc`), so CameraNet
     /// and the depth scale first learn from every pixel.
     pub automask_from: usize,
+    /// With `automask`: the training step at which the auto-mask stops applying (`None`:
+    /// never). From it on the loss runs without the auto-mask again, so far, barely moving
+    /// scenery, which the auto-mask keeps out, gets its photometric signal back for the rest
+    /// of the run (typically the low-learning-rate phase after `train.lr_decay_at`).
+    pub automask_until: Option<usize>,
     /// With `automask`: pixels whose rigid flow is below this many pixels are never
     /// auto-masked (0: off; [`LossOptions::automask_min_flow`]).
     pub automask_min_flow: f64,
@@ -188,6 +193,7 @@ impl Default for LossConfig {
             automask_min_flow: options.automask_min_flow,
             automask_margin: options.automask_margin,
             automask_from: 0,
+            automask_until: None,
             min_reprojection: options.min_reprojection,
             smoothness_on: options.smoothness_on,
             relative_dsc_epsilon: options.relative_dsc_epsilon,
@@ -227,10 +233,10 @@ impl LossConfig {
         CbwLoss::with_options(self.resolved_weights(), self.options())
     }
 
-    /// The loss in force before `automask_from`: these settings without the auto-mask. `None`
-    /// when the auto-mask applies from the start (or is off).
-    pub fn build_warmup(&self) -> Option<CbwLoss> {
-        (self.automask && self.automask_from > 0).then(|| {
+    /// The loss in force before `automask_from` and from `automask_until` on: these settings
+    /// without the auto-mask. `None` when the auto-mask applies throughout (or is off).
+    pub fn build_unmasked(&self) -> Option<CbwLoss> {
+        (self.automask && (self.automask_from > 0 || self.automask_until.is_some())).then(|| {
             let options = LossOptions {
                 automask: false,
                 automask_dsc: false,
@@ -415,6 +421,21 @@ impl Config {
                  the auto-mask applies, so it needs the auto-mask on",
                 self.loss.automask_from
             )));
+        }
+        if let Some(until) = self.loss.automask_until {
+            if !self.loss.automask {
+                return Err(invalid(format!(
+                    "loss.automask_until = {until} is set without loss.automask: it says at \
+                     which step the auto-mask stops applying, so it needs the auto-mask on"
+                )));
+            }
+            if until <= self.loss.automask_from {
+                return Err(invalid(format!(
+                    "loss.automask_until = {until} is not after loss.automask_from = {}: the \
+                     auto-mask would never apply",
+                    self.loss.automask_from
+                )));
+            }
         }
         let min_flow = self.loss.automask_min_flow;
         if !(min_flow.is_finite() && min_flow >= 0.0) {

@@ -82,6 +82,11 @@ pub struct WorldAndBudget {
     /// without it, so CameraNet and the depth scale first learn from every pixel.
     #[arg(long, requires = "automask", default_value_t = 0, value_name = "STEP")]
     pub automask_from: usize,
+    /// With --automask: the step at which the auto-mask stops applying; from it on the loss
+    /// runs without it again, so far, barely moving scenery gets its photometric signal back
+    /// (e.g. the step of --lr-decay-at; default: never).
+    #[arg(long, requires = "automask", value_name = "STEP")]
+    pub automask_until: Option<usize>,
     /// With --automask: pixels whose rigid flow (from the predicted depth and pose) is below
     /// this many pixels are never auto-masked, so far, barely moving scenery keeps its
     /// photometric signal (0: off).
@@ -199,6 +204,7 @@ impl WorldAndBudget {
         config.loss.automask = self.automask;
         config.loss.automask_dsc = self.automask_dsc;
         config.loss.automask_from = self.automask_from;
+        config.loss.automask_until = self.automask_until;
         config.loss.automask_min_flow = self.automask_min_flow;
         config.loss.automask_margin = self.automask_margin;
         config.loss.min_reprojection = self.min_reprojection;

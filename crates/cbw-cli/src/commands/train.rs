@@ -90,6 +90,11 @@ pub struct TrainArgs {
     /// without it, so CameraNet and the depth scale first learn from every pixel (default 0).
     #[arg(long, requires = "automask", value_name = "STEP")]
     automask_from: Option<usize>,
+    /// With --automask: the step at which the auto-mask stops applying; from it on the loss
+    /// runs without it again, so far, barely moving scenery gets its photometric signal back
+    /// (default: never).
+    #[arg(long, requires = "automask", value_name = "STEP")]
+    automask_until: Option<usize>,
     /// With --automask: pixels whose rigid flow (from the predicted depth and pose) is below
     /// this many pixels are never auto-masked, so far, barely moving scenery keeps its
     /// photometric signal (default 0: off).
@@ -174,6 +179,7 @@ impl TrainArgs {
             || self.automask
             || self.automask_dsc
             || self.automask_from.is_some()
+            || self.automask_until.is_some()
             || self.automask_min_flow.is_some()
             || self.automask_margin.is_some()
             || self.min_reprojection
@@ -242,6 +248,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.automask_from {
             c.loss.automask_from = v;
+        }
+        if let Some(v) = self.automask_until {
+            c.loss.automask_until = Some(v);
         }
         if let Some(v) = self.automask_min_flow {
             c.loss.automask_min_flow = v;

@@ -239,8 +239,9 @@ pub struct Trainer<B: AutodiffBackend> {
     optim: Optim<B>,
     state: TrainState,
     loss: CbwLoss,
-    /// The loss before `loss.automask_from` (the settings without the auto-mask), if any.
-    warmup_loss: Option<CbwLoss>,
+    /// The loss before `loss.automask_from` and from `loss.automask_until` on (the settings
+    /// without the auto-mask), if any.
+    unmasked_loss: Option<CbwLoss>,
     _lock: super::lock::RunLock,
 }
 
@@ -413,7 +414,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             crate::io::write_atomic(&config_path, config.to_toml().as_bytes())?;
         }
         let loss = config.loss.build();
-        let warmup_loss = config.loss.build_warmup();
+        let unmasked_loss = config.loss.build_unmasked();
         let decay = config.train.weight_average;
         // A run resumed from a checkpoint without an average (one that started without it)
         // starts its average at the resumed weights.
@@ -432,15 +433,21 @@ impl<B: AutodiffBackend> Trainer<B> {
             optim,
             state,
             loss,
-            warmup_loss,
+            unmasked_loss,
             _lock: lock,
         })
     }
 
-    /// The loss in force at `step`: without the auto-mask before `loss.automask_from`.
+    /// The loss in force at `step`: without the auto-mask before `loss.automask_from` and
+    /// from `loss.automask_until` on.
     fn loss_at(&self, step: usize) -> &CbwLoss {
-        match &self.warmup_loss {
-            Some(warmup) if step < self.config.loss.automask_from => warmup,
+        let l = &self.config.loss;
+        match &self.unmasked_loss {
+            Some(unmasked)
+                if step < l.automask_from || l.automask_until.is_some_and(|u| step >= u) =>
+            {
+                unmasked
+            }
             _ => &self.loss,
         }
     }

@@ -76,6 +76,23 @@ fn bad_values_are_rejected() {
         .to_string();
     assert!(e.contains("loss.automask_from"), "{e}");
     c.loss.automask_from = 0;
+    c.loss.automask_until = Some(100);
+    let e = c
+        .clone()
+        .resolve()
+        .expect_err("automask_until alone")
+        .to_string();
+    assert!(e.contains("loss.automask_until"), "{e}");
+    (c.loss.automask, c.loss.automask_from) = (true, 100);
+    let e = c
+        .clone()
+        .resolve()
+        .expect_err("automask_until not after automask_from")
+        .to_string();
+    assert!(e.contains("not after loss.automask_from"), "{e}");
+    c.loss.automask_until = Some(101);
+    assert!(c.clone().resolve().is_ok());
+    (c.loss.automask, c.loss.automask_from, c.loss.automask_until) = (false, 0, None);
     for (flow, automask) in [(1.0, false), (-1.0, true), (f64::NAN, true)] {
         c.loss.automask_min_flow = flow;
         c.loss.automask = automask;
@@ -171,20 +188,26 @@ fn automask_warm_up_loss_is_the_same_loss_without_the_auto_mask() {
         ..Default::default()
     };
     assert!(
-        loss.build_warmup().is_none(),
+        loss.build_unmasked().is_none(),
         "from step 0 there is no warm-up"
     );
     loss.automask_from = 50;
-    let warmup = loss.build_warmup().expect("a warm-up loss");
+    let warmup = loss.build_unmasked().expect("a warm-up loss");
     let full = loss.build();
     assert!(full.options.automask && full.options.automask_dsc);
     assert!(!warmup.options.automask && !warmup.options.automask_dsc);
     assert_eq!(warmup.weights, full.weights);
     let plain = cbwloss::config::LossConfig::default().build();
     assert_eq!(warmup.options, plain.options);
+    loss.automask_from = 0;
+    loss.automask_until = Some(80);
+    let unmasked = loss
+        .build_unmasked()
+        .expect("an unmasked loss after automask_until");
+    assert_eq!(unmasked.options, plain.options);
     loss.automask = false;
     assert!(
-        loss.build_warmup().is_none(),
+        loss.build_unmasked().is_none(),
         "without the auto-mask there is none"
     );
 }

@@ -99,31 +99,40 @@ fn five_frame_snippets_predicted_inverse_and_other_pose_nets_train() {
 }
 
 #[test]
-fn the_auto_mask_applies_from_its_step_on() {
+fn the_auto_mask_applies_from_its_step_on_and_stops_at_its_last() {
     // Training is deterministic: before `automask_from` the losses are those of a run without
-    // the auto-mask, from that step on they are not.
+    // the auto-mask, from that step on they are not; and a run whose auto-mask stops at
+    // `automask_until` matches one whose mask goes on up to that step, not after it.
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = tmp.path().join("world");
     tiny_world(&world, 6);
-    let losses = |automask: bool, from: usize, name: &str| {
-        let mut c = tiny_config(&world, 3);
+    let losses = |automask: bool, from: usize, until: Option<usize>, name: &str| {
+        let mut c = tiny_config(&world, 4);
         c.loss.automask = automask;
         c.loss.automask_dsc = automask;
         c.loss.automask_from = from;
+        c.loss.automask_until = until;
         Trainer::<B>::new(c, &tmp.path().join(name), dev(), false)
             .expect("trainer")
             .run(&AtomicBool::new(false), &NoopObserver)
             .expect("trains")
             .losses
     };
-    let plain = losses(false, 0, "plain");
-    let warm = losses(true, 2, "warm");
+    let plain = losses(false, 0, None, "plain");
+    let warm = losses(true, 2, None, "warm");
     assert_eq!(
         plain[..2],
         warm[..2],
         "warm-up steps run without the auto-mask"
     );
     assert_ne!(plain[2], warm[2], "the auto-mask applies from step 2");
+    let stops = losses(true, 2, Some(3), "stops");
+    assert_eq!(
+        warm[..3],
+        stops[..3],
+        "the auto-mask is in force up to step 3"
+    );
+    assert_ne!(warm[3], stops[3], "and not from step 3 on");
 }
 
 #[test]
