@@ -295,6 +295,10 @@ pub struct TrainConfig {
     pub lr_decay_at: Option<f64>,
     /// The factor of the step decay (in (0, 1]).
     pub lr_decay_factor: f64,
+    /// Beyond the paper: CameraNet's learning rate as a multiple of DepthNet's (in [0, 1];
+    /// 1: one learning rate for both, as the paper). Applied on top of the warm-up and the
+    /// decay.
+    pub pose_lr_factor: f64,
     /// Write TensorBoard event files into `RUN/tb/` as the run goes.
     pub tensorboard: bool,
     /// Before each validation and test evaluation and at the end of the run, re-estimate the
@@ -354,6 +358,7 @@ impl Default for TrainConfig {
             grad_clip_relative: None,
             lr_decay_at: None,
             lr_decay_factor: 0.1,
+            pose_lr_factor: 1.0,
             tensorboard: true,
             bn_recalibration: 0,
             weight_average: 0.0,
@@ -536,6 +541,13 @@ impl Config {
             return Err(invalid(format!(
                 "train.lr_decay_factor = {} must be in (0, 1]",
                 t.lr_decay_factor
+            )));
+        }
+        if !(t.pose_lr_factor >= 0.0 && t.pose_lr_factor <= 1.0) {
+            return Err(invalid(format!(
+                "train.pose_lr_factor = {} must be in [0, 1] (CameraNet's learning rate as a \
+                 multiple of DepthNet's)",
+                t.pose_lr_factor
             )));
         }
         let finite_in = |name: &str, v: f64, lo: f64, hi: f64, hi_open: bool| {

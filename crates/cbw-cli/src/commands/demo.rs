@@ -134,6 +134,10 @@ pub struct WorldAndBudget {
     /// AdamW learning rate (above the paper's 1e-4: the demo trains for minutes, not days).
     #[arg(long, default_value_t = 5e-4)]
     pub lr: f64,
+    /// Beyond the paper: CameraNet's learning rate as a multiple of --lr (in [0, 1]; 1: one
+    /// rate for both networks, as the paper).
+    #[arg(long, default_value_t = 1.0, value_name = "F")]
+    pub pose_lr_factor: f64,
     /// Snippets per batch.
     #[arg(long, default_value_t = 2)]
     pub batch_size: usize,
@@ -218,6 +222,7 @@ impl WorldAndBudget {
         config.train.max_steps = Some(self.steps);
         config.train.epochs = 10_000;
         config.train.learning_rate = self.lr;
+        config.train.pose_lr_factor = self.pose_lr_factor;
         config.train.batch_size = self.batch_size;
         config.train.warmup_steps = self.warmup_steps;
         config.train.grad_clip_norm = (self.grad_clip > 0.0).then_some(self.grad_clip);

@@ -151,6 +151,10 @@ pub struct TrainArgs {
     /// AdamW learning rate.
     #[arg(long)]
     lr: Option<f64>,
+    /// Beyond the paper: CameraNet's learning rate as a multiple of --lr (in [0, 1]; default
+    /// 1: one rate for both networks, as the paper).
+    #[arg(long, value_name = "F")]
+    pose_lr_factor: Option<f64>,
     /// Seed of initialisation and data order.
     #[arg(long)]
     seed: Option<u64>,
@@ -195,6 +199,7 @@ impl TrainArgs {
             || self.epochs.is_some()
             || self.max_steps.is_some()
             || self.lr.is_some()
+            || self.pose_lr_factor.is_some()
             || self.seed.is_some()
             || self.encoder_weights.is_some()
             || self.checkpoint_every.is_some()
@@ -297,6 +302,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.lr {
             c.train.learning_rate = v;
+        }
+        if let Some(v) = self.pose_lr_factor {
+            c.train.pose_lr_factor = v;
         }
         if let Some(v) = self.seed {
             c.train.seed = v;

@@ -211,6 +211,34 @@ pub fn scale_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::module::M
     module.visit(&mut Scale { grads, factor });
 }
 
+/// Moves every one of `module`'s gradients out of `grads` into a new set (to step a part of a
+/// model at its own learning rate).
+pub fn take_grads<B: burn::tensor::backend::AutodiffBackend, M: burn::module::Module<B>>(
+    module: &M,
+    grads: &mut burn::optim::GradientsParams,
+) -> burn::optim::GradientsParams {
+    struct Take<'a> {
+        from: &'a mut burn::optim::GradientsParams,
+        to: burn::optim::GradientsParams,
+    }
+    impl<B: burn::tensor::backend::AutodiffBackend> burn::module::ModuleVisitor<B> for Take<'_> {
+        fn visit_float<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<B, D>>,
+        ) {
+            if let Some(g) = self.from.remove::<B::InnerBackend, D>(param.id) {
+                self.to.register(param.id, g);
+            }
+        }
+    }
+    let mut take = Take {
+        from: grads,
+        to: burn::optim::GradientsParams::new(),
+    };
+    module.visit(&mut take);
+    take.to
+}
+
 /// ELU (α = 1) with a gradient that stays finite for large inputs: `relu(x) + exp(min(x, 0)) - 1`.
 ///
 /// burn's `activation::elu` evaluates `exp(x)` everywhere and masks afterwards, so for an input

@@ -679,7 +679,16 @@ impl<B: AutodiffBackend> Trainer<B> {
                         grad_clip_factor = Some(d.factor as f32);
                     }
                 }
-                model = optim.step(lr, model, grads);
+                let pose_factor = self.config.train.pose_lr_factor;
+                if pose_factor == 1.0 {
+                    model = optim.step(lr, model, grads);
+                } else {
+                    // CameraNet's gradients go through a second step at its own rate; the
+                    // optimizer's state is per parameter, so the split changes nothing else.
+                    let camera = crate::models::take_grads(&model.camera, &mut grads);
+                    model = optim.step(lr, model, grads);
+                    model = optim.step(lr * pose_factor, model, camera);
+                }
                 state.skipped_in_a_row = 0;
             } else {
                 state.skipped_updates += 1;

@@ -178,6 +178,22 @@ fn learning_rate_schedule_warms_up_then_decays_once() {
             .expect_err(bad);
         assert!(e.to_string().contains("lr_decay"), "{bad}: {e}");
     }
+    for bad in [
+        "pose_lr_factor = -0.1",
+        "pose_lr_factor = 1.5",
+        "pose_lr_factor = nan",
+    ] {
+        let e = Config::from_toml_str(&format!("[train]\n{bad}\n"))
+            .expect("parses")
+            .resolve()
+            .expect_err(bad);
+        assert!(e.to_string().contains("train.pose_lr_factor"), "{bad}: {e}");
+    }
+    assert_eq!(
+        Config::default().train.pose_lr_factor,
+        1.0,
+        "one rate, as the paper"
+    );
 }
 
 #[test]

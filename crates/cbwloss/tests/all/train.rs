@@ -693,3 +693,61 @@ fn train_in(
         .run(&AtomicBool::new(false), &NoopObserver)
         .expect("trains")
 }
+
+/// Every float parameter of `module`, in visiting order.
+fn parameter_values<M: burn::module::Module<B>>(module: &M) -> Vec<f64> {
+    struct Collect(Vec<f64>);
+    impl burn::module::ModuleVisitor<B> for Collect {
+        fn visit_float<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<B, D>>,
+        ) {
+            self.0.extend(to_vec(param.val()));
+        }
+    }
+    let mut c = Collect(Vec::new());
+    module.visit(&mut c);
+    c.0
+}
+
+#[test]
+fn camera_net_learns_at_its_own_rate_and_depth_net_at_the_base_rate() {
+    // `train.pose_lr_factor` scales only CameraNet's step: after one step DepthNet's weights
+    // are those of a run with one rate, CameraNet's are not; at factor 0 CameraNet stays as
+    // it was initialised (AdamW's decoupled decay scales with the rate too).
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let trained = |factor: f64, steps: usize, name: &str| {
+        let mut c = tiny_config(&world, steps);
+        c.train.pose_lr_factor = factor;
+        let mut t = Trainer::<B>::new(c, &tmp.path().join(name), dev(), false).expect("trainer");
+        let initial = t.model().expect("a model").clone();
+        t.run(&AtomicBool::new(false), &NoopObserver)
+            .expect("trains");
+        (initial, t.model().expect("a model").clone())
+    };
+    let (_, one_rate) = trained(1.0, 1, "one-rate");
+    let (_, half) = trained(0.5, 1, "half");
+    assert_eq!(
+        parameter_values(&one_rate.depth),
+        parameter_values(&half.depth),
+        "DepthNet's step does not depend on CameraNet's rate"
+    );
+    assert_ne!(
+        parameter_values(&one_rate.camera),
+        parameter_values(&half.camera),
+        "CameraNet's step does"
+    );
+    let (initial, frozen) = trained(0.0, 2, "frozen");
+    assert_eq!(
+        parameter_values(&initial.camera),
+        parameter_values(&frozen.camera),
+        "at factor 0 CameraNet does not move"
+    );
+    assert_ne!(
+        parameter_values(&initial.depth),
+        parameter_values(&frozen.depth),
+        "while DepthNet trains"
+    );
+}
