@@ -152,6 +152,11 @@ pub struct LossConfig {
     /// scenery, which the auto-mask keeps out, gets its photometric signal back for the rest
     /// of the run (typically the low-learning-rate phase after `train.lr_decay_at`).
     pub automask_until: Option<usize>,
+    /// With `automask_until`: from that step the auto-mask is not lifted whole, only from the
+    /// pixels whose depth is beyond this quantile of their image's depths (the far, barely
+    /// moving scenery; [`LossOptions::automask_far_quantile`]); the rest, the objects that
+    /// move with the camera among them, stays masked (0: the whole mask is lifted).
+    pub automask_release_quantile: f64,
     /// With `automask`: pixels whose rigid flow is below this many pixels are never
     /// auto-masked (0: off; [`LossOptions::automask_min_flow`]).
     pub automask_min_flow: f64,
@@ -194,6 +199,7 @@ impl Default for LossConfig {
             automask_margin: options.automask_margin,
             automask_from: 0,
             automask_until: None,
+            automask_release_quantile: 0.0,
             min_reprojection: options.min_reprojection,
             smoothness_on: options.smoothness_on,
             relative_dsc_epsilon: options.relative_dsc_epsilon,
@@ -218,6 +224,8 @@ impl LossConfig {
             automask_dsc: self.automask_dsc,
             automask_min_flow: self.automask_min_flow,
             automask_margin: self.automask_margin,
+            // The far quantile applies only from `automask_until` on (`build_released`).
+            automask_far_quantile: 0.0,
             min_reprojection: self.min_reprojection,
             smoothness_on: self.smoothness_on,
             relative_dsc_epsilon: self.relative_dsc_epsilon,
@@ -246,6 +254,20 @@ impl LossConfig {
             };
             CbwLoss::with_options(self.resolved_weights(), options)
         })
+    }
+
+    /// The loss from `automask_until` on when `automask_release_quantile` > 0: the auto-mask
+    /// kept, but no longer on the pixels beyond that quantile of their image's depths.
+    /// `None` otherwise (from `automask_until` on the loss is then [`Self::build_unmasked`]'s).
+    pub fn build_released(&self) -> Option<CbwLoss> {
+        (self.automask && self.automask_until.is_some() && self.automask_release_quantile > 0.0)
+            .then(|| {
+                let options = LossOptions {
+                    automask_far_quantile: self.automask_release_quantile,
+                    ..self.options()
+                };
+                CbwLoss::with_options(self.resolved_weights(), options)
+            })
     }
 }
 
@@ -441,6 +463,19 @@ impl Config {
                     self.loss.automask_from
                 )));
             }
+        }
+        let q = self.loss.automask_release_quantile;
+        if !(q.is_finite() && (0.0..1.0).contains(&q)) {
+            return Err(invalid(format!(
+                "loss.automask_release_quantile = {q}: must be a depth quantile in (0, 1), \
+                 e.g. 0.5 for the image's median depth (0: off)"
+            )));
+        }
+        if q > 0.0 && self.loss.automask_until.is_none() {
+            return Err(invalid(format!(
+                "loss.automask_release_quantile = {q} is set without loss.automask_until: it \
+                 says which pixels the auto-mask is lifted from at that step, so it needs one"
+            )));
         }
         let min_flow = self.loss.automask_min_flow;
         if !(min_flow.is_finite() && min_flow >= 0.0) {

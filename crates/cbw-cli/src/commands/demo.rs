@@ -87,6 +87,17 @@ pub struct WorldAndBudget {
     /// (e.g. the step of --lr-decay-at; default: never).
     #[arg(long, requires = "automask", value_name = "STEP")]
     pub automask_until: Option<usize>,
+    /// With --automask-until: at that step lift the auto-mask only from the pixels whose
+    /// predicted depth is beyond this quantile of their image's depths (the far, barely moving
+    /// scenery), and keep it on the rest, the objects moving with the camera among them
+    /// (e.g. 0.5: the far half of each image; default 0: the whole mask is lifted).
+    #[arg(
+        long,
+        requires = "automask_until",
+        default_value_t = 0.0,
+        value_name = "Q"
+    )]
+    pub automask_release_quantile: f64,
     /// With --automask: pixels whose rigid flow (from the predicted depth and pose) is below
     /// this many pixels are never auto-masked, so far, barely moving scenery keeps its
     /// photometric signal (0: off).
@@ -209,6 +220,7 @@ impl WorldAndBudget {
         config.loss.automask_dsc = self.automask_dsc;
         config.loss.automask_from = self.automask_from;
         config.loss.automask_until = self.automask_until;
+        config.loss.automask_release_quantile = self.automask_release_quantile;
         config.loss.automask_min_flow = self.automask_min_flow;
         config.loss.automask_margin = self.automask_margin;
         config.loss.min_reprojection = self.min_reprojection;

@@ -95,6 +95,12 @@ pub struct TrainArgs {
     /// (default: never).
     #[arg(long, requires = "automask", value_name = "STEP")]
     automask_until: Option<usize>,
+    /// With --automask-until: at that step lift the auto-mask only from the pixels whose
+    /// predicted depth is beyond this quantile of their image's depths (the far, barely moving
+    /// scenery), and keep it on the rest, the objects moving with the camera among them
+    /// (e.g. 0.5: the far half of each image; default 0: the whole mask is lifted).
+    #[arg(long, value_name = "Q")]
+    automask_release_quantile: Option<f64>,
     /// With --automask: pixels whose rigid flow (from the predicted depth and pose) is below
     /// this many pixels are never auto-masked, so far, barely moving scenery keeps its
     /// photometric signal (default 0: off).
@@ -184,6 +190,7 @@ impl TrainArgs {
             || self.automask_dsc
             || self.automask_from.is_some()
             || self.automask_until.is_some()
+            || self.automask_release_quantile.is_some()
             || self.automask_min_flow.is_some()
             || self.automask_margin.is_some()
             || self.min_reprojection
@@ -256,6 +263,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.automask_until {
             c.loss.automask_until = Some(v);
+        }
+        if let Some(v) = self.automask_release_quantile {
+            c.loss.automask_release_quantile = v;
         }
         if let Some(v) = self.automask_min_flow {
             c.loss.automask_min_flow = v;

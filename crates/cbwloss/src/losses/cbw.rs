@@ -267,6 +267,14 @@ pub struct LossOptions {
     /// stay masked.
     #[serde(default)]
     pub automask_margin: f64,
+    /// With `automask`: pixels whose own depth is among the largest `1 - q` fraction of their
+    /// image's depths (beyond the image's `q`-quantile) are never auto-masked (0: off). The
+    /// far, barely moving scenery looks alike warped and unwarped, so the auto-mask drops it
+    /// and its depth drifts near; objects that move with the camera, which the auto-mask is
+    /// for, are predicted at moderate depths and stay masked. Per image, so it follows the
+    /// depth's scale.
+    #[serde(default)]
+    pub automask_far_quantile: f64,
     /// monodepth2's per-pixel minimum over the references in the ref->tgt photometric term:
     /// each target pixel takes the reference whose photometric error is smallest there (with
     /// that reference's occlusion and adaptive weights), instead of one mean per reference.
@@ -534,6 +542,7 @@ impl CbwLoss {
                 dsc: self.options.automask_dsc,
                 min_flow: self.options.automask_min_flow,
                 margin: self.options.automask_margin,
+                far_quantile: self.options.automask_far_quantile,
             })
         };
         let smooth_input = |d: Tensor<B, 4>| match self.options.smoothness_on {
@@ -566,6 +575,7 @@ impl CbwLoss {
                     let r = direction(
                         &x.tgt_image,
                         i_ref,
+                        Some(d_tgt),
                         d_ref.as_ref(),
                         wb,
                         warp_f.as_ref(),
@@ -584,6 +594,7 @@ impl CbwLoss {
                     let r = direction(
                         i_ref,
                         &x.tgt_image,
+                        d_ref.as_ref(),
                         Some(d_tgt),
                         wf,
                         warp_b.as_ref(),
@@ -713,6 +724,8 @@ struct AutoMask<'a, B: Backend> {
     min_flow: f64,
     /// `LossOptions::automask_margin`.
     margin: f64,
+    /// `LossOptions::automask_far_quantile`.
+    far_quantile: f64,
 }
 
 /// The photometric and DSC terms of one direction, on the grid of `here`.
@@ -723,6 +736,7 @@ struct AutoMask<'a, B: Backend> {
 fn direction<B: Backend>(
     here: &Tensor<B, 4>,
     there: &Tensor<B, 4>,
+    depth_here: Option<&Tensor<B, 4>>,
     depth_there: Option<&Tensor<B, 4>>,
     warp: &Warp<B>,
     other_warp: Option<&Warp<B>>,
@@ -732,19 +746,28 @@ fn direction<B: Backend>(
     automask: Option<AutoMask<'_, B>>,
 ) -> DirectionResult<B> {
     // The identity error this direction's warped error is compared with: raised by the
-    // margin, and out of reach (so the pixel is kept) where the rigid flow is below the gate.
+    // margin, and out of reach (so the pixel is kept) where the rigid flow is below the gate
+    // or the pixel's own depth is beyond the far quantile.
     let identity = automask.as_ref().map(|a| {
         let id = if a.margin > 0.0 {
             a.identity.clone() * (1.0 + a.margin)
         } else {
             a.identity.clone()
         };
-        if a.min_flow > 0.0 {
+        let id = if a.min_flow > 0.0 {
             let speed2 = (warp.flow.clone() * warp.flow.clone()).sum_dim(1); // [B, 1, H, W]
             let slow = speed2.lower_elem(a.min_flow * a.min_flow).float();
             (id + slow * OUT_OF_VIEW_ERROR).detach()
         } else {
             id
+        };
+        match depth_here.filter(|_| a.far_quantile > 0.0) {
+            Some(d) => {
+                // 1 on the `1 - q` fraction of the image's pixels with the largest depth.
+                let far = -inlier_mask(d.clone(), 1.0 - a.far_quantile) + 1.0;
+                (id + far * OUT_OF_VIEW_ERROR).detach()
+            }
+            None => id,
         }
     });
     let mask_dsc = automask.as_ref().is_some_and(|a| a.dsc);

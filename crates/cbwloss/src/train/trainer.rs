@@ -242,6 +242,9 @@ pub struct Trainer<B: AutodiffBackend> {
     /// The loss before `loss.automask_from` and from `loss.automask_until` on (the settings
     /// without the auto-mask), if any.
     unmasked_loss: Option<CbwLoss>,
+    /// The loss from `loss.automask_until` on when `loss.automask_release_quantile` > 0 (the
+    /// auto-mask lifted from the far pixels only), if any.
+    released_loss: Option<CbwLoss>,
     _lock: super::lock::RunLock,
 }
 
@@ -415,6 +418,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         }
         let loss = config.loss.build();
         let unmasked_loss = config.loss.build_unmasked();
+        let released_loss = config.loss.build_released();
         let decay = config.train.weight_average;
         // A run resumed from a checkpoint without an average (one that started without it)
         // starts its average at the resumed weights.
@@ -434,14 +438,21 @@ impl<B: AutodiffBackend> Trainer<B> {
             state,
             loss,
             unmasked_loss,
+            released_loss,
             _lock: lock,
         })
     }
 
     /// The loss in force at `step`: without the auto-mask before `loss.automask_from` and
-    /// from `loss.automask_until` on.
+    /// from `loss.automask_until` on (or, with `loss.automask_release_quantile`, from then on
+    /// without it on the far pixels only).
     fn loss_at(&self, step: usize) -> &CbwLoss {
         let l = &self.config.loss;
+        if let Some(released) = &self.released_loss {
+            if l.automask_until.is_some_and(|u| step >= u) {
+                return released;
+            }
+        }
         match &self.unmasked_loss {
             Some(unmasked)
                 if step < l.automask_from || l.automask_until.is_some_and(|u| step >= u) =>

@@ -107,6 +107,28 @@ fn bad_values_are_rejected() {
         assert!(e.contains("loss.automask_margin"), "{e}");
     }
     (c.loss.automask_margin, c.loss.automask) = (0.0, false);
+    for (q, until) in [
+        (0.5, None),
+        (1.0, Some(10)),
+        (-0.5, Some(10)),
+        (f64::NAN, Some(10)),
+    ] {
+        c.loss.automask_release_quantile = q;
+        (c.loss.automask, c.loss.automask_until) = (true, until);
+        let e = c
+            .clone()
+            .resolve()
+            .expect_err("bad release quantile")
+            .to_string();
+        assert!(e.contains("loss.automask_release_quantile"), "{q}: {e}");
+    }
+    c.loss.automask_release_quantile = 0.5;
+    assert!(c.clone().resolve().is_ok());
+    (
+        c.loss.automask_release_quantile,
+        c.loss.automask,
+        c.loss.automask_until,
+    ) = (0.0, false, None);
     c.loss.relative_dsc_epsilon = true;
     c.loss.local_dsc_epsilon = true;
     let e = c.clone().resolve().expect_err("two units of ε").to_string();
@@ -221,9 +243,29 @@ fn automask_warm_up_loss_is_the_same_loss_without_the_auto_mask() {
         .build_unmasked()
         .expect("an unmasked loss after automask_until");
     assert_eq!(unmasked.options, plain.options);
+    assert!(
+        loss.build_released().is_none(),
+        "without a release quantile the whole mask is lifted"
+    );
+    loss.automask_release_quantile = 0.6;
+    let released = loss.build_released().expect("a released loss");
+    assert_eq!(
+        released.options,
+        cbwloss::losses::LossOptions {
+            automask_far_quantile: 0.6,
+            ..full.options
+        },
+        "the auto-mask kept, lifted from beyond the 0.6 depth quantile"
+    );
+    assert_eq!(
+        loss.build().options.automask_far_quantile,
+        0.0,
+        "before automask_until the whole mask applies"
+    );
     loss.automask = false;
     assert!(
         loss.build_unmasked().is_none(),
         "without the auto-mask there is none"
     );
+    assert!(loss.build_released().is_none());
 }

@@ -352,6 +352,54 @@ fn automask_min_flow_keeps_the_pixels_whose_rigid_flow_is_below_the_gate() {
 }
 
 #[test]
+fn automask_far_quantile_keeps_the_pixels_beyond_the_images_depth_quantile() {
+    // Identical frames and a sideways translation of 0.15 with fx = 8 over a depth map whose
+    // left half is at 2 and right half at 8: rigid flows of 0.6 and 0.15 px, and every warped
+    // error above the identity error, so the plain auto-mask takes every pixel. The far
+    // quantile 0.5 keeps exactly the far half, as a flow gate of 0.3 px does here; the
+    // result differs from both the plain auto-mask and the loss without it.
+    let (h, w) = (6, 8);
+    let mut x = static_inputs(h, w, 4.0);
+    let halves: Vec<f32> = (0..h * w)
+        .map(|i| if i % w < w / 2 { 2.0 } else { 8.0 })
+        .collect();
+    let depth = tensor(halves, [1, 1, h, w]);
+    x.tgt_depth = vec![depth.clone(); 3];
+    x.ref_depth = vec![vec![depth.clone(); 3], vec![depth; 3]];
+    let shift = pose_vec_to_mat(tensor(vec![0.15, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]));
+    let back = pose_vec_to_mat(tensor(vec![-0.15, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]));
+    x.tgt_to_ref = vec![shift.clone(), shift];
+    x.ref_to_tgt = vec![back.clone(), back];
+    let with = |automask: bool, min_flow: f64, far_quantile: f64| {
+        full_with(LossOptions {
+            automask,
+            automask_dsc: automask,
+            automask_min_flow: min_flow,
+            automask_far_quantile: far_quantile,
+            ..Default::default()
+        })
+    };
+    let (plain, masked) = (with(false, 0.0, 0.0), with(true, 0.0, 0.0));
+    let (far, gate) = (with(true, 0.0, 0.5), with(true, 0.3, 0.0));
+    for t in [
+        TermName::PhotoTgt,
+        TermName::PhotoRef,
+        TermName::DscTgt,
+        TermName::DscRef,
+    ] {
+        let (p, m, f) = (term(&plain, &x, t), term(&masked, &x, t), term(&far, &x, t));
+        assert!(
+            (f - m).abs() > 1e-5 && (f - p).abs() > 1e-5,
+            "{t:?}: the far half kept, the near half masked ({f} against {m} and {p})"
+        );
+        assert!(
+            (f - term(&gate, &x, t)).abs() < tol::LOSS_F32,
+            "{t:?}: the far half is the half the 0.3 px gate keeps"
+        );
+    }
+}
+
+#[test]
 fn automask_margin_keeps_the_pixels_whose_warped_error_is_within_the_margin() {
     // Unrelated textured frames: the identity error is well above 0 everywhere and the warped
     // error is above it on part of the pixels, so the plain auto-mask masks those. A margin

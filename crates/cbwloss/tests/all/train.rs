@@ -99,24 +99,28 @@ fn five_frame_snippets_predicted_inverse_and_other_pose_nets_train() {
 }
 
 #[test]
-fn the_auto_mask_applies_from_its_step_on_and_stops_at_its_last() {
+fn the_auto_mask_applies_from_its_step_on_and_stops_at_its_last_or_is_lifted_from_the_far_pixels() {
     // Training is deterministic: before `automask_from` the losses are those of a run without
     // the auto-mask, from that step on they are not; and a run whose auto-mask stops at
     // `automask_until` matches one whose mask goes on up to that step, not after it.
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = tmp.path().join("world");
     tiny_world(&world, 6);
-    let losses = |automask: bool, from: usize, until: Option<usize>, name: &str| {
+    let released = |automask: bool, from: usize, until: Option<usize>, q: f64, name: &str| {
         let mut c = tiny_config(&world, 4);
         c.loss.automask = automask;
         c.loss.automask_dsc = automask;
         c.loss.automask_from = from;
         c.loss.automask_until = until;
+        c.loss.automask_release_quantile = q;
         Trainer::<B>::new(c, &tmp.path().join(name), dev(), false)
             .expect("trainer")
             .run(&AtomicBool::new(false), &NoopObserver)
             .expect("trains")
             .losses
+    };
+    let losses = |automask: bool, from: usize, until: Option<usize>, name: &str| {
+        released(automask, from, until, 0.0, name)
     };
     let plain = losses(false, 0, None, "plain");
     let warm = losses(true, 2, None, "warm");
@@ -133,6 +137,16 @@ fn the_auto_mask_applies_from_its_step_on_and_stops_at_its_last() {
         "the auto-mask is in force up to step 3"
     );
     assert_ne!(warm[3], stops[3], "and not from step 3 on");
+    // With a release quantile the mask is lifted at step 3 from the far pixels only: the
+    // same losses up to step 3, then neither the masked nor the unmasked ones.
+    let far = released(true, 2, Some(3), 0.5, "far");
+    assert_eq!(
+        warm[..3],
+        far[..3],
+        "the whole auto-mask is in force up to step 3"
+    );
+    assert_ne!(far[3], warm[3], "from step 3 the far pixels are not masked");
+    assert_ne!(far[3], stops[3], "and the rest still is");
 }
 
 #[test]
