@@ -321,6 +321,10 @@ pub struct TrainConfig {
     /// 1: one learning rate for both, as the paper). Applied on top of the warm-up and the
     /// decay.
     pub pose_lr_factor: f64,
+    /// Beyond the paper: the step from which `pose_lr_factor` applies; before it both networks
+    /// learn at one rate (0: from the start). E.g. CameraNet learns at the full rate while the
+    /// depth's scale forms, then slower.
+    pub pose_lr_from: usize,
     /// Write TensorBoard event files into `RUN/tb/` as the run goes.
     pub tensorboard: bool,
     /// Before each validation and test evaluation and at the end of the run, re-estimate the
@@ -381,6 +385,7 @@ impl Default for TrainConfig {
             lr_decay_at: None,
             lr_decay_factor: 0.1,
             pose_lr_factor: 1.0,
+            pose_lr_from: 0,
             tensorboard: true,
             bn_recalibration: 0,
             weight_average: 0.0,
@@ -583,6 +588,13 @@ impl Config {
                 "train.pose_lr_factor = {} must be in [0, 1] (CameraNet's learning rate as a \
                  multiple of DepthNet's)",
                 t.pose_lr_factor
+            )));
+        }
+        if t.pose_lr_from > 0 && t.pose_lr_factor == 1.0 {
+            return Err(invalid(format!(
+                "train.pose_lr_from = {} needs train.pose_lr_factor below 1 (the rate it \
+                 switches CameraNet to)",
+                t.pose_lr_from
             )));
         }
         let finite_in = |name: &str, v: f64, lo: f64, hi: f64, hi_open: bool| {

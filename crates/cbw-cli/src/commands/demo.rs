@@ -149,6 +149,10 @@ pub struct WorldAndBudget {
     /// rate for both networks, as the paper).
     #[arg(long, default_value_t = 1.0, value_name = "F")]
     pub pose_lr_factor: f64,
+    /// With --pose-lr-factor: the step from which CameraNet's own rate applies; before it both
+    /// networks learn at --lr (0: from the start).
+    #[arg(long, default_value_t = 0, value_name = "STEP")]
+    pub pose_lr_from: usize,
     /// Snippets per batch.
     #[arg(long, default_value_t = 2)]
     pub batch_size: usize,
@@ -235,6 +239,7 @@ impl WorldAndBudget {
         config.train.epochs = 10_000;
         config.train.learning_rate = self.lr;
         config.train.pose_lr_factor = self.pose_lr_factor;
+        config.train.pose_lr_from = self.pose_lr_from;
         config.train.batch_size = self.batch_size;
         config.train.warmup_steps = self.warmup_steps;
         config.train.grad_clip_norm = (self.grad_clip > 0.0).then_some(self.grad_clip);

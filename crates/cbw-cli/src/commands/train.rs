@@ -161,6 +161,10 @@ pub struct TrainArgs {
     /// 1: one rate for both networks, as the paper).
     #[arg(long, value_name = "F")]
     pose_lr_factor: Option<f64>,
+    /// With --pose-lr-factor: the step from which CameraNet's own rate applies; before it both
+    /// networks learn at --lr (default 0: from the start).
+    #[arg(long, value_name = "STEP")]
+    pose_lr_from: Option<usize>,
     /// Seed of initialisation and data order.
     #[arg(long)]
     seed: Option<u64>,
@@ -207,6 +211,7 @@ impl TrainArgs {
             || self.max_steps.is_some()
             || self.lr.is_some()
             || self.pose_lr_factor.is_some()
+            || self.pose_lr_from.is_some()
             || self.seed.is_some()
             || self.encoder_weights.is_some()
             || self.checkpoint_every.is_some()
@@ -315,6 +320,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.pose_lr_factor {
             c.train.pose_lr_factor = v;
+        }
+        if let Some(v) = self.pose_lr_from {
+            c.train.pose_lr_from = v;
         }
         if let Some(v) = self.seed {
             c.train.seed = v;

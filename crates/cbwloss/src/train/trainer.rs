@@ -690,7 +690,11 @@ impl<B: AutodiffBackend> Trainer<B> {
                         grad_clip_factor = Some(d.factor as f32);
                     }
                 }
-                let pose_factor = self.config.train.pose_lr_factor;
+                let pose_factor = if state.step >= self.config.train.pose_lr_from {
+                    self.config.train.pose_lr_factor
+                } else {
+                    1.0
+                };
                 if pose_factor == 1.0 {
                     model = optim.step(lr, model, grads);
                 } else {

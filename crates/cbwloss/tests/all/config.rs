@@ -216,6 +216,18 @@ fn learning_rate_schedule_warms_up_then_decays_once() {
         1.0,
         "one rate, as the paper"
     );
+    // The switch step needs a rate to switch to.
+    let e = Config::from_toml_str("[train]\npose_lr_from = 400\n")
+        .expect("parses")
+        .resolve()
+        .expect_err("pose_lr_from without a factor");
+    assert!(e.to_string().contains("train.pose_lr_from"), "{e}");
+    let ok = Config::from_toml_str("[train]\npose_lr_from = 400\npose_lr_factor = 0.1\n")
+        .expect("parses")
+        .resolve()
+        .expect("pose_lr_from with a factor");
+    assert_eq!(ok.train.pose_lr_from, 400);
+    assert_eq!(Config::default().train.pose_lr_from, 0, "from the start");
 }
 
 #[test]

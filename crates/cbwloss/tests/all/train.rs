@@ -728,21 +728,23 @@ fn parameter_values<M: burn::module::Module<B>>(module: &M) -> Vec<f64> {
 fn camera_net_learns_at_its_own_rate_and_depth_net_at_the_base_rate() {
     // `train.pose_lr_factor` scales only CameraNet's step: after one step DepthNet's weights
     // are those of a run with one rate, CameraNet's are not; at factor 0 CameraNet stays as
-    // it was initialised (AdamW's decoupled decay scales with the rate too).
+    // it was initialised (AdamW's decoupled decay scales with the rate too). With
+    // `train.pose_lr_from`, the steps before it are one-rate steps.
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = tmp.path().join("world");
     tiny_world(&world, 6);
-    let trained = |factor: f64, steps: usize, name: &str| {
+    let trained = |factor: f64, from: usize, steps: usize, name: &str| {
         let mut c = tiny_config(&world, steps);
         c.train.pose_lr_factor = factor;
+        c.train.pose_lr_from = from;
         let mut t = Trainer::<B>::new(c, &tmp.path().join(name), dev(), false).expect("trainer");
         let initial = t.model().expect("a model").clone();
         t.run(&AtomicBool::new(false), &NoopObserver)
             .expect("trains");
         (initial, t.model().expect("a model").clone())
     };
-    let (_, one_rate) = trained(1.0, 1, "one-rate");
-    let (_, half) = trained(0.5, 1, "half");
+    let (_, one_rate) = trained(1.0, 0, 1, "one-rate");
+    let (_, half) = trained(0.5, 0, 1, "half");
     assert_eq!(
         parameter_values(&one_rate.depth),
         parameter_values(&half.depth),
@@ -753,7 +755,7 @@ fn camera_net_learns_at_its_own_rate_and_depth_net_at_the_base_rate() {
         parameter_values(&half.camera),
         "CameraNet's step does"
     );
-    let (initial, frozen) = trained(0.0, 2, "frozen");
+    let (initial, frozen) = trained(0.0, 0, 2, "frozen");
     assert_eq!(
         parameter_values(&initial.camera),
         parameter_values(&frozen.camera),
@@ -763,5 +765,18 @@ fn camera_net_learns_at_its_own_rate_and_depth_net_at_the_base_rate() {
         parameter_values(&initial.depth),
         parameter_values(&frozen.depth),
         "while DepthNet trains"
+    );
+    // From step 1 on at factor 0: the first step is the one-rate step, and CameraNet stays
+    // where it left it, while DepthNet keeps training.
+    let (_, switched) = trained(0.0, 1, 2, "switched");
+    assert_eq!(
+        parameter_values(&one_rate.camera),
+        parameter_values(&switched.camera),
+        "CameraNet took the first step at the full rate, then stopped"
+    );
+    assert_ne!(
+        parameter_values(&one_rate.depth),
+        parameter_values(&switched.depth),
+        "DepthNet took the second step too"
     );
 }
