@@ -278,7 +278,10 @@ pub struct LossOptions {
     /// monodepth2's per-pixel minimum over the references in the ref->tgt photometric term:
     /// each target pixel takes the reference whose photometric error is smallest there (with
     /// that reference's occlusion and adaptive weights), instead of one mean per reference.
-    /// The tgt->ref term lives on each reference's own grid and keeps its mean.
+    /// The term keeps the weight of the sum over references it replaces (N_ref times the mean
+    /// of the minimum, so it equals the sum where the references agree); the other terms stay
+    /// summed over references, as in the paper. The tgt->ref term lives on each reference's
+    /// own grid and keeps its mean.
     pub min_reprojection: bool,
     /// What the depth smoothness is computed on.
     pub smoothness_on: SmoothnessOn,
@@ -433,7 +436,7 @@ impl CbwLoss {
     }
 
     /// The ref->tgt photometric term over every reference: one masked mean per reference, or
-    /// (with `min_reprojection`) one masked mean of the per-pixel minimum. Each piece's
+    /// (with `min_reprojection`) N_ref times one masked mean of the per-pixel minimum. Each piece's
     /// `identity`: the unwarped photometric error when auto-masking: where it is not above the
     /// warped error, the pixel contributes the identity error (no gradient) instead, as in
     /// monodepth2, whose loss is the mean of `min(warped errors, identity errors)` over all
@@ -496,7 +499,7 @@ impl CbwLoss {
             weighted = automasked(weighted, min_raw.clone(), min_id);
         }
         let (weighted, valid) = inliers(weighted, min_raw, valid);
-        Some(masked_mean(weighted, valid))
+        Some(masked_mean(weighted, valid) * pieces.len() as f64)
     }
 
     /// Computes every active term for a batch.

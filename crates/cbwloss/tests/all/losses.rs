@@ -541,8 +541,9 @@ fn automasked_pixels_pass_no_gradient_to_the_depth() {
 #[test]
 fn min_reprojection_takes_the_better_reference_per_pixel() {
     // Reference 0 is the target itself (its error is the floor (1 - α)·ε everywhere),
-    // reference 1 is unrelated noise: the per-pixel minimum keeps reference 0 alone, while the
-    // mean over references adds reference 1's larger error.
+    // reference 1 is unrelated noise: the per-pixel minimum keeps reference 0 alone, weighted
+    // as the sum over the two references it replaces (2·floor), while the sum adds reference
+    // 1's larger error.
     let d = 4.0;
     let mut x = static_inputs(6, 8, d);
     x.ref_images[1] = image(11, 1, 6, 8);
@@ -553,8 +554,8 @@ fn min_reprojection_takes_the_better_reference_per_pixel() {
         min_reprojection: true,
         ..Default::default()
     });
-    assert!((min - floor).abs() < 1e-6, "min {min} vs {floor}");
-    assert!(photo_tgt(LossOptions::default()) > floor + 0.05);
+    assert!((min - 2.0 * floor).abs() < 1e-6, "min {min} vs 2·{floor}");
+    assert!(photo_tgt(LossOptions::default()) > 2.0 * floor + 0.05);
     // With the auto-mask too: reference 0 also explains every pixel unwarped (monodepth2's
     // test compares the two minima), so every pixel takes that identity error, unweighted.
     let both = photo_tgt(LossOptions {
@@ -562,7 +563,18 @@ fn min_reprojection_takes_the_better_reference_per_pixel() {
         automask: true,
         ..Default::default()
     });
-    assert!((both - floor / aw).abs() < 1e-6, "{both}");
+    assert!((both - 2.0 * floor / aw).abs() < 1e-6, "{both}");
+    // Where the references agree, the minimum is the sum it replaces.
+    let agree = static_inputs(6, 8, d);
+    let on_agree = |o: LossOptions| term(&full_with(o), &agree, TermName::PhotoTgt);
+    let (sum, min) = (
+        on_agree(LossOptions::default()),
+        on_agree(LossOptions {
+            min_reprojection: true,
+            ..Default::default()
+        }),
+    );
+    assert!((sum - min).abs() < 1e-6, "sum {sum} vs min {min}");
 }
 
 #[test]
