@@ -537,6 +537,15 @@ fn settings_out_of_range_and_sizes_the_networks_cannot_take_are_refused() {
             stderr(&o)
         );
     }
+    let mut args = train_args(&world, &run, 2);
+    args.extend(["--max-zoom".to_string(), "3".to_string()]);
+    let o = run_args(&args, None);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("max_scale = 3 must be in [1, 2]"),
+        "{}",
+        stderr(&o)
+    );
     assert!(!run.exists(), "refused before the run directory was made");
     // The OS's error text appears once.
     let missing = tmp.path().join("missing.txt");

@@ -192,6 +192,12 @@ pub struct WorldAndBudget {
     /// random zoom + crop, flip and colour jitter).
     #[arg(long)]
     pub no_augment: bool,
+    /// Largest random zoom of the augmentation (SPEC §7: 1.15); 1 turns the zoom and its crop
+    /// off and keeps the flip and colour jitter (monodepth2's augmentation). The networks do
+    /// not see the intrinsics, so the crop's shift of the principal point is, to CameraNet, the
+    /// same image change as a sideways or vertical translation.
+    #[arg(long, default_value_t = 1.15)]
+    pub max_zoom: f64,
 }
 
 impl WorldAndBudget {
@@ -252,6 +258,7 @@ impl WorldAndBudget {
         config.data.snippet_length = self.snippet_length;
         config.train.seed = self.seed;
         config.data.augment.enabled = !self.no_augment;
+        config.data.augment.max_scale = self.max_zoom;
         config.train.checkpoint_every = 50;
         config.train.val_max_snippets = Some(16);
         DemoOptions {

@@ -46,6 +46,10 @@ pub struct TrainArgs {
     /// Turn off training augmentation (random zoom + crop, flip, colour jitter).
     #[arg(long)]
     no_augment: bool,
+    /// Largest random zoom of the augmentation (`data.augment.max_scale`, SPEC §7: 1.15); 1
+    /// turns the zoom and its crop off and keeps the flip and colour jitter.
+    #[arg(long)]
+    max_zoom: Option<f64>,
     /// Folder from a video: decode at this many frames per second.
     #[arg(long)]
     fps: Option<f64>,
@@ -183,6 +187,7 @@ impl TrainArgs {
             || self.camera.is_some()
             || self.split_file.is_some()
             || self.no_augment
+            || self.max_zoom.is_some()
             || self.fps.is_some()
             || self.preset.is_some()
             || self.config.is_some()
@@ -237,6 +242,9 @@ impl TrainArgs {
         }
         if self.no_augment {
             c.data.augment.enabled = false;
+        }
+        if let Some(v) = self.max_zoom {
+            c.data.augment.max_scale = v;
         }
         if let Some(v) = self.fps {
             c.data.fps = Some(v);
