@@ -511,15 +511,25 @@ fn settings_out_of_range_and_sizes_the_networks_cannot_take_are_refused() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = world(tmp.path());
     let run = tmp.path().join("run");
-    let mut args = train_args(&world, &run, 2);
-    args.extend(["--batch-size".to_string(), "100000".to_string()]);
-    let o = run_args(&args, None);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(
-        stderr(&o).contains("larger than the training set (3 snippets)"),
-        "{}",
-        stderr(&o)
-    );
+    // Flags out of range: refused with the setting named, before the run directory is made.
+    for (flag, value, message) in [
+        (
+            "--batch-size",
+            "100000",
+            "larger than the training set (3 snippets)",
+        ),
+        ("--max-zoom", "3", "max_scale = 3 must be in [1, 2]"),
+    ] {
+        let mut args = train_args(&world, &run, 2);
+        args.extend([flag.to_string(), value.to_string()]);
+        let o = run_args(&args, None);
+        assert_eq!(o.status.code(), Some(1), "{flag} {value}");
+        assert!(stderr(&o).contains(message), "{flag}: {}", stderr(&o));
+        assert!(
+            !run.exists(),
+            "{flag}: refused before the run directory was made"
+        );
+    }
     for (key, value) in [
         ("weight_decay", "nan"),
         ("beta1", "1.0"),
@@ -537,16 +547,6 @@ fn settings_out_of_range_and_sizes_the_networks_cannot_take_are_refused() {
             stderr(&o)
         );
     }
-    let mut args = train_args(&world, &run, 2);
-    args.extend(["--max-zoom".to_string(), "3".to_string()]);
-    let o = run_args(&args, None);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(
-        stderr(&o).contains("max_scale = 3 must be in [1, 2]"),
-        "{}",
-        stderr(&o)
-    );
-    assert!(!run.exists(), "refused before the run directory was made");
     // The OS's error text appears once.
     let missing = tmp.path().join("missing.txt");
     let o = cbw(&[

@@ -196,7 +196,7 @@ pub struct WorldAndBudget {
     /// off and keeps the flip and colour jitter (monodepth2's augmentation). The networks do
     /// not see the intrinsics, so the crop's shift of the principal point is, to CameraNet, the
     /// same image change as a sideways or vertical translation.
-    #[arg(long, default_value_t = 1.15)]
+    #[arg(long, default_value_t = cbwloss::data::augment::AugmentConfig::default().max_scale)]
     pub max_zoom: f64,
 }
 
