@@ -328,13 +328,15 @@ impl<B: AutodiffBackend> Bencher<B> {
     }
 }
 
-/// Times `iterations` training steps of each configuration after `warmup` untimed ones.
-/// With several configurations the steps are interleaved (one of each per round), so a drift of
-/// the machine (allocator growth, other load) does not favour whichever runs last.
+/// Times `iterations` training steps of each configuration after `warmup` untimed ones, then
+/// `inference_iterations` DepthNet inferences on one frame (after `warmup` untimed ones, at
+/// least one). With several configurations the steps are interleaved (one of each per round),
+/// so a drift of the machine (allocator growth, other load) does not favour whichever runs last.
 pub fn bench_train_steps<B: AutodiffBackend>(
     configs: &[Config],
     warmup: usize,
     iterations: usize,
+    inference_iterations: usize,
     device: &Device<B>,
 ) -> Result<Vec<StepBench>> {
     let mut benchers = configs
@@ -349,7 +351,7 @@ pub fn bench_train_steps<B: AutodiffBackend>(
     benchers
         .iter()
         .map(|b| {
-            let inference = b.depth_inference(warmup, iterations, device)?;
+            let inference = b.depth_inference(warmup.max(1), inference_iterations, device)?;
             Ok(b.report(warmup, iterations, &inference))
         })
         .collect()

@@ -42,6 +42,10 @@ pub struct BenchArgs {
     /// Timed steps.
     #[arg(long, default_value_t = 5)]
     iterations: usize,
+    /// Timed DepthNet inferences on one frame, after the steps (default: `--iterations`);
+    /// inference is short and its spread wide, so comparing it needs more runs than a step.
+    #[arg(long)]
+    inference_iterations: Option<usize>,
     /// Where to run.
     #[arg(long, value_enum, default_value_t = DeviceKind::Cpu)]
     device: DeviceKind,
@@ -118,7 +122,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for r in &results {
         let c = &r.config;
         println!(
-            "{}, inverse pose {:?}: step {:.1} ms (forward {:.1}, backward {:.1}, optimizer {:.1}; min {:.1}, max {:.1}; {} runs after {} warm-up); DepthNet inference {:.1} ms per frame",
+            "{}, inverse pose {:?}: step {:.1} ms (forward {:.1}, backward {:.1}, optimizer {:.1}; min {:.1}, max {:.1}; {} runs after {} warm-up); DepthNet inference {:.1} ms per frame (min {:.1}, max {:.1})",
             describe(c),
             c.model.inverse_pose,
             r.total.median_ms,
@@ -129,7 +133,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
             r.total.max_ms,
             r.iterations,
             r.warmup,
-            r.depth_inference.median_ms
+            r.depth_inference.median_ms,
+            r.depth_inference.min_ms,
+            r.depth_inference.max_ms
         );
         if let Some(p) = r.cpu_percent {
             println!("  CPU use during a step: {p:.0} % of one core");
@@ -195,6 +201,7 @@ fn bench_on<B: AutodiffBackend>(configs: &[Config], args: &BenchArgs) -> Result<
         configs,
         args.warmup,
         args.iterations,
+        args.inference_iterations.unwrap_or(args.iterations),
         &Default::default(),
     )?)
 }

@@ -87,39 +87,84 @@ fn fused<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, relu: bool) -> Tensor<B
         return conv(y);
     }
     if usable && same::<B, CpuBackend>() {
-        count_call();
-        let host = |t: Tensor<B, 1>| t.into_data().convert::<f32>().to_vec::<f32>().ok();
-        let (Some(g), Some(b), Some(rm), Some(rv)) = (
-            host(bn.gamma.val()),
-            host(bn.beta.val()),
-            host(bn.running_mean.value()),
-            host(bn.running_var.value()),
-        ) else {
-            return composed(x);
-        };
-        let x = primitive(conv::<_, Tensor<CpuBackend, 4>>(x));
-        let v = values(&x).expect("f32");
-        let (scale, shift): (Vec<f32>, Vec<f32>) = (0..c)
+        if let Some((scale, shift)) = inference_affine(bn) {
+            count_call();
+            let x = primitive(conv::<_, Tensor<CpuBackend, 4>>(x));
+            let _scope = super::scope(profile_name(relu), &x);
+            let y = super::update_values(x, h * w, |p, o| {
+                let (s, t) = (scale[p % c], shift[p % c]);
+                for o in o {
+                    *o = activate(*o * s + t, relu);
+                }
+            });
+            return conv(from_primitive::<CpuBackend, 4>(y));
+        }
+    }
+    composed(x)
+}
+
+/// The inference affine map of `bn`, `y = x·s + t` per channel with `s = γ/sqrt(r_var + ε)`,
+/// `t = β - r_mean·s` (f64, rounded to f32), from its parameters on the host; `None` when a
+/// parameter is not f32 or not of the channel count.
+fn inference_affine<B: Backend>(bn: &BatchNorm<B>) -> Option<(Vec<f32>, Vec<f32>)> {
+    let host = |t: Tensor<B, 1>| t.into_data().convert::<f32>().to_vec::<f32>().ok();
+    let (g, b, rm, rv) = (
+        host(bn.gamma.val())?,
+        host(bn.beta.val())?,
+        host(bn.running_mean.value())?,
+        host(bn.running_var.value())?,
+    );
+    let c = g.len();
+    if [b.len(), rm.len(), rv.len()] != [c; 3] {
+        return None;
+    }
+    Some(
+        (0..c)
             .map(|i| {
                 let s = g[i] as f64 / (rv[i] as f64 + bn.epsilon).sqrt();
                 (s as f32, (b[i] as f64 - rm[i] as f64 * s) as f32)
             })
-            .unzip();
-        let mut out = vec![0f32; v.len()];
-        let plane = h * w;
-        out.par_chunks_mut(plane)
-            .zip(v.par_chunks(plane))
-            .enumerate()
-            .for_each(|(p, (o, src))| {
+            .unzip(),
+    )
+}
+
+/// `relu(bn.forward(x) + residual)` for `x`, `residual`: `[N, C, H, W]` (the end of a ResNet
+/// block: its last batch norm, the shortcut and the ReLU). On plain Flex (inference, running
+/// statistics) one fused pass written into `x`'s own buffer when it holds it alone (the
+/// convolution's fresh output), with the same f32 arithmetic as the composed form, so the
+/// values are bitwise the same; elsewhere (training, other backends) the composed form with
+/// [`batch_norm`].
+pub fn batch_norm_add_relu<B: Backend>(
+    bn: &BatchNorm<B>,
+    x: Tensor<B, 4>,
+    residual: Tensor<B, 4>,
+) -> Tensor<B, 4> {
+    let [_, c, h, w] = x.dims();
+    let usable = enabled()
+        && same::<B, CpuBackend>()
+        && x.dtype() == DType::F32
+        && residual.dtype() == DType::F32
+        && residual.dims() == x.dims()
+        && bn.gamma.val().dims() == [c];
+    if usable {
+        if let Some((scale, shift)) = inference_affine(bn) {
+            count_call();
+            let x = primitive(conv::<_, Tensor<CpuBackend, 4>>(x));
+            let r = primitive(conv::<_, Tensor<CpuBackend, 4>>(residual));
+            let _scope = super::scope("cbw_batch_norm_add_relu", &x);
+            let rv = values(&r).expect("f32");
+            let plane = h * w;
+            let y = super::update_values(x, plane, |p, o| {
                 let (s, t) = (scale[p % c], shift[p % c]);
-                for (o, &x) in o.iter_mut().zip(src) {
-                    *o = activate(x * s + t, relu);
+                let r = &rv[p * plane..][..o.len()];
+                for (o, &r) in o.iter_mut().zip(r) {
+                    *o = (*o * s + t + r).max(0.0);
                 }
             });
-        let y = super::flex_tensor(out, [n, c, h, w]);
-        return conv(from_primitive::<CpuBackend, 4>(y));
+            return conv(from_primitive::<CpuBackend, 4>(y));
+        }
     }
-    composed(x)
+    burn::tensor::activation::relu(batch_norm(bn, x) + residual)
 }
 
 /// The optional ReLU of the fused pass.

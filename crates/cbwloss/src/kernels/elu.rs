@@ -63,35 +63,32 @@ pub fn try_elu<B: Backend, const D: usize>(x: Tensor<B, D>) -> Result<Tensor<B, 
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let y = forward(&x.primitive);
+                let y = forward(x.primitive);
                 prep.finish(y.clone(), y)
             }
-            OpsKind::UnTracked(prep) => prep.finish(forward(&x.primitive)),
+            OpsKind::UnTracked(prep) => prep.finish(forward(x.primitive)),
         };
         return Ok(conv(from_primitive::<CpuTrainBackend, D>(out)));
     }
     if same::<B, CpuBackend>() {
         count_call();
         let x = primitive(conv::<_, Tensor<CpuBackend, D>>(x));
-        return Ok(conv(from_primitive::<CpuBackend, D>(forward(&x))));
+        return Ok(conv(from_primitive::<CpuBackend, D>(forward(x))));
     }
     Err(x)
 }
 
-/// `elu(x)` of an f32 Flex tensor, contiguous, in `x`'s shape.
-fn forward(x: &FlexTensor) -> FlexTensor {
-    let _scope = scope("cbw_elu", x);
-    let v = values(x).expect("f32 checked by the caller");
-    let mut y = vec![0f32; v.len()];
-    y.par_chunks_mut(CHUNK)
-        .zip(v.par_chunks(CHUNK))
-        .for_each(|(y, x)| {
-            for (y, &x) in y.iter_mut().zip(x) {
-                let e = exp_nonpositive(x) - 1.0;
-                *y = if x > 0.0 { x } else { e };
-            }
-        });
-    FlexTensor::from_data(burn::tensor::TensorData::new(y, x.layout().shape().clone()))
+/// `elu(x)` of an f32 Flex tensor, contiguous, in `x`'s shape: written into `x`'s own buffer
+/// when it holds it alone (a convolution's fresh output; the backward needs only `y`).
+fn forward(x: FlexTensor) -> FlexTensor {
+    let _scope = scope("cbw_elu", &x);
+    super::update_values(x, CHUNK, |_, y| {
+        for y in y {
+            let x = *y;
+            let e = exp_nonpositive(x) - 1.0;
+            *y = if x > 0.0 { x } else { e };
+        }
+    })
 }
 
 /// The autodiff node of the fused ELU: keeps the output.

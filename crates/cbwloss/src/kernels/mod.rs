@@ -16,8 +16,12 @@
 //! decoder's reflection padding: one pass each way instead of a zero buffer and five slice
 //! assignments forward and back) and [`batch_norm::batch_norm`] (the encoders' batch
 //! normalisation, with the ReLU that follows it where there is one: two passes each way instead
-//! of a dozen) and [`elu`] (the decoder's activation: one pass each way instead of five) do
-//! the same for the networks.
+//! of a dozen) and [`elu`] (the decoder's activation: one pass each way instead of five) and
+//! [`upsample::upsample_cat_pad`] (the decoder's nearest upsampling, skip concatenation and
+//! padding: one pass each way instead of three) do the same for the networks. At inference the
+//! batch norm (with the block's residual addition and ReLU,
+//! [`batch_norm::batch_norm_add_relu`]) and the ELU write into their input's buffer when they
+//! hold it alone ([`update_values`]), a convolution's fresh output.
 //!
 //! **Dispatch.** The callers stay generic over `B: Backend`
 //! ([`crate::geometry::bilinear_sample`], [`crate::losses::photometric::photometric_error`]).
@@ -39,6 +43,7 @@ pub mod pad;
 pub mod photometric;
 pub mod sample;
 pub mod smoothness;
+pub mod upsample;
 pub mod warp;
 
 use std::any::Any;
@@ -51,6 +56,7 @@ use burn_autodiff::{
     ops::{Backward, Ops, OpsKind},
 };
 use burn_flex::{Flex, FlexTensor};
+use rayon::prelude::*;
 
 use crate::{CpuBackend, CpuTrainBackend};
 
@@ -199,6 +205,38 @@ impl std::ops::Deref for Values<'_> {
 /// it outside the backend's ops. Free when the profile is off (one relaxed atomic load).
 pub(crate) fn scope(name: &'static str, t: &FlexTensor) -> burn_flex::profile::Scope {
     burn_flex::profile::Scope::new(name, || burn_flex::profile::shape_of(t))
+}
+
+/// `f(index, chunk)` over the f32 values of `x` in consecutive chunks of `chunk` elements (the
+/// last may be shorter), in parallel, and `x` with the new values. In place when `x` holds its
+/// buffer alone and is contiguous (an op's fresh output: no allocation and no second buffer);
+/// otherwise on a contiguous copy, so `x`'s other holders keep their values. Each chunk is
+/// computed alone at a fixed boundary, so the result does not depend on the thread count.
+pub(crate) fn update_values(
+    mut x: FlexTensor,
+    chunk: usize,
+    f: impl Fn(usize, &mut [f32]) + Sync + Send,
+) -> FlexTensor {
+    let span = x.layout().contiguous_offsets();
+    let (start, end) = match span {
+        Some(span) if x.is_unique() && x.dtype() == burn::tensor::DType::F32 => span,
+        _ => {
+            let shape = x.layout().shape().clone();
+            let v = values(&x)
+                .unwrap_or_else(|| unreachable!("an f32 tensor, checked by the callers"))
+                .into_owned();
+            x = FlexTensor::from_data(burn::tensor::TensorData::new(v, shape));
+            (0, x.layout().num_elements())
+        }
+    };
+    let data = x
+        .try_storage_mut::<f32>()
+        .unwrap_or_else(|| unreachable!("held alone: checked or just made"));
+    data[start..end]
+        .par_chunks_mut(chunk.max(1))
+        .enumerate()
+        .for_each(|(i, c)| f(i, c));
+    x
 }
 
 /// A contiguous f32 Flex tensor of `shape` holding `data`.

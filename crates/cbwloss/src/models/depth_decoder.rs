@@ -5,14 +5,10 @@
 use burn::{
     module::Module,
     nn::conv::Conv2d,
-    tensor::{
-        activation::sigmoid,
-        backend::Backend,
-        module::interpolate,
-        ops::{InterpolateMode, InterpolateOptions},
-        Device, Tensor,
-    },
+    tensor::{activation::sigmoid, backend::Backend, Device, Tensor},
 };
+
+use crate::kernels::upsample::upsample_cat_pad;
 
 use super::conv;
 
@@ -36,6 +32,11 @@ impl<B: Backend> ReflectConv<B> {
 
     fn forward(&self, x: Tensor<B, 4>) -> Tensor<B, 4> {
         self.conv.forward(crate::kernels::pad::reflection_pad1(x))
+    }
+
+    /// The convolution of an input padded already.
+    fn forward_padded(&self, padded: Tensor<B, 4>) -> Tensor<B, 4> {
+        self.conv.forward(padded)
     }
 }
 
@@ -82,18 +83,9 @@ impl<B: Backend> DepthDecoder<B> {
         let mut disps = vec![None; NUM_SCALES];
         for (j, i) in (0..5).rev().enumerate() {
             x = super::elu(self.up0[j].forward(x));
-            x = interpolate(
-                x.clone(),
-                {
-                    let [_, _, h, w] = x.dims();
-                    [2 * h, 2 * w]
-                },
-                InterpolateOptions::new(InterpolateMode::Nearest),
-            );
-            if i > 0 {
-                x = Tensor::cat(vec![x, features[i - 1].clone()], 1);
-            }
-            x = super::elu(self.up1[j].forward(x));
+            // Nearest x2 upsampling, the skip connection and the next conv's padding, one op.
+            let skip = (i > 0).then(|| features[i - 1].clone());
+            x = super::elu(self.up1[j].forward_padded(upsample_cat_pad(x, skip)));
             if i < NUM_SCALES {
                 disps[i] = Some(sigmoid(self.heads[i].forward(x.clone())));
             }

@@ -5,12 +5,14 @@
 use burn::{
     module::Module,
     nn::{BatchNorm, BatchNormConfig},
-    tensor::{activation::relu, backend::Backend, module::max_pool2d, Device, Tensor},
+    tensor::{backend::Backend, module::max_pool2d, Device, Tensor},
 };
 use serde::{Deserialize, Serialize};
 
 use super::conv;
-use crate::kernels::batch_norm::{batch_norm as bn, batch_norm_relu as bn_relu};
+use crate::kernels::batch_norm::{
+    batch_norm as bn, batch_norm_add_relu as bn_add_relu, batch_norm_relu as bn_relu,
+};
 use burn::nn::conv::Conv2d;
 
 /// Which ResNet.
@@ -134,11 +136,15 @@ impl<B: Backend> Block<B> {
             None => x.clone(),
         };
         let out = bn_relu(&self.bn1, self.conv1.forward(x));
-        let out = match (&self.conv3, &self.bn3) {
-            (Some(c3), Some(b3)) => bn(b3, c3.forward(bn_relu(&self.bn2, self.conv2.forward(out)))),
-            _ => bn(&self.bn2, self.conv2.forward(out)),
-        };
-        relu(out + identity)
+        // relu(bn(last conv) + identity), one pass at inference.
+        match (&self.conv3, &self.bn3) {
+            (Some(c3), Some(b3)) => bn_add_relu(
+                b3,
+                c3.forward(bn_relu(&self.bn2, self.conv2.forward(out))),
+                identity,
+            ),
+            _ => bn_add_relu(&self.bn2, self.conv2.forward(out), identity),
+        }
     }
 }
 

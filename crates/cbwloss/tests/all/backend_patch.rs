@@ -4,7 +4,8 @@
 //! kernel's reach), dilation, groups, 1x1 and even kernels, multi-tile images and the batched
 //! path (deep layers with small planes); and the strided element-wise paths (permuted and
 //! broadcast operands) against index arithmetic; 2D max pooling with indices (the direct f32
-//! path) and its backward against direct loops.
+//! path) and its backward against direct loops; and that the convolution outputs, no longer
+//! zeroed first, are written in full.
 
 use burn::tensor::{module::conv2d, ops::ConvOptions, DType, Tensor, TensorData};
 
@@ -24,7 +25,7 @@ type Case = (
     usize,
 );
 
-const CASES: [Case; 19] = [
+const CASES: [Case; 21] = [
     (2, 3, 4, 9, 11, 3, 1, 1, 1, 1),
     (1, 3, 5, 13, 12, 7, 2, 3, 1, 1),
     (2, 4, 6, 8, 9, 3, 2, 1, 1, 2),
@@ -51,6 +52,9 @@ const CASES: [Case; 19] = [
     (1, 4, 6, 9, 10, 1, 2, 0, 1, 1),
     (1, 8, 16, 6, 6, 1, 2, 0, 1, 1),
     (2, 3, 5, 4, 5, 1, 1, 1, 1, 1),
+    // The plain 1x1 (stride 1, no padding: the crate's direct gemm), with and without groups.
+    (2, 6, 5, 4, 7, 1, 1, 0, 1, 1),
+    (1, 4, 6, 3, 5, 1, 1, 0, 1, 2),
 ];
 
 struct Naive {
@@ -168,6 +172,61 @@ fn conv2d_forward_and_gradients_match_direct_loops_f32() {
 #[test]
 fn conv2d_forward_and_gradients_match_direct_loops_f64() {
     check_conv(DType::F64, tol::CONV_F64_REL);
+}
+
+/// The convolution outputs are not zeroed before their gemms write them (PATCHES.md,
+/// "uninitialised outputs"), so every element must be written. Before each forward, blocks of
+/// the output's size (and of the batched path's buffer, which is the same size) filled with NaN
+/// are handed back to the allocator, which gives such a recently freed block to the next
+/// allocation of its size: an element left unwritten would read NaN or another case's stale
+/// value. Checked on plain Flex (inference) for every case, each output against the direct
+/// loops.
+#[test]
+fn conv2d_outputs_are_written_in_full_over_recycled_nan_filled_memory() {
+    use crate::common::Inner;
+    for (index, case) in CASES.into_iter().enumerate() {
+        let (n, ci, co, h, wd, k, s, p, d, g) = case;
+        let seed = 500 + index as u64 * 10;
+        let centred = |len: usize, seed: u64| -> Vec<f64> {
+            pseudo_random(len, seed)
+                .into_iter()
+                .map(|v| 2.0 * v - 1.0)
+                .collect()
+        };
+        let x = centred(n * ci * h * wd, seed);
+        let w = centred(co * (ci / g) * k * k, seed + 1);
+        let oh = (h + 2 * p - d * (k - 1) - 1) / s + 1;
+        let ow = (wd + 2 * p - d * (k - 1) - 1) / s + 1;
+        let out_len = n * co * oh * ow;
+        let want = naive(case, &x, &w, &vec![0.0; co], &vec![0.0; out_len]).y;
+        let xt = Tensor::<Inner, 4>::from_data(
+            TensorData::new(x.iter().map(|&v| v as f32).collect(), [n, ci, h, wd]),
+            &dev(),
+        );
+        let wt = Tensor::<Inner, 4>::from_data(
+            TensorData::new(w.iter().map(|&v| v as f32).collect(), [co, ci / g, k, k]),
+            &dev(),
+        );
+        let junk: Vec<Vec<f32>> = (0..8).map(|_| vec![f32::NAN; out_len]).collect();
+        drop(junk);
+        let y = to_vec(conv2d(
+            xt,
+            wt,
+            None,
+            ConvOptions::new([s, s], [p, p], [d, d], g),
+        ));
+        assert_eq!(y.len(), out_len, "case {case:?}: output length");
+        assert!(
+            y.iter().all(|v| v.is_finite()),
+            "case {case:?}: an output element was not written ({} NaN of {out_len})",
+            y.iter().filter(|v| !v.is_finite()).count()
+        );
+        let err = relative(&y, &want);
+        assert!(
+            err < tol::CONV_F32_REL,
+            "case {case:?}: relative error {err:.2e}"
+        );
+    }
 }
 
 #[test]

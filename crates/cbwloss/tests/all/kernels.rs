@@ -560,7 +560,10 @@ fn fused_elu_matches_the_composed_reference_in_value_and_gradient() {
         (to_vec(out), to_vec(x.grad(&grads).expect("input gradient")))
     };
     let calls = cbwloss::kernels::fused_calls();
+    // On a tensor the caller keeps (computed on a copy) and on an op's fresh output (`x * 1`,
+    // held by nobody else: computed in its own buffer).
     let fused = run(&|x| elu(x));
+    let fused_fresh = run(&|x| elu(x * 1.0));
     assert!(
         cbwloss::kernels::fused_calls() > calls,
         "the fused path was not taken"
@@ -570,10 +573,13 @@ fn fused_elu_matches_the_composed_reference_in_value_and_gradient() {
     for (what, f, r) in [
         ("value", &fused.0, &reference.0),
         ("gradient", &fused.1, &reference.1),
+        ("value, fresh input", &fused_fresh.0, &reference.0),
+        ("gradient, fresh input", &fused_fresh.1, &reference.1),
     ] {
         let d = rel_diff(f, r);
         assert!(d < tol::FUSED_F32_REL, "elu {what}: {d:e}");
     }
+    assert_eq!(fused.0, fused_fresh.0, "in place and on a copy differ");
     let x2 = tensor(v[..10].to_vec(), [2, 5]).require_grad();
     let grads = elu(x2.clone()).sum().backward();
     let g = to_vec(x2.grad(&grads).expect("gradient"));
@@ -582,7 +588,16 @@ fn fused_elu_matches_the_composed_reference_in_value_and_gradient() {
     // Plain Flex (inference).
     let dev = Default::default();
     let inner = Tensor::<Inner, 4>::from_data(tensor(v.clone(), [2, 3, 5, 7]).into_data(), &dev);
-    let d = rel_diff(&to_vec(elu(inner.clone())), &to_vec(elu_reference(inner)));
+    let before = to_vec(inner.clone());
+    let on_copy = to_vec(elu(inner.clone()));
+    assert_eq!(
+        to_vec(inner.clone()),
+        before,
+        "elu changed a tensor its caller keeps"
+    );
+    let in_place = to_vec(elu(inner.clone() * 1.0));
+    assert_eq!(on_copy, in_place, "elu in place and on a copy differ");
+    let d = rel_diff(&on_copy, &to_vec(elu_reference(inner)));
     assert!(d < tol::FUSED_F32_REL, "elu on Flex: {d:e}");
     // The negative side's exponential (a polynomial, not the library's) against f64 on a
     // dense grid of [-90, 0], values and gradients: within a few f32 ulp of values in (-1, 0].
@@ -727,19 +742,32 @@ fn fused_batch_norm_and_batch_norm_relu_match_burns_modules_in_value_gradients_a
                 "{shape:?} relu {relu} {what}: {d:e}"
             );
         }
-        // Inference on plain Flex: the running statistics, one affine pass.
+        // Inference on plain Flex: the running statistics, one affine pass, on a tensor the
+        // caller keeps (a copy) and on a fresh one (`x * 1`, in its own buffer).
         let bn = burn::module::AutodiffModule::valid(&init());
         let x = Tensor::<Inner, 4>::from_data(random(shape, seed + 6, -1.0, 1.0).into_data(), &dev);
-        let infer = |on: bool| {
+        let before = to_vec(x.clone());
+        let infer = |on: bool, fresh: bool| {
             with_fused(on, || {
+                let x = if fresh { x.clone() * 1.0 } else { x.clone() };
                 to_vec(if relu {
-                    batch_norm_relu(&bn, x.clone())
+                    batch_norm_relu(&bn, x)
                 } else {
-                    batch_norm(&bn, x.clone())
+                    batch_norm(&bn, x)
                 })
             })
         };
-        let (fused, reference) = (infer(true), infer(false));
+        let (fused, reference) = (infer(true, false), infer(false, false));
+        assert_eq!(
+            to_vec(x.clone()),
+            before,
+            "{shape:?}: batch norm changed its input"
+        );
+        assert_eq!(
+            fused,
+            infer(true, true),
+            "{shape:?}: in place and on a copy differ"
+        );
         let d = rel_diff(&fused, &reference);
         assert!(
             d < tol::FUSED_F32_REL,
@@ -748,6 +776,198 @@ fn fused_batch_norm_and_batch_norm_relu_match_burns_modules_in_value_gradients_a
         if relu {
             assert!(fused.iter().all(|&v| v >= 0.0), "relu output {fused:?}");
         }
+    }
+}
+
+/// The decoder's skip join `reflection_pad1(cat([upsample2(x), skip], 1))`, with and without
+/// a skip, at odd and tiny sizes: the fused op against burn's composed ops within the fused
+/// tolerance in value and both inputs' gradients, and bitwise equal, value and gradients, to
+/// the path it replaced (burn's upsampling and concatenation, then the fused padding), so the
+/// training trajectories do not move; on plain Flex too.
+#[test]
+fn fused_upsample_cat_pad_matches_the_composed_join_in_value_and_both_gradients() {
+    use burn::tensor::module::interpolate;
+    use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+    use cbwloss::kernels::{
+        pad::reflection_pad1,
+        upsample::{upsample_cat_pad, upsample_cat_pad_reference},
+    };
+    let replaced = |x: Tensor<B, 4>, skip: Option<Tensor<B, 4>>| {
+        let [_, _, h, w] = x.dims();
+        let up = interpolate(
+            x,
+            [2 * h, 2 * w],
+            InterpolateOptions::new(InterpolateMode::Nearest),
+        );
+        reflection_pad1(match skip {
+            Some(s) => Tensor::cat(vec![up, s], 1),
+            None => up,
+        })
+    };
+    type Join<'a> = dyn Fn(Tensor<B, 4>, Option<Tensor<B, 4>>) -> Tensor<B, 4> + 'a;
+    for ([n, cx, h, w], cs, seed) in [
+        ([2, 3, 2, 3], 2usize, 81u64),
+        ([1, 2, 1, 1], 3, 82),
+        ([1, 4, 3, 5], 0, 83),
+        ([2, 1, 4, 2], 5, 84),
+    ] {
+        let run = |join: &Join<'_>| {
+            let x = random([n, cx, h, w], seed, -1.0, 1.0).require_grad();
+            let skip =
+                (cs > 0).then(|| random([n, cs, 2 * h, 2 * w], seed + 1, -1.0, 1.0).require_grad());
+            let out = join(x.clone(), skip.clone());
+            assert_eq!(out.dims(), [n, cx + cs, 2 * h + 2, 2 * w + 2]);
+            let weights = random(out.dims(), seed + 2, -1.0, 1.0);
+            let grads = (out.clone() * weights).sum().backward();
+            (
+                to_vec(out),
+                to_vec(x.grad(&grads).expect("dx")),
+                skip.map(|s| to_vec(s.grad(&grads).expect("d skip"))),
+            )
+        };
+        let calls = cbwloss::kernels::fused_calls();
+        let fused = run(&|x, s| upsample_cat_pad(x, s));
+        assert!(
+            cbwloss::kernels::fused_calls() > calls,
+            "the fused path was not taken"
+        );
+        let reference =
+            cbwloss::kernels::with_fused(false, || run(&|x, s| upsample_cat_pad_reference(x, s)));
+        let before = run(&|x, s| replaced(x, s));
+        let case = ([n, cx, h, w], cs);
+        for (what, f, r) in [
+            ("value", &fused.0, &reference.0),
+            ("dx", &fused.1, &reference.1),
+        ] {
+            let d = rel_diff(f, r);
+            assert!(d < tol::FUSED_F32_REL, "{case:?} {what}: {d:e}");
+        }
+        if let (Some(f), Some(r)) = (&fused.2, &reference.2) {
+            let d = rel_diff(f, r);
+            assert!(d < tol::FUSED_F32_REL, "{case:?} d skip: {d:e}");
+        }
+        assert_eq!(fused, before, "{case:?}: not bitwise the path it replaced");
+        // Plain Flex (inference).
+        let dev = Default::default();
+        let inner = |t: Tensor<B, 4>| Tensor::<Inner, 4>::from_data(t.into_data(), &dev);
+        let x = inner(random([n, cx, h, w], seed + 3, -1.0, 1.0));
+        let skip = (cs > 0).then(|| inner(random([n, cs, 2 * h, 2 * w], seed + 4, -1.0, 1.0)));
+        let got = to_vec(upsample_cat_pad(x.clone(), skip.clone()));
+        let want =
+            cbwloss::kernels::with_fused(false, || to_vec(upsample_cat_pad_reference(x, skip)));
+        assert_eq!(got, want, "{case:?} on Flex: a copy must be exact");
+    }
+}
+
+/// The end of a ResNet block, `relu(bn(x) + residual)`: on the training backend the composed
+/// form (fused batch norm, then burn's add and ReLU) in value and every input's gradient against
+/// burn's modules; at inference (plain Flex) one pass, bitwise equal to the composed form of
+/// the fused batch norm, within the fused tolerance of burn's modules, in place on a fresh
+/// input and on a copy of one its caller keeps (which keeps its values).
+#[test]
+fn fused_batch_norm_add_relu_matches_the_composed_block_end_in_value_and_every_gradient() {
+    use burn::module::Param;
+    use burn::nn::{BatchNorm, BatchNormConfig};
+    use burn::tensor::activation::relu;
+    use cbwloss::kernels::{
+        batch_norm::{batch_norm, batch_norm_add_relu},
+        with_fused,
+    };
+    let dev = Default::default();
+    for (shape, seed) in [
+        ([2, 3, 4, 5], 71u64),
+        ([1, 8, 3, 3], 72),
+        ([3, 2, 1, 1], 73),
+    ] {
+        let c = shape[1];
+        let init = || -> BatchNorm<B> {
+            let mut bn = BatchNormConfig::new(c).init(&dev);
+            let vec1 = |seed: u64, lo: f64, hi: f64| {
+                let v: Vec<f32> = pseudo_random(c, seed)
+                    .into_iter()
+                    .map(|x| (lo + (hi - lo) * x) as f32)
+                    .collect();
+                Tensor::<B, 1>::from_data(burn::tensor::TensorData::new(v, [c]), &dev)
+            };
+            bn.gamma = Param::from_tensor(vec1(seed + 1, 0.5, 1.5));
+            bn.beta = Param::from_tensor(vec1(seed + 2, -0.5, 0.5));
+            bn.running_mean = burn::module::RunningState::new(vec1(seed + 3, -0.2, 0.2));
+            bn.running_var = burn::module::RunningState::new(vec1(seed + 4, 0.5, 2.0));
+            bn
+        };
+        let run = |fused: bool| {
+            with_fused(fused, || {
+                let bn = init();
+                let x = random(shape, seed, -2.0, 3.0).require_grad();
+                let r = random(shape, seed + 5, -1.0, 1.0).require_grad();
+                let out = if fused {
+                    batch_norm_add_relu(&bn, x.clone(), r.clone())
+                } else {
+                    relu(bn.forward(x.clone()) + r.clone())
+                };
+                let weights = random(out.dims(), seed + 6, -1.0, 1.0);
+                let grads = (out.clone() * weights).sum().backward();
+                [
+                    to_vec(out),
+                    to_vec(x.grad(&grads).expect("dx")),
+                    to_vec(r.grad(&grads).expect("d residual")),
+                    to_vec(bn.gamma.grad(&grads).expect("dgamma")),
+                    to_vec(bn.beta.grad(&grads).expect("dbeta")),
+                    to_vec(bn.running_mean.value()),
+                    to_vec(bn.running_var.value()),
+                ]
+            })
+        };
+        let (fused, reference) = (run(true), run(false));
+        for (what, f, r) in [
+            "value",
+            "d/dx",
+            "d/d residual",
+            "d/dgamma",
+            "d/dbeta",
+            "running mean",
+            "running var",
+        ]
+        .iter()
+        .zip(&fused)
+        .zip(&reference)
+        .map(|((w, f), r)| (w, f, r))
+        {
+            let d = rel_diff(f, r);
+            assert!(d < tol::FUSED_F32_REL, "{shape:?} training {what}: {d:e}");
+        }
+        // Inference.
+        let bn = burn::module::AutodiffModule::valid(&init());
+        let inner = |t: Tensor<B, 4>| Tensor::<Inner, 4>::from_data(t.into_data(), &dev);
+        let x = inner(random(shape, seed + 7, -2.0, 2.0));
+        let r = inner(random(shape, seed + 8, -1.0, 1.0));
+        let (x_before, r_before) = (to_vec(x.clone()), to_vec(r.clone()));
+        let calls = cbwloss::kernels::fused_calls();
+        let on_copy = to_vec(batch_norm_add_relu(&bn, x.clone(), r.clone()));
+        assert!(
+            cbwloss::kernels::fused_calls() > calls,
+            "the fused path was not taken"
+        );
+        assert_eq!(to_vec(x.clone()), x_before, "{shape:?}: the input changed");
+        assert_eq!(
+            to_vec(r.clone()),
+            r_before,
+            "{shape:?}: the residual changed"
+        );
+        let in_place = to_vec(batch_norm_add_relu(&bn, x.clone() * 1.0, r.clone()));
+        assert_eq!(
+            on_copy, in_place,
+            "{shape:?}: in place and on a copy differ"
+        );
+        let composed = to_vec(relu(batch_norm(&bn, x.clone()) + r.clone()));
+        assert_eq!(
+            on_copy, composed,
+            "{shape:?}: not bitwise the composed form"
+        );
+        let modules = with_fused(false, || to_vec(relu(bn.forward(x.clone()) + r.clone())));
+        let d = rel_diff(&on_copy, &modules);
+        assert!(d < tol::FUSED_F32_REL, "{shape:?} inference: {d:e}");
+        assert!(on_copy.iter().all(|&v| v >= 0.0), "relu output {on_copy:?}");
     }
 }
 
