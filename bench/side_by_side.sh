@@ -8,6 +8,7 @@
 #
 #   bash bench/side_by_side.sh                # sizes 128x416 256x832, all cores
 #   SIZES=128x416 ITER=5 bash bench/side_by_side.sh
+#   INFER_ITER=20 bash bench/side_by_side.sh   # more timed inferences on both sides (default 10)
 #   PROFILE=1 SIZES=128x416 bash bench/side_by_side.sh   # also both op profiles, side by side
 #   BACKBONE=resnet50 SIZES=256x832 COMPOSED=0 bash bench/side_by_side.sh   # the ResNet-50 row
 #
@@ -29,6 +30,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 SIZES=${SIZES:-"128x416 256x832"}
 ITER=${ITER:-3}
+# DepthNet inference on one frame is short and its spread wide: both sides time more of them.
+INFER_ITER=${INFER_ITER:-10}
 WARMUP=${WARMUP:-1}
 THREADS=${THREADS:-$(nproc)}
 VENV=${VENV:-bench/reference/.venv}
@@ -49,7 +52,8 @@ for size in $SIZES; do
   t=$(tag "$size")
   echo "== $t: cbw" >&2
   RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --backbone "$BACKBONE" \
-    --inverse-pose both --warmup "$WARMUP" --iterations "$ITER" --json "$OUT/cbw-$t.json" >&2
+    --inverse-pose both --warmup "$WARMUP" --iterations "$ITER" \
+    --inference-iterations "$INFER_ITER" --json "$OUT/cbw-$t.json" >&2
   echo "== $t: cbw, memory of the reference's configuration alone" >&2
   RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --backbone "$BACKBONE" \
     --inverse-pose computed --warmup "$WARMUP" --iterations 1 --json "$OUT/cbw-memory-$t.json" >&2
@@ -62,7 +66,8 @@ for size in $SIZES; do
   fi
   echo "== $t: PyTorch" >&2
   "$VENV/bin/python" bench/reference/cbw_reference.py --size "$size" --backbone "$BACKBONE" \
-    --threads "$THREADS" --warmup "$WARMUP" --iterations "$ITER" > "$OUT/torch-$t.json"
+    --threads "$THREADS" --warmup "$WARMUP" --iterations "$ITER" \
+    --inference-iterations "$INFER_ITER" > "$OUT/torch-$t.json"
 done
 python3 - "$OUT" $TAGS <<'PY' | tee "$OUT/side_by_side.md"
 import json, os, sys

@@ -334,6 +334,8 @@ def main():
     ap.add_argument("--snippet", type=int, default=3)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--iterations", type=int, default=5)
+    ap.add_argument("--inference-iterations", type=int, default=None,
+                    help="timed DepthNet inferences on one frame (default: --iterations), as `cbw bench`'s")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--backbone", choices=sorted(BACKBONES), default="resnet18",
                     help="DepthNet encoder, as `cbw bench --backbone`")
@@ -388,10 +390,11 @@ def main():
     inf = []
     with torch.no_grad():
         x = torch.rand(1, 3, h, w)
-        for it in range(a.warmup + a.iterations):
+        inference_iterations = a.iterations if a.inference_iterations is None else a.inference_iterations
+        for it in range(max(a.warmup, 1) + inference_iterations):
             t0 = time.perf_counter()
             depth(x)
-            if it >= a.warmup:
+            if it >= max(a.warmup, 1):
                 inf.append((time.perf_counter() - t0) * 1e3)
     out = {k: statistics.median(v) for k, v in times.items()}
     out["depth_inference_ms"] = statistics.median(inf)

@@ -1093,6 +1093,8 @@ fn bench_profiles_the_step_op_by_op() {
         "0",
         "--iterations",
         "1",
+        "--inference-iterations",
+        "2",
         "--json",
         json.to_str().unwrap(),
         "--profile-ops",
@@ -1132,12 +1134,26 @@ fn bench_profiles_the_step_op_by_op() {
             "cbw_bilinear_sample",
             "cbw_reflection_pad",
             "cbw_batch_norm_relu",
+            "cbw_upsample_cat_pad",
         ] {
             assert!(
                 rows.iter().any(|r| r["phase"] == phase && r["op"] == op),
                 "no {phase} row of {op}"
             );
         }
+    }
+    // And at inference (the batch norms in place, the blocks' ends in one pass).
+    for op in [
+        "cbw_batch_norm_relu",
+        "cbw_batch_norm_add_relu",
+        "cbw_elu",
+        "cbw_upsample_cat_pad",
+    ] {
+        assert!(
+            rows.iter()
+                .any(|r| r["phase"] == "inference" && r["op"] == op),
+            "no inference row of {op}"
+        );
     }
     assert!(text.contains("cbw's fused kernels"), "{text}");
     let timing: serde_json::Value =
