@@ -8,6 +8,8 @@
 //! and `r(k, n) = k` otherwise; the backward adds each output gradient into the input pixel it
 //! read (border rows and columns land twice on the second and the second-to-last ones).
 
+use std::mem::MaybeUninit;
+
 use burn::tensor::{backend::Backend, ops::PadMode, DType, Tensor};
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
@@ -52,7 +54,7 @@ impl super::UnaryKernel for Pad1 {
 
 /// The input index that output index `k` (0..n+2) of a side of length `n` reads.
 #[inline]
-fn reflect(k: usize, n: usize) -> usize {
+pub(crate) fn reflect(k: usize, n: usize) -> usize {
     if k == 0 {
         1
     } else if k == n + 1 {
@@ -62,23 +64,34 @@ fn reflect(k: usize, n: usize) -> usize {
     }
 }
 
-/// Forward over a row-major `[n, c, h, w]` buffer; returns `[n, c, h+2, w+2]`.
+/// Forward over a row-major `[n, c, h, w]` buffer; returns `[n, c, h+2, w+2]` (not zeroed
+/// first: [`pad_plane`] writes every element).
 pub(crate) fn forward(x: &[f32], [n, c, h, w]: [usize; 4]) -> Vec<f32> {
-    let (plane, out_w) = (h * w, w + 2);
-    let out_plane = (h + 2) * out_w;
-    let mut out = vec![0f32; n * c * out_plane];
-    out.par_chunks_mut(out_plane.max(1))
+    let (plane, out_plane) = (h * w, (h + 2) * (w + 2));
+    let len = n * c * out_plane;
+    let mut out: Vec<f32> = Vec::with_capacity(len);
+    out.spare_capacity_mut()[..len]
+        .par_chunks_mut(out_plane.max(1))
         .zip(x.par_chunks(plane.max(1)))
-        .for_each(|(o, src)| {
-            for i in 0..h + 2 {
-                let row = &src[reflect(i, h) * w..][..w];
-                let dst = &mut o[i * out_w..][..out_w];
-                dst[1..=w].copy_from_slice(row);
-                dst[0] = row[1];
-                dst[w + 1] = row[w - 2];
-            }
-        });
+        .for_each(|(o, src)| pad_plane(src, h, w, o));
+    // SAFETY: the chunks cover the first `len` elements and `pad_plane` writes each in full.
+    unsafe { out.set_len(len) };
     out
+}
+
+/// One `[h, w]` plane `src` padded into `dst`, `[h + 2, w + 2]`, every element written (`h`,
+/// `w` >= 2).
+pub(crate) fn pad_plane(src: &[f32], h: usize, w: usize, dst: &mut [MaybeUninit<f32>]) {
+    let out_w = w + 2;
+    for i in 0..h + 2 {
+        let row = &src[reflect(i, h) * w..][..w];
+        let d = &mut dst[i * out_w..][..out_w];
+        for (d, &v) in d[1..=w].iter_mut().zip(row) {
+            d.write(v);
+        }
+        d[0].write(row[1]);
+        d[w + 1].write(row[w - 2]);
+    }
 }
 
 /// Backward: `grad` `[n, c, h+2, w+2]` to the input's gradient `[n, c, h, w]`.

@@ -21,6 +21,7 @@ use burn::tensor::{
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
+use super::pad::{pad_plane, reflect};
 use super::{dims4, flex_tensor, values};
 
 /// `reflection_pad1(cat([upsample2(x), skip], 1))` for `x`: `[N, C_x, h, w]` and `skip`:
@@ -120,18 +121,6 @@ impl super::UnaryKernel for UpPad {
     }
 }
 
-/// The input index that padded index `k` (0..n+2) of a side of length `n` reads.
-#[inline]
-fn reflect(k: usize, n: usize) -> usize {
-    if k == 0 {
-        1
-    } else if k == n + 1 {
-        n - 2
-    } else {
-        k - 1
-    }
-}
-
 /// Forward over row-major buffers: `x` `[n, cx, h, w]`, the skip `[n, cs, 2h, 2w]` with its
 /// channel count; returns the `[n, cx + cs, 2h + 2, 2w + 2]` tensor.
 fn forward(x: &[f32], [n, cx, h, w]: [usize; 4], skip: Option<(&[f32], usize)>) -> FlexTensor {
@@ -162,20 +151,12 @@ fn forward(x: &[f32], [n, cx, h, w]: [usize; 4], skip: Option<(&[f32], usize)>) 
             } else {
                 let (sv, _) = skip.unwrap_or_else(|| unreachable!("cs > 0 only with a skip"));
                 let src = &sv[(b * cs + ch - cx) * uh * uw..][..uh * uw];
-                for i in 0..uh + 2 {
-                    let row = &src[reflect(i, uh) * uw..][..uw];
-                    let dst = &mut o[i * out_w..][..out_w];
-                    for (d, &v) in dst[1..=uw].iter_mut().zip(row) {
-                        d.write(v);
-                    }
-                    dst[0].write(row[1]);
-                    dst[uw + 1].write(row[uw - 2]);
-                }
+                pad_plane(src, uh, uw, o);
             }
         });
-    // SAFETY: the chunks cover the first `len` elements, and each plane's loop writes every
-    // element of its `uh + 2` rows of `uw + 2`: columns 1..=uw (a pair per x column, or one per
-    // skip column) and the two border columns.
+    // SAFETY: the chunks cover the first `len` elements, and each plane is written in full:
+    // an x plane's `uh + 2` rows of `uw + 2` (columns 1..=uw a pair per x column, and the two
+    // border columns) by the loop, a skip plane by `pad_plane`.
     unsafe { out.set_len(len) };
     flex_tensor(out, [n, c, uh + 2, uw + 2])
 }

@@ -662,11 +662,29 @@ fn fused_reflection_padding_matches_the_composed_reference_in_value_and_gradient
     assert!(d < tol::FUSED_F32_REL, "padding on Flex: {d:e}");
 }
 
+/// A BatchNorm of `c` channels with γ, β and running statistics away from their 1 / 0
+/// defaults (from `seed`).
+fn batch_norm_away_from_defaults(c: usize, seed: u64) -> burn::nn::BatchNorm<B> {
+    use burn::module::Param;
+    let dev = Default::default();
+    let mut bn = burn::nn::BatchNormConfig::new(c).init(&dev);
+    let vec1 = |seed: u64, lo: f64, hi: f64| {
+        let v: Vec<f32> = pseudo_random(c, seed)
+            .into_iter()
+            .map(|x| (lo + (hi - lo) * x) as f32)
+            .collect();
+        Tensor::<B, 1>::from_data(burn::tensor::TensorData::new(v, [c]), &dev)
+    };
+    bn.gamma = Param::from_tensor(vec1(seed + 1, 0.5, 1.5));
+    bn.beta = Param::from_tensor(vec1(seed + 2, -0.5, 0.5));
+    bn.running_mean = burn::module::RunningState::new(vec1(seed + 3, -0.2, 0.2));
+    bn.running_var = burn::module::RunningState::new(vec1(seed + 4, 0.5, 2.0));
+    bn
+}
+
 #[test]
 fn fused_batch_norm_and_batch_norm_relu_match_burns_modules_in_value_gradients_and_running_statistics(
 ) {
-    use burn::module::Param;
-    use burn::nn::{BatchNorm, BatchNormConfig};
     use cbwloss::kernels::{
         batch_norm::{batch_norm, batch_norm_relu},
         with_fused,
@@ -688,22 +706,7 @@ fn fused_batch_norm_and_batch_norm_relu_match_burns_modules_in_value_gradients_a
     .flat_map(|case| [(case, false), (case, true)])
     {
         let c = shape[1];
-        let init = || -> BatchNorm<B> {
-            let mut bn = BatchNormConfig::new(c).init(&dev);
-            // γ, β and running statistics away from their 1 / 0 defaults.
-            let vec1 = |seed: u64, lo: f64, hi: f64| {
-                let v: Vec<f32> = pseudo_random(c, seed)
-                    .into_iter()
-                    .map(|x| (lo + (hi - lo) * x) as f32)
-                    .collect();
-                Tensor::<B, 1>::from_data(burn::tensor::TensorData::new(v, [c]), &dev)
-            };
-            bn.gamma = Param::from_tensor(vec1(seed + 1, 0.5, 1.5));
-            bn.beta = Param::from_tensor(vec1(seed + 2, -0.5, 0.5));
-            bn.running_mean = burn::module::RunningState::new(vec1(seed + 3, -0.2, 0.2));
-            bn.running_var = burn::module::RunningState::new(vec1(seed + 4, 0.5, 2.0));
-            bn
-        };
+        let init = || batch_norm_away_from_defaults(c, seed);
         let run = |fused: bool| {
             with_fused(fused, || {
                 let bn = init();
@@ -866,8 +869,6 @@ fn fused_upsample_cat_pad_matches_the_composed_join_in_value_and_both_gradients(
 /// input and on a copy of one its caller keeps (which keeps its values).
 #[test]
 fn fused_batch_norm_add_relu_matches_the_composed_block_end_in_value_and_every_gradient() {
-    use burn::module::Param;
-    use burn::nn::{BatchNorm, BatchNormConfig};
     use burn::tensor::activation::relu;
     use cbwloss::kernels::{
         batch_norm::{batch_norm, batch_norm_add_relu},
@@ -880,21 +881,7 @@ fn fused_batch_norm_add_relu_matches_the_composed_block_end_in_value_and_every_g
         ([3, 2, 1, 1], 73),
     ] {
         let c = shape[1];
-        let init = || -> BatchNorm<B> {
-            let mut bn = BatchNormConfig::new(c).init(&dev);
-            let vec1 = |seed: u64, lo: f64, hi: f64| {
-                let v: Vec<f32> = pseudo_random(c, seed)
-                    .into_iter()
-                    .map(|x| (lo + (hi - lo) * x) as f32)
-                    .collect();
-                Tensor::<B, 1>::from_data(burn::tensor::TensorData::new(v, [c]), &dev)
-            };
-            bn.gamma = Param::from_tensor(vec1(seed + 1, 0.5, 1.5));
-            bn.beta = Param::from_tensor(vec1(seed + 2, -0.5, 0.5));
-            bn.running_mean = burn::module::RunningState::new(vec1(seed + 3, -0.2, 0.2));
-            bn.running_var = burn::module::RunningState::new(vec1(seed + 4, 0.5, 2.0));
-            bn
-        };
+        let init = || batch_norm_away_from_defaults(c, seed);
         let run = |fused: bool| {
             with_fused(fused, || {
                 let bn = init();
