@@ -101,16 +101,21 @@ pub(crate) fn backward(grad: &[f32], [n, c, h, w]: [usize; 4]) -> Vec<f32> {
     let mut gx = vec![0f32; n * c * plane];
     gx.par_chunks_mut(plane.max(1))
         .zip(grad.par_chunks(out_plane.max(1)))
-        .for_each(|(d, g)| {
-            for i in 0..h + 2 {
-                let grow = &g[i * out_w..][..out_w];
-                let drow = &mut d[reflect(i, h) * w..][..w];
-                for (dv, gv) in drow.iter_mut().zip(&grow[1..=w]) {
-                    *dv += gv;
-                }
-                drow[1] += grow[0];
-                drow[w - 2] += grow[w + 1];
-            }
-        });
+        .for_each(|(d, g)| fold_plane(g, h, w, d));
     gx
+}
+
+/// One padded plane's gradient `g`, `[h + 2, w + 2]`, added into the zeroed `[h, w]` plane `d`:
+/// each element into the input pixel it read, row by row.
+pub(crate) fn fold_plane(g: &[f32], h: usize, w: usize, d: &mut [f32]) {
+    let out_w = w + 2;
+    for i in 0..h + 2 {
+        let grow = &g[i * out_w..][..out_w];
+        let drow = &mut d[reflect(i, h) * w..][..w];
+        for (dv, gv) in drow.iter_mut().zip(&grow[1..=w]) {
+            *dv += gv;
+        }
+        drow[1] += grow[0];
+        drow[w - 2] += grow[w + 1];
+    }
 }

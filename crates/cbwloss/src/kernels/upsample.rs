@@ -21,7 +21,7 @@ use burn::tensor::{
 use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
-use super::pad::{pad_plane, reflect};
+use super::pad::{fold_plane, pad_plane, reflect};
 use super::{dims4, flex_tensor, values};
 
 /// `reflection_pad1(cat([upsample2(x), skip], 1))` for `x`: `[N, C_x, h, w]` and `skip`:
@@ -171,20 +171,10 @@ fn backward(
 ) -> (Option<FlexTensor>, Option<Vec<f32>>) {
     let c = cx + cs;
     let (uh, uw) = (2 * h, 2 * w);
-    let (out_w, out_plane) = (uw + 2, (uh + 2) * (uw + 2));
-    // The padding folded back into one zeroed `[uh, uw]` plane `d`, in the order of
-    // `pad::backward` (so the sums round as the composed path's do).
-    let fold = |g: &[f32], d: &mut [f32]| {
-        for i in 0..uh + 2 {
-            let grow = &g[i * out_w..][..out_w];
-            let drow = &mut d[reflect(i, uh) * uw..][..uw];
-            for (dv, gv) in drow.iter_mut().zip(&grow[1..=uw]) {
-                *dv += gv;
-            }
-            drow[1] += grow[0];
-            drow[uw - 2] += grow[uw + 1];
-        }
-    };
+    let out_plane = (uh + 2) * (uw + 2);
+    // The padding folded back into one zeroed `[uh, uw]` plane `d`, in `pad::backward`'s order
+    // (so the sums round as the composed path's do).
+    let fold = |g: &[f32], d: &mut [f32]| fold_plane(g, uh, uw, d);
     let gx = need[0].then(|| {
         let mut gx = vec![0f32; n * cx * h * w];
         gx.par_chunks_mut(h * w).enumerate().for_each_init(

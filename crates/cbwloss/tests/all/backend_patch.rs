@@ -110,6 +110,14 @@ fn naive(case: Case, x: &[f64], w: &[f64], b: &[f64], r: &[f64]) -> Naive {
     out
 }
 
+/// `len` values in [-1, 1) from `seed`.
+fn centred(len: usize, seed: u64) -> Vec<f64> {
+    pseudo_random(len, seed)
+        .into_iter()
+        .map(|v| 2.0 * v - 1.0)
+        .collect()
+}
+
 fn relative(a: &[f64], b: &[f64]) -> f64 {
     let scale = b.iter().map(|v| v.abs()).fold(1e-12, f64::max);
     max_abs_diff(a, b) / scale
@@ -119,12 +127,6 @@ fn check_conv(dtype: DType, tolerance: f64) {
     for (index, case) in CASES.into_iter().enumerate() {
         let (n, ci, co, h, wd, k, s, p, d, g) = case;
         let seed = index as u64 * 10;
-        let centred = |len: usize, seed: u64| -> Vec<f64> {
-            pseudo_random(len, seed)
-                .into_iter()
-                .map(|v| 2.0 * v - 1.0)
-                .collect()
-        };
         let x = centred(n * ci * h * wd, seed);
         let w = centred(co * (ci / g) * k * k, seed + 1);
         let b = centred(co, seed + 2);
@@ -187,12 +189,6 @@ fn conv2d_outputs_are_written_in_full_over_recycled_nan_filled_memory() {
     for (index, case) in CASES.into_iter().enumerate() {
         let (n, ci, co, h, wd, k, s, p, d, g) = case;
         let seed = 500 + index as u64 * 10;
-        let centred = |len: usize, seed: u64| -> Vec<f64> {
-            pseudo_random(len, seed)
-                .into_iter()
-                .map(|v| 2.0 * v - 1.0)
-                .collect()
-        };
         let x = centred(n * ci * h * wd, seed);
         let w = centred(co * (ci / g) * k * k, seed + 1);
         let oh = (h + 2 * p - d * (k - 1) - 1) / s + 1;
