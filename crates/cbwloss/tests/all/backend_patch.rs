@@ -25,7 +25,7 @@ type Case = (
     usize,
 );
 
-const CASES: [Case; 21] = [
+const CASES: [Case; 22] = [
     (2, 3, 4, 9, 11, 3, 1, 1, 1, 1),
     (1, 3, 5, 13, 12, 7, 2, 3, 1, 1),
     (2, 4, 6, 8, 9, 3, 2, 1, 1, 2),
@@ -38,13 +38,16 @@ const CASES: [Case; 21] = [
     // Many row tiles (c_in * 9 * out_w * rows > the 2^18-element tile).
     (1, 64, 2, 6, 500, 3, 1, 1, 1, 1),
     // The batched path (one gemm over all images: output channels per group >= the output
-    // plane): stride 1 (whose input gradient, a flipped convolution, is batched too),
-    // stride 1 with a tiled input gradient, stride 2 with groups, and a strided 1x1.
+    // plane): stride 1 (whose input gradient, a flipped convolution, is batched too), stride 1
+    // with a tiled input gradient, stride 1 with `batch * plane <= c_out` (the input gradient
+    // by `dcol = W^T G` instead of the flip), stride 2 with groups, and a strided 1x1.
     (2, 16, 12, 3, 3, 3, 1, 1, 1, 1),
     (3, 8, 16, 3, 4, 3, 1, 1, 1, 1),
+    (2, 8, 24, 3, 3, 3, 1, 1, 1, 1),
     (2, 8, 24, 5, 5, 3, 2, 1, 1, 2),
     (3, 8, 16, 6, 6, 1, 2, 0, 1, 1),
-    // One image on the batched path (inference of a deep layer: output channels >= plane).
+    // One image on the batched path (inference of a deep layer: output channels >= plane; the
+    // stride-1 one's input gradient by `dcol = W^T G`).
     (1, 8, 16, 3, 4, 3, 1, 1, 1, 1),
     (1, 8, 24, 5, 5, 3, 2, 1, 1, 2),
     // Strided or padded 1x1 kernels (a ResNet's shortcut projection) on the im2col path, one
@@ -176,16 +179,33 @@ fn conv2d_forward_and_gradients_match_direct_loops_f64() {
     check_conv(DType::F64, tol::CONV_F64_REL);
 }
 
-/// The convolution outputs are not zeroed before their gemms write them (PATCHES.md,
-/// "uninitialised outputs"), so every element must be written. Before each forward, blocks of
-/// the output's size (and of the batched path's buffer, which is the same size) filled with NaN
-/// are handed back to the allocator, which gives such a recently freed block to the next
-/// allocation of its size: an element left unwritten would read NaN or another case's stale
-/// value. Checked on plain Flex (inference) for every case, each output against the direct
-/// loops.
+/// The convolution outputs, the weight gradient (its per-chunk partials and the batched
+/// product) and the batched input gradient's `dcol` are not zeroed before their gemms write
+/// them (PATCHES.md, "uninitialised outputs"), so every element must be written. Before each
+/// op, blocks filled with NaN of the sizes it allocates (its output; the input gradient's
+/// `dcol`, `K x batch * plane`) are handed back to the allocator, which gives such a recently
+/// freed block to the next allocation of its size: an element left unwritten would read NaN or
+/// another case's stale value. Checked on plain Flex for every case, the forward and both
+/// gradients against the direct loops.
 #[test]
 fn conv2d_outputs_are_written_in_full_over_recycled_nan_filled_memory() {
     use crate::common::Inner;
+    use burn::tensor::ops::ModuleOps;
+    let poison = |lens: &[usize]| {
+        let junk: Vec<Vec<f32>> = lens
+            .iter()
+            .flat_map(|&len| (0..8).map(move |_| vec![f32::NAN; len]))
+            .collect();
+        drop(junk);
+    };
+    let f32_tensor = |v: &[f64], shape: [usize; 4]| {
+        Tensor::<Inner, 4>::from_data(
+            TensorData::new(v.iter().map(|&v| v as f32).collect(), shape),
+            &dev(),
+        )
+        .into_primitive()
+        .tensor()
+    };
     for (index, case) in CASES.into_iter().enumerate() {
         let (n, ci, co, h, wd, k, s, p, d, g) = case;
         let seed = 500 + index as u64 * 10;
@@ -194,34 +214,46 @@ fn conv2d_outputs_are_written_in_full_over_recycled_nan_filled_memory() {
         let oh = (h + 2 * p - d * (k - 1) - 1) / s + 1;
         let ow = (wd + 2 * p - d * (k - 1) - 1) / s + 1;
         let out_len = n * co * oh * ow;
-        let want = naive(case, &x, &w, &vec![0.0; co], &vec![0.0; out_len]).y;
-        let xt = Tensor::<Inner, 4>::from_data(
-            TensorData::new(x.iter().map(|&v| v as f32).collect(), [n, ci, h, wd]),
-            &dev(),
-        );
-        let wt = Tensor::<Inner, 4>::from_data(
-            TensorData::new(w.iter().map(|&v| v as f32).collect(), [co, ci / g, k, k]),
-            &dev(),
-        );
-        let junk: Vec<Vec<f32>> = (0..8).map(|_| vec![f32::NAN; out_len]).collect();
-        drop(junk);
-        let y = to_vec(conv2d(
-            xt,
-            wt,
-            None,
-            ConvOptions::new([s, s], [p, p], [d, d], g),
+        let r = centred(out_len, seed + 2);
+        let want = naive(case, &x, &w, &vec![0.0; co], &r);
+        let xt = f32_tensor(&x, [n, ci, h, wd]);
+        let wt = f32_tensor(&w, [co, ci / g, k, k]);
+        let rt = f32_tensor(&r, [n, co, oh, ow]);
+        let options = ConvOptions::new([s, s], [p, p], [d, d], g);
+        let dcol_len = (ci / g) * k * k * n * oh * ow;
+        poison(&[out_len]);
+        let y = Inner::conv2d(xt.clone(), wt.clone(), None, options.clone());
+        let y = to_vec(Tensor::<Inner, 4>::from_primitive(
+            burn::tensor::TensorPrimitive::Float(y),
         ));
-        assert_eq!(y.len(), out_len, "case {case:?}: output length");
-        assert!(
-            y.iter().all(|v| v.is_finite()),
-            "case {case:?}: an output element was not written ({} NaN of {out_len})",
-            y.iter().filter(|v| !v.is_finite()).count()
-        );
-        let err = relative(&y, &want);
-        assert!(
-            err < tol::CONV_F32_REL,
-            "case {case:?}: relative error {err:.2e}"
-        );
+        poison(&[x.len(), dcol_len]);
+        let dx = Inner::conv2d_x_backward(xt.clone(), wt.clone(), rt.clone(), options.clone());
+        let dx = to_vec(Tensor::<Inner, 4>::from_primitive(
+            burn::tensor::TensorPrimitive::Float(dx),
+        ));
+        poison(&[w.len()]);
+        let dw = Inner::conv2d_weight_backward(xt, wt, rt, options);
+        let dw = to_vec(Tensor::<Inner, 4>::from_primitive(
+            burn::tensor::TensorPrimitive::Float(dw),
+        ));
+        for (what, got, want) in [
+            ("y", &y, &want.y),
+            ("dx", &dx, &want.dx),
+            ("dw", &dw, &want.dw),
+        ] {
+            assert_eq!(got.len(), want.len(), "case {case:?}: {what} length");
+            assert!(
+                got.iter().all(|v| v.is_finite()),
+                "case {case:?}: an element of {what} was not written ({} NaN of {})",
+                got.iter().filter(|v| !v.is_finite()).count(),
+                got.len()
+            );
+            let err = relative(got, want);
+            assert!(
+                err < tol::CONV_F32_REL,
+                "case {case:?}: {what} relative error {err:.2e}"
+            );
+        }
     }
 }
 
