@@ -206,6 +206,11 @@ fn conv2d_outputs_are_written_in_full_over_recycled_nan_filled_memory() {
         .into_primitive()
         .tensor()
     };
+    let values = |t| {
+        to_vec(Tensor::<Inner, 4>::from_primitive(
+            burn::tensor::TensorPrimitive::Float(t),
+        ))
+    };
     for (index, case) in CASES.into_iter().enumerate() {
         let (n, ci, co, h, wd, k, s, p, d, g) = case;
         let seed = 500 + index as u64 * 10;
@@ -222,20 +227,16 @@ fn conv2d_outputs_are_written_in_full_over_recycled_nan_filled_memory() {
         let options = ConvOptions::new([s, s], [p, p], [d, d], g);
         let dcol_len = (ci / g) * k * k * n * oh * ow;
         poison(&[out_len]);
-        let y = Inner::conv2d(xt.clone(), wt.clone(), None, options.clone());
-        let y = to_vec(Tensor::<Inner, 4>::from_primitive(
-            burn::tensor::TensorPrimitive::Float(y),
-        ));
+        let y = values(Inner::conv2d(xt.clone(), wt.clone(), None, options.clone()));
         poison(&[x.len(), dcol_len]);
-        let dx = Inner::conv2d_x_backward(xt.clone(), wt.clone(), rt.clone(), options.clone());
-        let dx = to_vec(Tensor::<Inner, 4>::from_primitive(
-            burn::tensor::TensorPrimitive::Float(dx),
+        let dx = values(Inner::conv2d_x_backward(
+            xt.clone(),
+            wt.clone(),
+            rt.clone(),
+            options.clone(),
         ));
         poison(&[w.len()]);
-        let dw = Inner::conv2d_weight_backward(xt, wt, rt, options);
-        let dw = to_vec(Tensor::<Inner, 4>::from_primitive(
-            burn::tensor::TensorPrimitive::Float(dw),
-        ));
+        let dw = values(Inner::conv2d_weight_backward(xt, wt, rt, options));
         for (what, got, want) in [
             ("y", &y, &want.y),
             ("dx", &dx, &want.dx),
