@@ -9,6 +9,7 @@
 #   bash bench/side_by_side.sh                # sizes 128x416 256x832, all cores
 #   SIZES=128x416 ITER=5 bash bench/side_by_side.sh
 #   INFER_ITER=20 bash bench/side_by_side.sh   # more timed inferences on both sides (default 10)
+#   INFER_ROUNDS=9 bash bench/side_by_side.sh  # more alternating inference processes (default 5)
 #   PROFILE=1 SIZES=128x416 bash bench/side_by_side.sh   # also both op profiles, side by side
 #   BACKBONE=resnet50 SIZES=256x832 COMPOSED=0 bash bench/side_by_side.sh   # the ResNet-50 row
 #
@@ -19,6 +20,15 @@
 # With PROFILE=1, after the timing, each size is profiled op by op on both sides (`cbw bench
 # --profile-ops`, torch.profiler): $OUT/cbw-ops-SIZE.md and $OUT/torch-ops-SIZE.md list every op
 # by shape, and $OUT/ops_side_by_side.md puts the kinds of work next to each other.
+#
+# DepthNet inference on one frame is timed twice. The headline row: INFER_ROUNDS short processes
+# of each side that run no training step (`cbw bench --inference-only`, the reference's
+# `--inference-only`), alternated cbw, PyTorch, PyTorch, cbw, ..., each INFER_WARMUP (default 5)
+# untimed and INFER_ITER timed inferences; each side's number is the median over its processes
+# of their medians, and every process's ratio is listed under the table. A host whose speed
+# drifts by tens of percent from one minute to the next then moves both sides alike. The second
+# row is the older measure, in the step's process after the steps (one process per side, with
+# the `--no-fused` column). INFER_ROUNDS=0 skips the alternating processes.
 #
 # Memory: the peak resident size of the process during a timed training step (Linux VmHWM,
 # reset before each step), from a cbw run of the reference's configuration alone (Cinv) and
@@ -33,6 +43,8 @@ ITER=${ITER:-3}
 # DepthNet inference on one frame is short and its spread wide: both sides time more of them.
 INFER_ITER=${INFER_ITER:-10}
 WARMUP=${WARMUP:-1}
+INFER_ROUNDS=${INFER_ROUNDS:-5}
+INFER_WARMUP=${INFER_WARMUP:-5}
 THREADS=${THREADS:-$(nproc)}
 VENV=${VENV:-bench/reference/.venv}
 BACKBONE=${BACKBONE:-resnet18}
@@ -68,13 +80,29 @@ for size in $SIZES; do
   "$VENV/bin/python" bench/reference/cbw_reference.py --size "$size" --backbone "$BACKBONE" \
     --threads "$THREADS" --warmup "$WARMUP" --iterations "$ITER" \
     --inference-iterations "$INFER_ITER" > "$OUT/torch-$t.json"
+  rm -f "$OUT"/cbw-inference-"$t"-*.json "$OUT"/torch-inference-"$t"-*.json
+  for r in $(seq 1 "$INFER_ROUNDS"); do
+    if [ $((r % 2)) = 1 ]; then order="cbw torch"; else order="torch cbw"; fi
+    for side in $order; do
+      echo "== $t: DepthNet inference alone, round $r of $INFER_ROUNDS, $side" >&2
+      if [ "$side" = cbw ]; then
+        RAYON_NUM_THREADS=$THREADS target/release/cbw bench --inference-only --size "$size" \
+          --backbone "$BACKBONE" --warmup "$INFER_WARMUP" --inference-iterations "$INFER_ITER" \
+          --json "$OUT/cbw-inference-$t-$r.json" >&2
+      else
+        "$VENV/bin/python" bench/reference/cbw_reference.py --inference-only --size "$size" \
+          --backbone "$BACKBONE" --threads "$THREADS" --warmup "$INFER_WARMUP" \
+          --inference-iterations "$INFER_ITER" > "$OUT/torch-inference-$t-$r.json"
+      fi
+    done
+  done
 done
-python3 - "$OUT" $TAGS <<'PY' | tee "$OUT/side_by_side.md"
-import json, os, sys
-out, sizes = sys.argv[1], sys.argv[2:]
+python3 - "$OUT" "$INFER_ROUNDS" $TAGS <<'PY' | tee "$OUT/side_by_side.md"
+import json, os, statistics, sys
+out, rounds, sizes = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
 print("| size | what | PyTorch ms | cbw ms | cbw / PyTorch | cbw --no-fused ms | ratio |")
 print("|---|---|---|---|---|---|---|")
-ratios = []
+ratios, per_round = [], []
 for s in sizes:
     both = json.load(open(f"{out}/cbw-{s}.json"))
     c, p = both[0], both[1]
@@ -84,8 +112,18 @@ for s in sizes:
     t = json.load(open(f"{out}/torch-{s}.json"))
     keys = [("training step", "total", "total"), ("  forward", "forward", "forward"),
             ("  backward", "backward", "backward"), ("  optimizer", "optimizer", "optimizer"),
-            ("DepthNet inference (1 frame)", "depth_inference_ms", "depth_inference")]
+            ("DepthNet inference (1 frame) in the step's process, after the steps",
+             "depth_inference_ms", "depth_inference")]
     for name, tk, ck in keys:
+        if tk == "depth_inference_ms" and rounds > 0:
+            cr = [json.load(open(f"{out}/cbw-inference-{s}-{r}.json"))["depth_inference"]["median_ms"]
+                  for r in range(1, rounds + 1)]
+            tr = [json.load(open(f"{out}/torch-inference-{s}-{r}.json"))["depth_inference_ms"]
+                  for r in range(1, rounds + 1)]
+            ci, ti = statistics.median(cr), statistics.median(tr)
+            print(f"| {s} | DepthNet inference (1 frame), {rounds} alternating processes per side "
+                  f"| {ti:.1f} | {ci:.1f} | {ci / ti:.2f} | - | - |")
+            per_round.append((s, cr, tr))
         tm, cm = t[tk], c[ck]["median_ms"]
         uc = f"{u[ck]['median_ms']:.1f} | {u[ck]['median_ms'] / tm:.2f}" if u else "- | -"
         print(f"| {s} | {name} | {tm:.1f} | {cm:.1f} | {cm / tm:.2f} | {uc} |")
@@ -102,6 +140,11 @@ print(f"\nPyTorch {t['torch']}, {t['threads']} threads, batch {t['batch']}, {t['
       f"DepthNet encoder {t.get('backbone', 'resnet18')}.")
 print("cbw Cinv / Pinv training-step time (paper: Cinv saves the second CameraNet pass): "
       + ", ".join(f"{s} {r:.3f}" for s, r in ratios))
+for s, cr, tr in per_round:
+    print(f"DepthNet inference alone at {s}, median ms of each process in the order run "
+          f"(odd rounds cbw first): cbw " + " / ".join(f"{c:.1f}" for c in cr)
+          + "; PyTorch " + " / ".join(f"{t:.1f}" for t in tr)
+          + "; cbw / PyTorch per round " + " / ".join(f"{c / t:.2f}" for c, t in zip(cr, tr)))
 PY
 if [ "${PROFILE:-0}" = 1 ]; then
   for size in $SIZES; do

@@ -17,6 +17,7 @@ import os
 import json
 import statistics
 import time
+import sys
 
 import torch
 import torch.nn as nn
@@ -327,6 +328,23 @@ def reset_peak():
         return False
 
 
+def time_inference(a, depth, h, w):
+    """DepthNet inference on one frame in eval mode: ms of each timed run, after max(warmup, 1) untimed."""
+    depth.eval()
+    inf = []
+    with torch.no_grad():
+        x = torch.rand(1, 3, h, w)
+        inference_iterations = a.iterations if a.inference_iterations is None else a.inference_iterations
+        if inference_iterations < 1:
+            sys.exit("cbw_reference: timing inference needs at least one timed run")
+        for it in range(max(a.warmup, 1) + inference_iterations):
+            t0 = time.perf_counter()
+            depth(x)
+            if it >= max(a.warmup, 1):
+                inf.append((time.perf_counter() - t0) * 1e3)
+    return inf
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", default="128x416")
@@ -343,6 +361,9 @@ def main():
                     help="after the timing, profile --iterations more steps and inferences with torch.profiler "
                          "and write the ops by self time (and by kind of work) here as Markdown")
     ap.add_argument("--profile-rows", type=int, default=60)
+    ap.add_argument("--inference-only", action="store_true",
+                    help="time only DepthNet inference on one frame (the networks as initialised, no "
+                         "training step before), as `cbw bench --inference-only`")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
@@ -366,6 +387,12 @@ def main():
         loss = cbw_loss(tgt, refs, depths, feats, k, k_inv, t_tr, t_rt)
         return loss
 
+    if a.inference_only:
+        inf = time_inference(a, depth, h, w)
+        print(json.dumps({"depth_inference_ms": statistics.median(inf), "depth_inference_min_ms": min(inf),
+                          "depth_inference_max_ms": max(inf), "warmup": max(a.warmup, 1), "iterations": len(inf),
+                          "size": a.size, "backbone": a.backbone, "threads": a.threads, "torch": torch.__version__}))
+        return
     for it in range(a.warmup + a.iterations):
         before = resident("VmRSS") if it >= a.warmup and reset_peak() else None
         c0 = time.process_time()
@@ -386,16 +413,7 @@ def main():
         if it >= a.warmup:
             for key, v in (("forward", t1 - t0), ("backward", t2 - t1), ("optimizer", t3 - t2), ("total", t3 - t0)):
                 times[key].append(v * 1e3)
-    depth.eval()
-    inf = []
-    with torch.no_grad():
-        x = torch.rand(1, 3, h, w)
-        inference_iterations = a.iterations if a.inference_iterations is None else a.inference_iterations
-        for it in range(max(a.warmup, 1) + inference_iterations):
-            t0 = time.perf_counter()
-            depth(x)
-            if it >= max(a.warmup, 1):
-                inf.append((time.perf_counter() - t0) * 1e3)
+    inf = time_inference(a, depth, h, w)
     out = {k: statistics.median(v) for k, v in times.items()}
     out["depth_inference_ms"] = statistics.median(inf)
     out["memory"] = memory

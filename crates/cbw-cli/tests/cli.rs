@@ -1077,6 +1077,73 @@ fn bench_kernels_times_each_fused_loss_kernel_at_the_steps_shapes() {
 }
 
 #[test]
+fn bench_inference_only_times_depthnet_inference_without_a_step() {
+    let tmp = tempfile::tempdir().unwrap();
+    let json = tmp.path().join("inference.json");
+    let out = cbw(&[
+        "bench",
+        "--inference-only",
+        "--size",
+        "64x160",
+        "--warmup",
+        "0",
+        "--inference-iterations",
+        "3",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "bench --inference-only failed: {}",
+        stderr(&out)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("64x160, DepthNet resnet18: inference")
+            && stdout.contains("no training step before"),
+        "{stdout}"
+    );
+    // No training step ran: no step timing (its phases) is reported.
+    assert!(
+        !stdout.contains("forward") && !stdout.contains("Cinv"),
+        "{stdout}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // Three timed runs after at least one warm-up, whatever --warmup says.
+    assert_eq!(r["iterations"], 3, "{r}");
+    assert_eq!(r["warmup"], 1, "{r}");
+    let t = &r["depth_inference"];
+    let (min, med, max) = (
+        t["min_ms"].as_f64().unwrap(),
+        t["median_ms"].as_f64().unwrap(),
+        t["max_ms"].as_f64().unwrap(),
+    );
+    assert!(0.0 < min && min <= med && med <= max, "{t}");
+    assert_eq!(r["config"]["data"]["height"], 64, "{r}");
+    // Zero timed runs is refused with a message, and so is mixing it with --kernels.
+    let out = cbw(&[
+        "bench",
+        "--inference-only",
+        "--size",
+        "64x160",
+        "--inference-iterations",
+        "0",
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("at least one timed inference"),
+        "{}",
+        stderr(&out)
+    );
+    let out = cbw(&["bench", "--inference-only", "--kernels"]);
+    assert!(
+        !out.status.success(),
+        "--inference-only with --kernels must be refused"
+    );
+}
+
+#[test]
 fn bench_profiles_the_step_op_by_op() {
     let tmp = tempfile::tempdir().unwrap();
     let md = tmp.path().join("ops.md");

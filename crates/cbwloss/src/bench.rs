@@ -357,6 +357,46 @@ pub fn bench_train_steps<B: AutodiffBackend>(
         .collect()
 }
 
+/// DepthNet inference on one frame timed alone, in a process that has run no training step.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct InferenceBench {
+    /// The configuration benchmarked (size and DepthNet encoder are what inference uses).
+    pub config: Config,
+    /// DepthNet inference on one frame (`[1, 3, H, W]` in, no autodiff, batch norm in inference
+    /// mode).
+    pub depth_inference: Timing,
+    /// Untimed inferences run first.
+    pub warmup: usize,
+    /// Timed inferences.
+    pub iterations: usize,
+}
+
+/// Times `iterations` DepthNet inferences on one frame after `warmup` untimed ones (at least
+/// one), with no training step before them: the networks as initialised from the
+/// configuration's seed. On a noisy machine a comparison of inference is steadier as several
+/// short processes of each side, alternated, than as one measurement after the steps.
+pub fn bench_depth_inference<B: AutodiffBackend>(
+    config: &Config,
+    warmup: usize,
+    iterations: usize,
+    device: &Device<B>,
+) -> Result<InferenceBench> {
+    if iterations == 0 {
+        return Err(crate::error::CbwError::Invalid(
+            "timing DepthNet inference needs at least one timed run".into(),
+        ));
+    }
+    let b = Bencher::<B>::new(config, device)?;
+    let warmup = warmup.max(1);
+    let samples = b.depth_inference(warmup, iterations, device)?;
+    Ok(InferenceBench {
+        config: b.config.clone(),
+        depth_inference: Timing::from_samples(&samples),
+        warmup,
+        iterations,
+    })
+}
+
 /// One row of an [`OpProfile`]: one backend operation on one input shape in one phase.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct OpRow {

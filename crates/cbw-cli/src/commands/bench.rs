@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use burn::tensor::backend::AutodiffBackend;
 use cbwloss::{
-    bench::{bench_train_steps, describe, StepBench},
+    bench::{bench_depth_inference, bench_train_steps, describe, InferenceBench, StepBench},
     config::{Config, InversePose},
     losses::Preset,
     models::{Backbone, PoseNetKind},
@@ -74,6 +74,14 @@ pub struct BenchArgs {
     /// `--iterations` calls after `--warmup`. `--json` takes these rows.
     #[arg(long, conflicts_with_all = ["profile_ops", "no_fused"])]
     kernels: bool,
+    /// Instead of the training steps, time DepthNet inference on one frame alone: the networks
+    /// as initialised, `--inference-iterations` timed runs (default `--iterations`) after
+    /// `--warmup` untimed ones (at least one), in a process that has run no step. Several such
+    /// short runs, alternated with the reference's (`bench/side_by_side.sh` does), compare
+    /// inference more steadily on a noisy machine than the one measurement after the steps.
+    /// `--json` takes this result.
+    #[arg(long, conflicts_with_all = ["profile_ops", "kernels"])]
+    inference_only: bool,
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
@@ -88,25 +96,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.no_fused {
         cbwloss::kernels::set_enabled(false);
     }
-    let modes: Vec<InversePose> = match args.inverse_pose.as_str() {
-        "both" => vec![InversePose::Computed, InversePose::Predicted],
-        s => vec![s.parse().map_err(anyhow::Error::msg)?],
-    };
-    let configs: Vec<Config> = modes
-        .iter()
-        .map(|&mode| {
-            let mut c = Config::default();
-            c.data.height = args.size.0;
-            c.data.width = args.size.1;
-            c.data.snippet_length = args.snippet_length;
-            c.model.backbone = args.backbone;
-            c.model.pose_net = args.pose_net;
-            c.model.inverse_pose = mode;
-            c.loss.preset = args.preset;
-            c.train.batch_size = args.batch_size;
-            c
-        })
-        .collect();
+    if args.inference_only {
+        return run_inference(&args);
+    }
+    let configs = configs(&args)?;
     let results = match args.device {
         DeviceKind::Cpu => bench_on::<cbwloss::CpuTrainBackend>(&configs, &args)?,
         DeviceKind::Cuda => {
@@ -192,6 +185,77 @@ pub fn run(args: BenchArgs) -> Result<()> {
             path.display(),
             json_path.display()
         );
+    }
+    Ok(())
+}
+
+/// One configuration per `--inverse-pose` mode (two for `both`).
+fn configs(args: &BenchArgs) -> Result<Vec<Config>> {
+    let modes: Vec<InversePose> = match args.inverse_pose.as_str() {
+        "both" => vec![InversePose::Computed, InversePose::Predicted],
+        s => vec![s.parse().map_err(anyhow::Error::msg)?],
+    };
+    Ok(modes
+        .iter()
+        .map(|&mode| {
+            let mut c = Config::default();
+            c.data.height = args.size.0;
+            c.data.width = args.size.1;
+            c.data.snippet_length = args.snippet_length;
+            c.model.backbone = args.backbone;
+            c.model.pose_net = args.pose_net;
+            c.model.inverse_pose = mode;
+            c.loss.preset = args.preset;
+            c.train.batch_size = args.batch_size;
+            c
+        })
+        .collect())
+}
+
+/// `cbw bench --inference-only`: DepthNet inference on one frame, with no step before it.
+fn run_inference(args: &BenchArgs) -> Result<()> {
+    let iterations = args.inference_iterations.unwrap_or(args.iterations);
+    if iterations == 0 {
+        anyhow::bail!("--inference-only needs at least one timed inference (--inference-iterations or --iterations of 1 or more)");
+    }
+    // Inference does not depend on the inverse-pose mode: the first configuration.
+    let config = configs(args)?.remove(0);
+    let r: InferenceBench = match args.device {
+        DeviceKind::Cpu => bench_depth_inference::<cbwloss::CpuTrainBackend>(
+            &config,
+            args.warmup,
+            iterations,
+            &Default::default(),
+        )?,
+        DeviceKind::Cuda => {
+            require_cuda_build()?;
+            #[cfg(feature = "cuda")]
+            {
+                bench_depth_inference::<cbwloss::CudaTrainBackend>(
+                    &config,
+                    args.warmup,
+                    iterations,
+                    &Default::default(),
+                )?
+            }
+            #[cfg(not(feature = "cuda"))]
+            unreachable!()
+        }
+    };
+    println!(
+        "{}x{}, DepthNet {}: inference {:.1} ms per frame (min {:.1}, max {:.1}; {} runs after {} warm-up, no training step before)",
+        r.config.data.height,
+        r.config.data.width,
+        r.config.model.backbone.name(),
+        r.depth_inference.median_ms,
+        r.depth_inference.min_ms,
+        r.depth_inference.max_ms,
+        r.iterations,
+        r.warmup
+    );
+    if let Some(path) = &args.json {
+        cbwloss::io::write_atomic(path, serde_json::to_string_pretty(&r)?.as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
 }
