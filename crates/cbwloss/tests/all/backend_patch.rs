@@ -9,7 +9,7 @@
 
 use burn::tensor::{module::conv2d, ops::ConvOptions, DType, Tensor, TensorData};
 
-use crate::common::{dev, max_abs_diff, pseudo_random, to_vec, tol, B};
+use crate::common::{dev, max_abs_diff, pseudo_random, to_vec, tol, Inner, B};
 
 /// `(batch, c_in, c_out, h, w, kernel, stride, padding, dilation, groups)`.
 type Case = (
@@ -189,7 +189,6 @@ fn conv2d_forward_and_gradients_match_direct_loops_f64() {
 /// gradients against the direct loops.
 #[test]
 fn conv2d_outputs_are_written_in_full_over_recycled_nan_filled_memory() {
-    use crate::common::Inner;
     use burn::tensor::ops::ModuleOps;
     let poison = |lens: &[usize]| {
         let junk: Vec<Vec<f32>> = lens
@@ -346,6 +345,106 @@ fn large_elementwise_ops_split_across_threads_are_exactly_the_per_element_formul
     }
 }
 
+/// Max-pooling shapes wide enough for the vectorised columns between the image's edges
+/// (`(batch, channels, h, w, kernel, stride, padding, ceil_mode)`): stride 2 at an odd and an
+/// even width, stride 1, no padding, an even kernel with ceil mode, and unequal strides.
+const MAX_POOL_WIDE_CASES: [(
+    usize,
+    usize,
+    usize,
+    usize,
+    [usize; 2],
+    [usize; 2],
+    [usize; 2],
+    bool,
+); 6] = [
+    (1, 2, 6, 37, [3, 3], [2, 2], [1, 1], false),
+    (2, 1, 7, 40, [3, 3], [2, 2], [1, 1], false),
+    (1, 2, 5, 30, [3, 3], [1, 1], [1, 1], false),
+    (1, 1, 6, 33, [3, 3], [2, 2], [0, 0], false),
+    (1, 1, 7, 40, [2, 2], [2, 2], [0, 0], true),
+    (1, 1, 4, 29, [3, 2], [2, 1], [1, 0], true),
+];
+
+/// 2D max pooling without dilation by its definition, over `planes` planes of `[h, w]` with
+/// output `[oh, ow]`: each window's value and the flat index (in its plane) of its first
+/// maximum, taps in row-major order (the first tap inside the image, then a tap where
+/// `v > best`); `(-inf, -1)` for a window without a tap inside the image.
+fn max_pool_direct(
+    x: &[f32],
+    planes: usize,
+    [h, w]: [usize; 2],
+    k: [usize; 2],
+    st: [usize; 2],
+    pad: [usize; 2],
+    [oh, ow]: [usize; 2],
+) -> Vec<(f32, i64)> {
+    let mut out = Vec::with_capacity(planes * oh * ow);
+    for p in 0..planes {
+        for y in 0..oh {
+            for xo in 0..ow {
+                let (mut best, mut at) = (f32::NEG_INFINITY, -1i64);
+                for ky in 0..k[0] {
+                    for kx in 0..k[1] {
+                        let iy = (y * st[0] + ky) as isize - pad[0] as isize;
+                        let ix = (xo * st[1] + kx) as isize - pad[1] as isize;
+                        if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
+                            continue;
+                        }
+                        let q = iy as usize * w + ix as usize;
+                        let v = x[p * h * w + q];
+                        if at < 0 || v > best {
+                            (best, at) = (v, q as i64);
+                        }
+                    }
+                }
+                out.push((best, at));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn max_pool2d_without_indices_matches_the_direct_loop_bit_for_bit() {
+    use burn::tensor::module::{max_pool2d, max_pool2d_with_indices};
+    // Inference's pooling (no autodiff: no indices are made) against the definition, bit for
+    // bit, with ties, NaN and both zeros in the windows: the first tap's NaN stays, a later
+    // NaN never wins, and of 0.0 and -0.0 the first one seen stays.
+    let special = [f32::NAN, -0.0, 0.0, 1.0, 1.0, -3.0, 2.0, 2.0];
+    for (n, c, h, w, k, st, pad, ceil) in MAX_POOL_WIDE_CASES.into_iter().chain([
+        (2, 3, 9, 11, [3, 3], [2, 2], [1, 1], false),
+        (1, 2, 8, 9, [3, 2], [2, 2], [0, 0], true),
+    ]) {
+        let x: Vec<f32> = pseudo_random(n * c * h * w, 11 + w as u64)
+            .into_iter()
+            .map(|v| special[((v * 8.0).floor() as usize).min(7)])
+            .collect();
+        let xt = Tensor::<Inner, 4>::from_data(
+            TensorData::new(x.clone(), [n, c, h, w]),
+            &Default::default(),
+        );
+        let out = max_pool2d(xt.clone(), k, st, pad, [1, 1], ceil);
+        let [_, _, oh, ow] = out.dims();
+        let bits = |t: Tensor<Inner, 4>| -> Vec<u32> {
+            t.into_data()
+                .to_vec::<f32>()
+                .expect("f32")
+                .iter()
+                .map(|v| v.to_bits())
+                .collect()
+        };
+        let want: Vec<u32> = max_pool_direct(&x, n * c, [h, w], k, st, pad, [oh, ow])
+            .iter()
+            .map(|(v, _)| v.to_bits())
+            .collect();
+        let case = (n, c, h, w, k, st, pad, ceil);
+        assert_eq!(bits(out), want, "{case:?}: values without indices");
+        let (with, _) = max_pool2d_with_indices(xt, k, st, pad, [1, 1], ceil);
+        assert_eq!(bits(with), want, "{case:?}: values with indices");
+    }
+}
+
 #[test]
 fn max_pool2d_with_indices_and_its_backward_match_direct_loops() {
     use burn::tensor::module::max_pool2d_with_indices;
@@ -357,7 +456,7 @@ fn max_pool2d_with_indices_and_its_backward_match_direct_loops() {
         (1, 2, 8, 9, [3, 2], [2, 2], [0, 0], true),
         (2, 1, 5, 5, [3, 3], [1, 1], [1, 1], false),
     ];
-    for (n, c, h, w, k, st, pad, ceil) in cases {
+    for (n, c, h, w, k, st, pad, ceil) in cases.into_iter().chain(MAX_POOL_WIDE_CASES) {
         // Values on a coarse grid, so windows hold ties (the first maximum must win).
         let x: Vec<f32> = pseudo_random(n * c * h * w, 7 + h as u64)
             .into_iter()
@@ -385,25 +484,12 @@ fn max_pool2d_with_indices_and_its_backward_match_direct_loops() {
                 .expect("i64"),
         );
         let mut want_gx = vec![0f64; n * c * h * w];
+        let want = max_pool_direct(&x, n * c, [h, w], k, st, pad, [oh, ow]);
         for p in 0..n * c {
             for y in 0..oh {
                 for xo in 0..ow {
-                    let (mut best, mut at) = (f32::NEG_INFINITY, -1i64);
-                    for ky in 0..k[0] {
-                        for kx in 0..k[1] {
-                            let iy = (y * st[0] + ky) as isize - pad[0] as isize;
-                            let ix = (xo * st[1] + kx) as isize - pad[1] as isize;
-                            if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
-                                continue;
-                            }
-                            let q = iy as usize * w + ix as usize;
-                            let v = x[p * h * w + q];
-                            if at < 0 || v > best {
-                                (best, at) = (v, q as i64);
-                            }
-                        }
-                    }
                     let o = (p * oh + y) * ow + xo;
+                    let (best, at) = want[o];
                     let case = format!("{:?} output {o}", (n, c, h, w, k, st, pad, ceil));
                     assert_eq!(out[o], best as f64, "{case}: value");
                     assert_eq!(idx[o], at, "{case}: index of the first maximum");
