@@ -8,8 +8,9 @@
 #
 #   bash bench/side_by_side.sh                # sizes 128x416 256x832, all cores
 #   SIZES=128x416 ITER=5 bash bench/side_by_side.sh
+#   STEP_ROUNDS=5 bash bench/side_by_side.sh   # more alternating step processes (default 3)
 #   INFER_ITER=20 bash bench/side_by_side.sh   # more timed inferences on both sides (default 10)
-#   INFER_ROUNDS=9 bash bench/side_by_side.sh  # more alternating inference processes (default 5)
+#   INFER_ROUNDS=15 bash bench/side_by_side.sh # more alternating inference processes (default 9)
 #   PROFILE=1 SIZES=128x416 bash bench/side_by_side.sh   # also both op profiles, side by side
 #   BACKBONE=resnet50 SIZES=256x832 COMPOSED=0 bash bench/side_by_side.sh   # the ResNet-50 row
 #
@@ -21,12 +22,18 @@
 # --profile-ops`, torch.profiler): $OUT/cbw-ops-SIZE.md and $OUT/torch-ops-SIZE.md list every op
 # by shape, and $OUT/ops_side_by_side.md puts the kinds of work next to each other.
 #
+# This host's speed drifts by tens of percent from one minute to the next, so neither side is
+# timed in one stretch: the training step runs in STEP_ROUNDS processes of each side,
+# alternated cbw, PyTorch, PyTorch, cbw, ... (each WARMUP untimed and ITER timed steps), and a
+# row is the median over a side's processes of their medians; each round's ratio is listed
+# under the table.
+#
 # DepthNet inference on one frame is timed twice. The headline row: INFER_ROUNDS short processes
 # of each side that run no training step (`cbw bench --inference-only`, the reference's
 # `--inference-only`), alternated cbw, PyTorch, PyTorch, cbw, ..., each INFER_WARMUP (default 5)
 # untimed and INFER_ITER timed inferences; each side's number is the median over its processes
 # of their medians, and every process's ratio is listed under the table. A host whose speed
-# drifts by tens of percent from one minute to the next then moves both sides alike. The second
+# drifts then moves both sides alike. The second
 # row is the older measure, in the step's process after the steps (one process per side, with
 # the `--no-fused` column). INFER_ROUNDS=0 skips the alternating processes.
 #
@@ -43,7 +50,8 @@ ITER=${ITER:-3}
 # DepthNet inference on one frame is short and its spread wide: both sides time more of them.
 INFER_ITER=${INFER_ITER:-10}
 WARMUP=${WARMUP:-1}
-INFER_ROUNDS=${INFER_ROUNDS:-5}
+INFER_ROUNDS=${INFER_ROUNDS:-9}
+STEP_ROUNDS=${STEP_ROUNDS:-3}
 INFER_WARMUP=${INFER_WARMUP:-5}
 THREADS=${THREADS:-$(nproc)}
 VENV=${VENV:-bench/reference/.venv}
@@ -62,10 +70,22 @@ fi
 cargo build --release -p cbw-cli
 for size in $SIZES; do
   t=$(tag "$size")
-  echo "== $t: cbw" >&2
-  RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --backbone "$BACKBONE" \
-    --inverse-pose both --warmup "$WARMUP" --iterations "$ITER" \
-    --inference-iterations "$INFER_ITER" --json "$OUT/cbw-$t.json" >&2
+  rm -f "$OUT"/cbw-"$t"-step*.json "$OUT"/torch-"$t"-step*.json
+  for r in $(seq 1 "$STEP_ROUNDS"); do
+    if [ $((r % 2)) = 1 ]; then order="cbw torch"; else order="torch cbw"; fi
+    for side in $order; do
+      echo "== $t: training steps, round $r of $STEP_ROUNDS, $side" >&2
+      if [ "$side" = cbw ]; then
+        RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --backbone "$BACKBONE" \
+          --inverse-pose both --warmup "$WARMUP" --iterations "$ITER" \
+          --inference-iterations "$INFER_ITER" --json "$OUT/cbw-$t-step$r.json" >&2
+      else
+        "$VENV/bin/python" bench/reference/cbw_reference.py --size "$size" --backbone "$BACKBONE" \
+          --threads "$THREADS" --warmup "$WARMUP" --iterations "$ITER" \
+          --inference-iterations "$INFER_ITER" > "$OUT/torch-$t-step$r.json"
+      fi
+    done
+  done
   echo "== $t: cbw, memory of the reference's configuration alone" >&2
   RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --backbone "$BACKBONE" \
     --inverse-pose computed --warmup "$WARMUP" --iterations 1 --json "$OUT/cbw-memory-$t.json" >&2
@@ -76,10 +96,6 @@ for size in $SIZES; do
       --inverse-pose computed --no-fused --warmup "$WARMUP" --iterations "$ITER" \
       --json "$OUT/cbw-composed-$t.json" >&2
   fi
-  echo "== $t: PyTorch" >&2
-  "$VENV/bin/python" bench/reference/cbw_reference.py --size "$size" --backbone "$BACKBONE" \
-    --threads "$THREADS" --warmup "$WARMUP" --iterations "$ITER" \
-    --inference-iterations "$INFER_ITER" > "$OUT/torch-$t.json"
   rm -f "$OUT"/cbw-inference-"$t"-*.json "$OUT"/torch-inference-"$t"-*.json
   for r in $(seq 1 "$INFER_ROUNDS"); do
     if [ $((r % 2)) = 1 ]; then order="cbw torch"; else order="torch cbw"; fi
@@ -97,19 +113,21 @@ for size in $SIZES; do
     done
   done
 done
-python3 - "$OUT" "$INFER_ROUNDS" $TAGS <<'PY' | tee "$OUT/side_by_side.md"
+python3 - "$OUT" "$STEP_ROUNDS" "$INFER_ROUNDS" $TAGS <<'PY' | tee "$OUT/side_by_side.md"
 import json, os, statistics, sys
-out, rounds, sizes = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
+out, step_rounds, rounds, sizes = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4:]
+med = statistics.median
 print("| size | what | PyTorch ms | cbw ms | cbw / PyTorch | cbw --no-fused ms | ratio |")
 print("|---|---|---|---|---|---|---|")
-ratios, per_round = [], []
+ratios, step_lines, per_round = [], [], []
 for s in sizes:
-    both = json.load(open(f"{out}/cbw-{s}.json"))
-    c, p = both[0], both[1]
+    runs = [json.load(open(f"{out}/cbw-{s}-step{r}.json")) for r in range(1, step_rounds + 1)]
+    cs, ps = [b[0] for b in runs], [b[1] for b in runs]
+    ts = [json.load(open(f"{out}/torch-{s}-step{r}.json")) for r in range(1, step_rounds + 1)]
     composed = f"{out}/cbw-composed-{s}.json"
     u = json.load(open(composed))[0] if os.path.exists(composed) else None
-    ratios.append((s, c["total"]["median_ms"] / p["total"]["median_ms"]))
-    t = json.load(open(f"{out}/torch-{s}.json"))
+    ratios.append((s, med(c["total"]["median_ms"] for c in cs) / med(p["total"]["median_ms"] for p in ps)))
+    step_lines.append((s, [c["total"]["median_ms"] for c in cs], [t["total"] for t in ts]))
     keys = [("training step", "total", "total"), ("  forward", "forward", "forward"),
             ("  backward", "backward", "backward"), ("  optimizer", "optimizer", "optimizer"),
             ("DepthNet inference (1 frame) in the step's process, after the steps",
@@ -120,26 +138,34 @@ for s in sizes:
                   for r in range(1, rounds + 1)]
             tr = [json.load(open(f"{out}/torch-inference-{s}-{r}.json"))["depth_inference_ms"]
                   for r in range(1, rounds + 1)]
-            ci, ti = statistics.median(cr), statistics.median(tr)
+            ci, ti = med(cr), med(tr)
             print(f"| {s} | DepthNet inference (1 frame), {rounds} alternating processes per side "
                   f"| {ti:.1f} | {ci:.1f} | {ci / ti:.2f} | - | - |")
             per_round.append((s, cr, tr))
-        tm, cm = t[tk], c[ck]["median_ms"]
+        tm, cm = med(t[tk] for t in ts), med(c[ck]["median_ms"] for c in cs)
         uc = f"{u[ck]['median_ms']:.1f} | {u[ck]['median_ms'] / tm:.2f}" if u else "- | -"
         print(f"| {s} | {name} | {tm:.1f} | {cm:.1f} | {cm / tm:.2f} | {uc} |")
     cm = json.load(open(f"{out}/cbw-memory-{s}.json"))[0].get("memory")
-    tm, um = t.get("memory"), (u or {}).get("memory")
-    if c.get("cpu_percent") is not None and t.get("cpu_percent") is not None:
+    tm, um = ts[0].get("memory"), (u or {}).get("memory")
+    cpu_c = [c["cpu_percent"] for c in cs if c.get("cpu_percent") is not None]
+    cpu_t = [t["cpu_percent"] for t in ts if t.get("cpu_percent") is not None]
+    if cpu_c and cpu_t:
         up = f"{u['cpu_percent']:.0f} | -" if u and u.get("cpu_percent") is not None else "- | -"
-        print(f"| {s} | CPU use during a step, % of one core | {t['cpu_percent']:.0f} | {c['cpu_percent']:.0f} | - | {up} |")
+        print(f"| {s} | CPU use during a step, % of one core | {med(cpu_t):.0f} | {med(cpu_c):.0f} | - | {up} |")
     if cm and tm:
         un = f"{um['peak_mib']:.0f} | {um['peak_mib'] / tm['peak_mib']:.2f}" if um else "- | -"
         print(f"| {s} | peak resident memory of a step, MiB | {tm['peak_mib']:.0f} | {cm['peak_mib']:.0f} "
               f"| {cm['peak_mib'] / tm['peak_mib']:.2f} | {un} |")
+t = ts[0]
 print(f"\nPyTorch {t['torch']}, {t['threads']} threads, batch {t['batch']}, {t['snippet']}-frame snippets, "
-      f"DepthNet encoder {t.get('backbone', 'resnet18')}.")
+      f"DepthNet encoder {t.get('backbone', 'resnet18')}. Step rows: the median over {step_rounds} alternating "
+      f"processes per side of each process's median.")
 print("cbw Cinv / Pinv training-step time (paper: Cinv saves the second CameraNet pass): "
       + ", ".join(f"{s} {r:.3f}" for s, r in ratios))
+for s, cr, tr in step_lines:
+    print(f"Training step at {s}, median ms of each process in the order run (odd rounds cbw first): cbw "
+          + " / ".join(f"{c:.1f}" for c in cr) + "; PyTorch " + " / ".join(f"{t:.1f}" for t in tr)
+          + "; cbw / PyTorch per round " + " / ".join(f"{c / t:.2f}" for c, t in zip(cr, tr)))
 for s, cr, tr in per_round:
     print(f"DepthNet inference alone at {s}, median ms of each process in the order run "
           f"(odd rounds cbw first): cbw " + " / ".join(f"{c:.1f}" for c in cr)
