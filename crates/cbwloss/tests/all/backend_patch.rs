@@ -345,10 +345,8 @@ fn large_elementwise_ops_split_across_threads_are_exactly_the_per_element_formul
     }
 }
 
-/// Max-pooling shapes wide enough for the vectorised columns between the image's edges
-/// (`(batch, channels, h, w, kernel, stride, padding, ceil_mode)`): stride 2 at an odd and an
-/// even width, stride 1, no padding, an even kernel with ceil mode, and unequal strides.
-const MAX_POOL_WIDE_CASES: [(
+/// One max-pooling case: `(batch, channels, h, w, kernel, stride, padding, ceil_mode)`.
+type PoolCase = (
     usize,
     usize,
     usize,
@@ -357,7 +355,12 @@ const MAX_POOL_WIDE_CASES: [(
     [usize; 2],
     [usize; 2],
     bool,
-); 6] = [
+);
+
+/// Max-pooling shapes wide enough for the vectorised columns between the image's edges
+/// (`(batch, channels, h, w, kernel, stride, padding, ceil_mode)`): stride 2 at an odd and an
+/// even width, stride 1, no padding, an even kernel with ceil mode, and unequal strides.
+const MAX_POOL_WIDE_CASES: [PoolCase; 6] = [
     (1, 2, 6, 37, [3, 3], [2, 2], [1, 1], false),
     (2, 1, 7, 40, [3, 3], [2, 2], [1, 1], false),
     (1, 2, 5, 30, [3, 3], [1, 1], [1, 1], false),
