@@ -68,12 +68,13 @@ if [ ! -x "$VENV/bin/python" ]; then
   "$VENV/bin/pip" install -q -r bench/reference/requirements.txt
 fi
 cargo build --release -p cbw-cli
+# The two sides in the order round $1 runs them: cbw first in odd rounds, PyTorch in even ones.
+sides() { if [ $(($1 % 2)) = 1 ]; then echo "cbw torch"; else echo "torch cbw"; fi; }
 for size in $SIZES; do
   t=$(tag "$size")
   rm -f "$OUT"/cbw-"$t"-step*.json "$OUT"/torch-"$t"-step*.json
   for r in $(seq 1 "$STEP_ROUNDS"); do
-    if [ $((r % 2)) = 1 ]; then order="cbw torch"; else order="torch cbw"; fi
-    for side in $order; do
+    for side in $(sides "$r"); do
       echo "== $t: training steps, round $r of $STEP_ROUNDS, $side" >&2
       if [ "$side" = cbw ]; then
         RAYON_NUM_THREADS=$THREADS target/release/cbw bench --size "$size" --backbone "$BACKBONE" \
@@ -98,8 +99,7 @@ for size in $SIZES; do
   fi
   rm -f "$OUT"/cbw-inference-"$t"-*.json "$OUT"/torch-inference-"$t"-*.json
   for r in $(seq 1 "$INFER_ROUNDS"); do
-    if [ $((r % 2)) = 1 ]; then order="cbw torch"; else order="torch cbw"; fi
-    for side in $order; do
+    for side in $(sides "$r"); do
       echo "== $t: DepthNet inference alone, round $r of $INFER_ROUNDS, $side" >&2
       if [ "$side" = cbw ]; then
         RAYON_NUM_THREADS=$THREADS target/release/cbw bench --inference-only --size "$size" \
@@ -162,15 +162,14 @@ print(f"\nPyTorch {t['torch']}, {t['threads']} threads, batch {t['batch']}, {t['
       f"processes per side of each process's median.")
 print("cbw Cinv / Pinv training-step time (paper: Cinv saves the second CameraNet pass): "
       + ", ".join(f"{s} {r:.3f}" for s, r in ratios))
-for s, cr, tr in step_lines:
-    print(f"Training step at {s}, median ms of each process in the order run (odd rounds cbw first): cbw "
+def rounds_line(what, cr, tr):
+    print(f"{what}, median ms of each process in the order run (odd rounds cbw first): cbw "
           + " / ".join(f"{c:.1f}" for c in cr) + "; PyTorch " + " / ".join(f"{t:.1f}" for t in tr)
           + "; cbw / PyTorch per round " + " / ".join(f"{c / t:.2f}" for c, t in zip(cr, tr)))
+for s, cr, tr in step_lines:
+    rounds_line(f"Training step at {s}", cr, tr)
 for s, cr, tr in per_round:
-    print(f"DepthNet inference alone at {s}, median ms of each process in the order run "
-          f"(odd rounds cbw first): cbw " + " / ".join(f"{c:.1f}" for c in cr)
-          + "; PyTorch " + " / ".join(f"{t:.1f}" for t in tr)
-          + "; cbw / PyTorch per round " + " / ".join(f"{c / t:.2f}" for c, t in zip(cr, tr)))
+    rounds_line(f"DepthNet inference alone at {s}", cr, tr)
 PY
 if [ "${PROFILE:-0}" = 1 ]; then
   for size in $SIZES; do

@@ -307,14 +307,6 @@ fn large_elementwise_ops_split_across_threads_are_exactly_the_per_element_formul
         .map(|v| (v + 0.5) as f32)
         .collect();
     let t = |v: &[f32]| Tensor::<B, 1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &dev());
-    let bits = |t: Tensor<B, 1>| -> Vec<u32> {
-        t.into_data()
-            .to_vec::<f32>()
-            .expect("f32 data")
-            .iter()
-            .map(|v| v.to_bits())
-            .collect()
-    };
     type Binary = fn(Tensor<B, 1>, Tensor<B, 1>) -> Tensor<B, 1>;
     type Formula = fn(f32, f32) -> f32;
     let cases: [(&str, Binary, Formula); 7] = [
@@ -334,15 +326,26 @@ fn large_elementwise_ops_split_across_threads_are_exactly_the_per_element_formul
                 .map(|(&x, &y)| formula(x, y).to_bits())
                 .collect()
         };
-        let in_place = bits(op(t(&a), t(&b)));
+        let in_place = f32_bits(op(t(&a), t(&b)));
         let shared = t(&a);
-        let allocating = bits(op(shared.clone(), t(&b)));
+        let allocating = f32_bits(op(shared.clone(), t(&b)));
         drop(shared);
-        let offset = bits(op(t(&a).narrow(0, 1, n - 1), t(&b).narrow(0, 1, n - 1)));
+        let offset = f32_bits(op(t(&a).narrow(0, 1, n - 1), t(&b).narrow(0, 1, n - 1)));
         assert_eq!(in_place, want(0), "{name}: in place");
         assert_eq!(allocating, want(0), "{name}: allocating");
         assert_eq!(offset, want(1), "{name}: offset view");
     }
+}
+
+/// The bit patterns of an f32 tensor's values, for comparisons that must be exact (NaN and
+/// signed zeros included).
+fn f32_bits<BK: burn::tensor::backend::Backend, const D: usize>(t: Tensor<BK, D>) -> Vec<u32> {
+    t.into_data()
+        .to_vec::<f32>()
+        .expect("f32 data")
+        .iter()
+        .map(|v| v.to_bits())
+        .collect()
 }
 
 /// One max-pooling case: `(batch, channels, h, w, kernel, stride, padding, ceil_mode)`.
@@ -429,22 +432,14 @@ fn max_pool2d_without_indices_matches_the_direct_loop_bit_for_bit() {
         );
         let out = max_pool2d(xt.clone(), k, st, pad, [1, 1], ceil);
         let [_, _, oh, ow] = out.dims();
-        let bits = |t: Tensor<Inner, 4>| -> Vec<u32> {
-            t.into_data()
-                .to_vec::<f32>()
-                .expect("f32")
-                .iter()
-                .map(|v| v.to_bits())
-                .collect()
-        };
         let want: Vec<u32> = max_pool_direct(&x, n * c, [h, w], k, st, pad, [oh, ow])
             .iter()
             .map(|(v, _)| v.to_bits())
             .collect();
         let case = (n, c, h, w, k, st, pad, ceil);
-        assert_eq!(bits(out), want, "{case:?}: values without indices");
+        assert_eq!(f32_bits(out), want, "{case:?}: values without indices");
         let (with, _) = max_pool2d_with_indices(xt, k, st, pad, [1, 1], ceil);
-        assert_eq!(bits(with), want, "{case:?}: values with indices");
+        assert_eq!(f32_bits(with), want, "{case:?}: values with indices");
     }
 }
 
