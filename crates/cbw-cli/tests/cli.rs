@@ -957,6 +957,25 @@ fn data_check_lists_every_problem_with_its_file_and_fails() {
     let bad = cbw(&["data", "check", "--data", ".", "--dataset", "kitti"]);
     assert!(!bad.status.success());
     assert!(stderr(&bad).contains("kitti-raw"), "{}", stderr(&bad));
+    // A video is checked as training would read it: without ffmpeg the problem says that
+    // ffmpeg is needed (as `cbw infer depth` does), with it the fake video fails by name.
+    let video = tmp.path().join("dashcam.mp4");
+    std::fs::write(&video, b"not a video").expect("video");
+    let out = cbw(&[
+        "data",
+        "check",
+        "--data",
+        video.to_str().unwrap(),
+        "--dataset",
+        "folder",
+    ]);
+    assert!(!out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("dashcam.mp4") && text.contains("ffmpeg"),
+        "{text}"
+    );
+    assert!(!text.contains("no frames in the folder"), "{text}");
 }
 
 #[test]

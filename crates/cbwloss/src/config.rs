@@ -54,8 +54,21 @@ pub struct DataConfig {
     pub width: usize,
     /// Frames per snippet, target in the middle: 3 or 5.
     pub snippet_length: usize,
+    /// Frames between a snippet's neighbours (1: consecutive frames). A slow camera moves
+    /// too little between consecutive frames for the warp to see its motion; a stride of k
+    /// widens every snippet's baseline k times.
+    pub frame_stride: usize,
     /// KITTI raw: a split file (e.g. the Eigen test list) whose drives are never trained on.
     pub split_file: Option<PathBuf>,
+    /// KITTI raw: train only on the frames this split file lists (`DATE/DRIVE FRAME [l|r]`
+    /// per line, as monodepth2's `train_files.txt`); snippets are formed from consecutive
+    /// listed frames of a drive, so a gap in the list is never bridged. Unset: every frame of
+    /// every drive not held out.
+    pub train_split: Option<PathBuf>,
+    /// KITTI raw: validation frames (same format), never trained on, whose depth is scored
+    /// against their velodyne scans every `train.val_lidar_every` steps (Eigen protocol) into
+    /// `metrics.jsonl`, TensorBoard and the loss picture.
+    pub val_split: Option<PathBuf>,
     /// Real data: drop frames that differ from the last kept one by at most this mean grey
     /// difference (0 keeps all).
     pub static_threshold: f64,
@@ -78,7 +91,10 @@ impl Default for DataConfig {
             height: 128,
             width: 416,
             snippet_length: 3,
+            frame_stride: 1,
             split_file: None,
+            train_split: None,
+            val_split: None,
             static_threshold: open.static_threshold,
             val_every: open.val_every,
             fps: None,
@@ -94,6 +110,8 @@ impl DataConfig {
         OpenOptions {
             static_threshold: self.static_threshold,
             split_file: self.split_file.clone(),
+            train_split: self.train_split.clone(),
+            val_split: self.val_split.clone(),
             val_every: self.val_every,
             fps: self.fps,
             camera: self.camera.clone(),
@@ -338,6 +356,9 @@ pub struct TrainConfig {
     /// demo's test points and the end of the run, whose final checkpoint holds the average.
     /// Training itself is unchanged. 0 (the paper): the weights of the last step.
     pub weight_average: f64,
+    /// With `data.val_split`: score the validation frames against their lidar every this many
+    /// steps (and at the end of the run; 0: only at the end).
+    pub val_lidar_every: usize,
 }
 
 impl TrainConfig {
@@ -389,6 +410,7 @@ impl Default for TrainConfig {
             tensorboard: true,
             bn_recalibration: 0,
             weight_average: 0.0,
+            val_lidar_every: 100,
         }
     }
 }
@@ -424,6 +446,55 @@ impl Config {
     /// Parses TOML text on top of the defaults.
     pub fn from_toml_str(text: &str) -> std::result::Result<Config, String> {
         toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    /// This configuration with one setting changed by its dotted key, as `--set KEY=VALUE`
+    /// writes it: `train.learning_rate=5e-5`, `loss.automask=true`, `data.val_split=val.txt`.
+    /// The value is read as a TOML value (number, boolean, string, array) and, when it is not
+    /// one, as a string. An unknown key or a value of the wrong type is an error naming it.
+    pub fn with_set(&self, assignment: &str) -> Result<Config> {
+        let invalid = |message: String| CbwError::Config {
+            path: None,
+            message,
+        };
+        let (key, raw) = assignment.split_once('=').ok_or_else(|| {
+            invalid(format!(
+                "--set `{assignment}`: expected KEY=VALUE, e.g. train.learning_rate=5e-5"
+            ))
+        })?;
+        let (key, raw) = (key.trim(), raw.trim());
+        let parts: Vec<&str> = key.split('.').collect();
+        if parts.iter().any(|p| p.is_empty()) {
+            return Err(invalid(format!(
+                "--set `{assignment}`: `{key}` is not a dotted key such as train.seed"
+            )));
+        }
+        let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+        let mut root = toml::Value::try_from(self)
+            .map_err(|e| invalid(format!("cannot represent the configuration: {e}")))?;
+        let mut node = &mut root;
+        for (i, part) in parts.iter().enumerate() {
+            let table = node.as_table_mut().ok_or_else(|| {
+                invalid(format!(
+                    "--set `{assignment}`: `{}` is a value, not a section",
+                    parts[..i].join(".")
+                ))
+            })?;
+            if i + 1 == parts.len() {
+                table.insert(part.to_string(), value.clone());
+                break;
+            }
+            // Optional sections (e.g. `loss.weights`) are absent until set.
+            node = table
+                .entry(part.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        }
+        let text =
+            toml::to_string(&root).map_err(|e| invalid(format!("--set `{assignment}`: {e}")))?;
+        Self::from_toml_str(&text).map_err(|e| invalid(format!("--set `{assignment}`: {e}")))
     }
 
     /// The TOML text of this configuration.
@@ -535,6 +606,22 @@ impl Config {
                 e.to_string().replace("invalid input: ", "")
             ))
         })?;
+        for (key, value) in [("train_split", &d.train_split), ("val_split", &d.val_split)] {
+            if value.is_some() && d.dataset != DatasetKind::KittiRaw {
+                return Err(invalid(format!(
+                    "data.{key} is set for a {} dataset: split files list KITTI raw frames \
+                     (`DATE/DRIVE FRAME [l|r]`), so it needs data.dataset = \"kitti-raw\"",
+                    d.dataset
+                )));
+            }
+        }
+        if d.frame_stride == 0 || d.frame_stride > 30 {
+            return Err(invalid(format!(
+                "data.frame_stride = {}: must be a number of frames in 1..=30 (1: consecutive \
+                 frames)",
+                d.frame_stride
+            )));
+        }
         if d.camera.trim().is_empty() {
             return Err(invalid(
                 "data.camera is empty: name a camera (DDAD: CAMERA_01 ... CAMERA_09)".into(),

@@ -45,6 +45,8 @@ struct CheckArgs {
     #[arg(long)]
     dataset: DatasetKind,
     /// DDAD: the camera to check (CAMERA_01, the front camera, or CAMERA_05 ... CAMERA_09).
+    /// KITTI odometry: image_0 / image_1 (grey) or image_2 / image_3 (colour); by default
+    /// image_2, or image_0 where a sequence has no image_2.
     #[arg(long, default_value = ddad::DEFAULT_CAMERA)]
     camera: String,
     /// KITTI raw: a split file to check against the drives (e.g. the Eigen test list).
@@ -104,7 +106,7 @@ fn run_check(a: CheckArgs) -> Result<()> {
             a.snippet_length
         );
     }
-    let total = count_frames(a.dataset, &a.data);
+    let total = count_frames(a.dataset, &a.data, &a.camera);
     let bar = progress::bar(total as u64, "checking");
     let opts = CheckOptions {
         snippet_length: a.snippet_length,

@@ -11,6 +11,7 @@ use cbwloss::{
         sequence::Sequence,
     },
     eval::{
+        kitti_lidar::LidarSplit,
         pose::{positions_relative_to_first, steps_of},
         protocol::{
             score_predictions, GroundTruthMap, PredictionMap, Protocol, ProtocolOptions,
@@ -407,7 +408,8 @@ fn print_depth_report(report: &DepthReport, json: Option<&Path>) -> Result<()> {
     Ok(())
 }
 
-/// Our model on the frames of a KITTI raw split, scored with a KITTI protocol.
+/// Our model on the frames of a KITTI raw split, scored with a KITTI protocol
+/// ([`LidarSplit`]: the same loop as `cbw train`'s lidar curve).
 fn kitti_checkpoint_depth(
     run: &Path,
     raw: &Path,
@@ -417,77 +419,23 @@ fn kitti_checkpoint_depth(
     cap: Option<f64>,
     median_scaling: bool,
 ) -> Result<DepthReport> {
-    let entries = kitti::read_split(split_file)?;
-    if entries.is_empty() {
-        bail!("{}: no frames listed", split_file.display());
-    }
     let gts = match gt_dir {
-        Some(g) => {
-            let gts = read_ground_truth(g)?;
-            if gts.len() != entries.len() {
-                bail!(
-                    "{} lists {} frames but {} has {} ground-truth maps",
-                    split_file.display(),
-                    entries.len(),
-                    g.display(),
-                    gts.len()
-                );
-            }
-            Some(gts)
-        }
+        Some(g) => Some(read_ground_truth(g)?),
         None if protocol == Protocol::Eigen => None,
         None => bail!("--gt is required for the `{}` protocol", protocol.name()),
     };
     let device = Default::default();
     let (config, model) = load_run::<cbwloss::CpuBackend>(run, &device)
         .with_context(|| format!("loading {}", run.display()))?;
-    let (h, w) = (config.data.height, config.data.width);
-    let bar = progress::bar(entries.len() as u64, "depth");
-    let mut preds = Vec::with_capacity(entries.len());
-    let mut gt_maps = Vec::with_capacity(entries.len());
-    for (i, e) in entries.iter().enumerate() {
-        let camera = if e.side == 'r' {
-            "image_03"
-        } else {
-            "image_02"
-        };
-        let frame = raw
-            .join(&e.drive)
-            .join(camera)
-            .join("data")
-            .join(format!("{:010}.png", e.frame));
-        let img = image_io::read_rgb_resized(&frame, h, w)
-            .with_context(|| format!("{} line {}", split_file.display(), i + 1))?;
-        let x = burn::tensor::Tensor::<cbwloss::CpuBackend, 4>::from_data(
-            burn::tensor::TensorData::new(img.data, [1, 3, h, w]),
-            &device,
-        );
-        preds.push(cbwloss::host_values(model.depth.forward(x).depth())?);
-        gt_maps.push(match &gts {
-            Some(g) => g[i].clone(),
-            None => {
-                let velo = raw
-                    .join(&e.drive)
-                    .join("velodyne_points/data")
-                    .join(format!("{:010}.bin", e.frame));
-                let proj = kitti::VeloProjection::from_calib_dir(&raw.join(e.date()))?;
-                let depth = proj.depth_map(&kitti::read_velodyne(&velo)?);
-                (proj.height, proj.width, depth)
-            }
-        });
-        bar.inc(1);
-    }
+    let split = LidarSplit::load(
+        raw,
+        split_file,
+        (config.data.height, config.data.width),
+        gts,
+    )?;
+    let bar = progress::bar(split.len() as u64, "depth");
+    let preds = split.predict(&model.depth, &device, |_| bar.inc(1))?;
     bar.finish_and_clear();
-    let pm: Vec<PredictionMap> = preds
-        .iter()
-        .map(|p| PredictionMap {
-            height: h,
-            width: w,
-            values: p,
-            disparity: false,
-        })
-        .collect();
-    let gm = as_gt_maps(&gt_maps);
     let cap = cap.unwrap_or(protocol.default_cap());
     let opts = ProtocolOptions {
         protocol,
@@ -498,7 +446,7 @@ fn kitti_checkpoint_depth(
         protocol,
         cap,
         median_scaling,
-        scores: score_predictions(&pm, &gm, &opts)?,
+        scores: split.score_predictions(&preds, &opts)?,
         moving_objects: None,
         moving_objects_image_scaled: None,
     })

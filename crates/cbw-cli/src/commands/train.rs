@@ -37,12 +37,27 @@ pub struct TrainArgs {
     #[arg(long)]
     dataset: Option<DatasetKind>,
     /// DDAD: the camera to train on (default CAMERA_01, the front camera; CAMERA_05 ...
-    /// CAMERA_09 for the others).
+    /// CAMERA_09 for the others). KITTI odometry: image_0 / image_1 (grey, read as three
+    /// equal channels) or image_2 / image_3 (colour); by default image_2, or image_0 where a
+    /// sequence has no image_2.
     #[arg(long)]
     camera: Option<String>,
     /// KITTI raw: a split file (e.g. the Eigen test list); its drives are never trained on.
     #[arg(long)]
     split_file: Option<PathBuf>,
+    /// KITTI raw: train only on the frames this split file lists (`DATE/DRIVE FRAME [l|r]` per
+    /// line, as monodepth2's train_files.txt); snippets never bridge a gap in the list.
+    #[arg(long, value_name = "FILE")]
+    train_split: Option<PathBuf>,
+    /// KITTI raw: validation frames (same format), never trained on; their depth is scored
+    /// against their velodyne scans every `train.val_lidar_every` steps (default 100; Eigen
+    /// protocol: AbsRel, RMSE, δ1) into metrics.jsonl, TensorBoard and pictures/loss.png.
+    #[arg(long, value_name = "FILE")]
+    val_split: Option<PathBuf>,
+    /// Set any configuration key (repeatable), after --config and the other flags:
+    /// `--set train.val_lidar_every=50 --set loss.automask=true`. Keys as in RUN/config.toml.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
     /// Turn off training augmentation (random zoom + crop, flip, colour jitter).
     #[arg(long)]
     no_augment: bool,
@@ -186,6 +201,9 @@ impl TrainArgs {
             || self.dataset.is_some()
             || self.camera.is_some()
             || self.split_file.is_some()
+            || self.train_split.is_some()
+            || self.val_split.is_some()
+            || !self.set.is_empty()
             || self.no_augment
             || self.max_zoom.is_some()
             || self.fps.is_some()
@@ -239,6 +257,12 @@ impl TrainArgs {
         }
         if let Some(v) = &self.split_file {
             c.data.split_file = Some(v.clone());
+        }
+        if let Some(v) = &self.train_split {
+            c.data.train_split = Some(v.clone());
+        }
+        if let Some(v) = &self.val_split {
+            c.data.val_split = Some(v.clone());
         }
         if self.no_augment {
             c.data.augment.enabled = false;
@@ -340,6 +364,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.checkpoint_every {
             c.train.checkpoint_every = v;
+        }
+        for assignment in &self.set {
+            c = c.with_set(assignment)?;
         }
         if c.data.path.as_os_str().is_empty() {
             bail!("no dataset: pass --data DIR (or set data.path in --config)");

@@ -139,6 +139,25 @@ impl SnippetDataset {
         height: usize,
         width: usize,
     ) -> Result<Self> {
+        Self::with_stride(sequences, snippet_len, 1, height, width)
+    }
+
+    /// [`Self::new`] with `stride` frames between a snippet's neighbours (1: consecutive
+    /// frames): a 3-frame snippet of stride 2 around frame `t` is `t-2, t, t+2`. A slow camera
+    /// moves too little between consecutive frames for the warp to see its motion; a stride
+    /// widens the baseline of every snippet.
+    pub fn with_stride(
+        sequences: Vec<Sequence>,
+        snippet_len: usize,
+        stride: usize,
+        height: usize,
+        width: usize,
+    ) -> Result<Self> {
+        if stride == 0 {
+            return Err(CbwError::Invalid(
+                "snippet frame stride must be >= 1".into(),
+            ));
+        }
         if snippet_len < 3 || snippet_len.is_multiple_of(2) {
             return Err(CbwError::Invalid(format!(
                 "snippet length must be odd and >= 3 (3 or 5), got {snippet_len}"
@@ -161,13 +180,14 @@ impl SnippetDataset {
         sizes.into_iter().collect::<Result<Vec<()>>>()?;
         let mut snippets = Vec::new();
         for (si, s) in sequences.iter().enumerate() {
-            if s.frames.len() < snippet_len {
+            let span = (snippet_len - 1) * stride + 1;
+            if s.frames.len() < span {
                 continue;
             }
-            for start in 0..=(s.frames.len() - snippet_len) {
+            for start in 0..=(s.frames.len() - span) {
                 snippets.push(SnippetRef {
                     sequence: si,
-                    frames: (start..start + snippet_len).collect(),
+                    frames: (0..snippet_len).map(|k| start + k * stride).collect(),
                 });
             }
         }
@@ -177,7 +197,7 @@ impl SnippetDataset {
                 .map(|s| s.dir.display().to_string())
                 .collect();
             return Err(CbwError::Dataset(format!(
-                "no snippet of {snippet_len} frames in [{}]: the dataset is empty or its sequences are too short",
+                "no snippet of {snippet_len} frames (stride {stride}) in [{}]: the dataset is empty or its sequences are too short",
                 dirs.join(", ")
             )));
         }

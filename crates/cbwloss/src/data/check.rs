@@ -13,9 +13,9 @@ use serde::Serialize;
 
 use super::{
     datasets::{
-        folder_intrinsics, kitti_odom_intrinsics, kitti_raw_camera, kitti_raw_dates,
-        kitti_raw_drive_name, kitti_raw_drives, sub_dirs, DatasetKind, KITTI_ODOM_TEST,
-        KITTI_ODOM_TRAIN,
+        folder_intrinsics, kitti_odom_camera, kitti_odom_intrinsics, kitti_raw_camera,
+        kitti_raw_dates, kitti_raw_drive_name, kitti_raw_drives, sub_dirs, DatasetKind,
+        KITTI_ODOM_TEST, KITTI_ODOM_TRAIN,
     },
     ddad::{self, DdadSplit},
     image_io,
@@ -34,7 +34,8 @@ pub struct CheckOptions {
     /// Decode every image fully (slower; otherwise only the headers are read). For DDAD it
     /// also decides whether point clouds are decompressed or only their headers read.
     pub decode: bool,
-    /// DDAD: the camera to check (`CAMERA_01` by default).
+    /// DDAD: the camera to check (`CAMERA_01` by default). KITTI odometry: `image_0` ...
+    /// `image_3` (by default `image_2`, or `image_0` where a sequence has no `image_2`).
     pub camera: String,
 }
 
@@ -247,8 +248,9 @@ fn check_ground_truth(seq: &Sequence, decode: bool, report: &mut CheckReport) {
     }
 }
 
-/// Total number of image files `check` will read (for a progress bar).
-pub fn count_frames(kind: DatasetKind, root: &Path) -> usize {
+/// Total number of image files `check` will read (for a progress bar); `camera` as in
+/// [`CheckOptions::camera`].
+pub fn count_frames(kind: DatasetKind, root: &Path, camera: &str) -> usize {
     let count = |d: &Path| list_images(d).map(|v| v.len()).unwrap_or(0);
     match kind {
         DatasetKind::KittiRaw => kitti_raw_dates(root)
@@ -260,7 +262,7 @@ pub fn count_frames(kind: DatasetKind, root: &Path) -> usize {
         DatasetKind::KittiOdom => sub_dirs(&root.join("sequences"))
             .unwrap_or_default()
             .iter()
-            .map(|d| count(&d.join("image_2")))
+            .map(|d| count(&d.join(kitti_odom_camera(d, camera).unwrap_or("image_2"))))
             .sum(),
         DatasetKind::Folder => {
             let here = count(root);
@@ -315,12 +317,21 @@ pub fn check(
                     .file_name()
                     .map(|n| n.to_string_lossy().into_owned())
                     .unwrap_or_default();
-                if let Err(e) = kitti_odom_intrinsics(&d) {
+                let camera = match kitti_odom_camera(&d, &opts.camera) {
+                    Ok(c) => c,
+                    Err(e) => {
+                        report.push_err(&d, &e);
+                        continue;
+                    }
+                };
+                if let Err(e) = kitti_odom_intrinsics(&d, camera) {
                     report.push_err(&d.join("calib.txt"), &e);
                 }
-                let images = d.join("image_2");
+                let images = d.join(camera);
                 if !images.is_dir() {
-                    report.problems.push(Problem::new(&d, "no image_2 folder"));
+                    report
+                        .problems
+                        .push(Problem::new(&d, format!("no {camera} folder")));
                     continue;
                 }
                 let frames = check_frames(&images, None, l, opts.decode, &mut report, progress);
@@ -339,6 +350,29 @@ pub fn check(
                 {
                     tracing::info!("{}: no ground-truth poses", poses.display());
                 }
+            }
+        }
+        DatasetKind::Folder if root.is_file() => {
+            // A video: decoded (by ffmpeg, into the cache training reads) and its frames
+            // checked; without ffmpeg the problem is the one training would meet.
+            if !super::video::is_video(root) {
+                report.problems.push(Problem::new(
+                    root,
+                    "is a file, not a folder of frames or a video (.mp4, .mov, .avi, .mkv, ...)",
+                ));
+                return report;
+            }
+            let opts_open = super::datasets::OpenOptions {
+                static_threshold: 0.0,
+                ..Default::default()
+            };
+            match super::datasets::open(DatasetKind::Folder, root, &opts_open) {
+                Ok(splits) => {
+                    for s in &splits.train {
+                        check_frames(&s.dir, None, l, opts.decode, &mut report, progress);
+                    }
+                }
+                Err(e) => report.push_err(root, &e),
             }
         }
         DatasetKind::Folder => {

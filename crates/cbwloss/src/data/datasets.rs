@@ -19,6 +19,9 @@
 //! ROOT/sequences/00/image_2/000000.png ...      ROOT/sequences/00/calib.txt (P2)
 //! ROOT/poses/00.txt                             ground truth, sequences 00-10
 //! ```
+//! The camera is `camera` (`image_0` ... `image_3`, intrinsics from `P0` ... `P3`); by default
+//! the left colour camera `image_2`, or the left grey camera `image_0` where a sequence has
+//! no `image_2` (grey frames become three equal channels).
 //! Sequences 00-08 train, 09-10 test (the paper's protocol); poses are attached where the file
 //! exists.
 //!
@@ -116,6 +119,10 @@ pub struct OpenOptions {
     pub static_threshold: f64,
     /// KITTI raw: a split file whose drives are the test set (excluded from training).
     pub split_file: Option<PathBuf>,
+    /// KITTI raw: only the frames this split file lists are trained on.
+    pub train_split: Option<PathBuf>,
+    /// KITTI raw: validation frames (scored against their lidar); never trained on.
+    pub val_split: Option<PathBuf>,
     /// KITTI raw: every N-th remaining drive is validation (0: none).
     pub val_every: usize,
     /// Folder from a video: decode at this frame rate (`None`: every frame).
@@ -129,6 +136,8 @@ impl Default for OpenOptions {
         Self {
             static_threshold: 0.01,
             split_file: None,
+            train_split: None,
+            val_split: None,
             val_every: 10,
             fps: None,
             camera: ddad::DEFAULT_CAMERA.to_string(),
@@ -233,19 +242,63 @@ pub fn kitti_raw_drive_name(drive_dir: &Path) -> String {
     format!("{}/{}", name(drive_dir.parent()), name(Some(drive_dir)))
 }
 
-/// Reads a KITTI odometry `calib.txt`'s `P2` (the left colour camera).
-pub fn kitti_odom_intrinsics(seq_dir: &Path) -> Result<Intrinsics> {
-    CalibFile::read(&seq_dir.join("calib.txt"))?.projection_intrinsics("P2")
+/// KITTI odometry's four cameras: `image_0` / `image_1` the left / right grey ones (`P0`,
+/// `P1`), `image_2` / `image_3` the left / right colour ones (`P2`, `P3`).
+pub const KITTI_ODOM_CAMERAS: [&str; 4] = ["image_0", "image_1", "image_2", "image_3"];
+
+/// The KITTI odometry camera folder of a sequence that `camera` names: `image_0` ...
+/// `image_3` (or `0` ... `3`); anything else (the default, DDAD's `CAMERA_01`) picks the left
+/// colour camera `image_2`, or the left grey camera `image_0` where `image_2` is absent (many
+/// odometry users have only the grey cameras). Errors on a name that is neither.
+pub fn kitti_odom_camera(seq_dir: &Path, camera: &str) -> Result<&'static str> {
+    let c = camera.trim();
+    if let Some(&named) = KITTI_ODOM_CAMERAS
+        .iter()
+        .find(|n| **n == c || n.strip_prefix("image_") == Some(c))
+    {
+        return Ok(named);
+    }
+    if c != ddad::DEFAULT_CAMERA && !c.is_empty() {
+        return Err(dataset_err(format!(
+            "camera `{c}` is not a KITTI odometry camera: image_0 / image_1 (grey, left / right) \
+             or image_2 / image_3 (colour, left / right)"
+        )));
+    }
+    Ok(
+        if !seq_dir.join("image_2").is_dir() && seq_dir.join("image_0").is_dir() {
+            "image_0"
+        } else {
+            "image_2"
+        },
+    )
 }
 
-/// One KITTI odometry sequence (`ROOT/sequences/NN`), with `ROOT/poses/NN.txt` when present.
-pub fn kitti_odom_sequence(root: &Path, name: &str) -> Result<Sequence> {
+/// Reads the intrinsics of a KITTI odometry camera (`image_N`) from the sequence's
+/// `calib.txt` (its `PN` row).
+pub fn kitti_odom_intrinsics(seq_dir: &Path, camera: &str) -> Result<Intrinsics> {
+    let row = format!("P{}", camera.trim_start_matches("image_"));
+    CalibFile::read(&seq_dir.join("calib.txt"))?.projection_intrinsics(&row)
+}
+
+/// One KITTI odometry sequence (`ROOT/sequences/NN`) from the camera `camera` names
+/// ([`kitti_odom_camera`]; grey frames are read as three equal channels), with
+/// `ROOT/poses/NN.txt` when present (the poses of camera 0; the other cameras are rigidly
+/// mounted beside it, so their relative motion is the same up to the small baseline).
+pub fn kitti_odom_sequence(root: &Path, name: &str, camera: &str) -> Result<Sequence> {
     let dir = root.join("sequences").join(name);
-    let images = dir.join("image_2");
+    let camera = kitti_odom_camera(&dir, camera)?;
+    let images = dir.join(camera);
     if !images.is_dir() {
-        return Err(dataset_err(format!("{}: no image_2 folder", dir.display())));
+        return Err(dataset_err(format!(
+            "{}: no {camera} folder",
+            dir.display()
+        )));
     }
-    let mut seq = Sequence::from_frames(&dir, list_images(&images)?, kitti_odom_intrinsics(&dir)?)?;
+    let mut seq = Sequence::from_frames(
+        &dir,
+        list_images(&images)?,
+        kitti_odom_intrinsics(&dir, camera)?,
+    )?;
     let poses_path = root.join("poses").join(format!("{name}.txt"));
     if poses_path.exists() {
         let poses = read_kitti_poses(&poses_path)?;
@@ -390,6 +443,60 @@ fn folder_sequences(root: &Path, fps: Option<f64>) -> Result<Vec<Sequence>> {
     Ok(out)
 }
 
+/// The KITTI frame number of a frame file (`0000000042.png` -> 42).
+fn frame_number(path: &Path) -> Result<usize> {
+    path.file_stem()
+        .and_then(|s| s.to_str())
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| {
+            dataset_err(format!(
+                "{}: not a KITTI frame name (expected a number, e.g. 0000000042.png)",
+                path.display()
+            ))
+        })
+}
+
+/// The runs of consecutive frames of `seq` (by KITTI frame number) that `keep` accepts, each
+/// as a sequence of its own: a frame left out is never bridged by a snippet.
+fn consecutive_runs(seq: &Sequence, keep: impl Fn(usize) -> bool) -> Result<Vec<Sequence>> {
+    let numbers = seq
+        .frames
+        .iter()
+        .map(|f| frame_number(f))
+        .collect::<Result<Vec<_>>>()?;
+    let mut runs: Vec<Vec<usize>> = Vec::new();
+    for (i, &n) in numbers.iter().enumerate() {
+        if !keep(n) {
+            continue;
+        }
+        match runs.last_mut() {
+            Some(run) if run.last().is_some_and(|&j| numbers[j] + 1 == n) => run.push(i),
+            _ => runs.push(vec![i]),
+        }
+    }
+    Ok(runs.iter().map(|r| seq.select(r)).collect())
+}
+
+/// Every drive a split file names must exist under the KITTI raw root (an error naming the
+/// file and line otherwise), so that a typo does not silently train on nothing.
+fn check_split_drives(
+    root: &Path,
+    file: &Path,
+    entries: &[super::kitti::SplitEntry],
+) -> Result<()> {
+    for e in entries {
+        let images = root.join(&e.drive).join("image_02").join("data");
+        if !images.is_dir() {
+            return Err(CbwError::Parse {
+                path: file.to_path_buf(),
+                line: e.line,
+                message: format!("no drive `{}` under {}", e.drive, root.display()),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// The frames of `frames` to keep: the first, then each that differs from the last kept one by
 /// more than `threshold` (mean absolute grey difference on a 1/8 grid). `threshold <= 0` keeps
 /// all.
@@ -470,6 +577,17 @@ pub fn open(kind: DatasetKind, root: &Path, opts: &OpenOptions) -> Result<Splits
                 }
                 None => Vec::new(),
             };
+            let listed = |f: &Option<PathBuf>| -> Result<Option<Vec<(String, usize)>>> {
+                f.as_ref()
+                    .map(|f| {
+                        let entries = read_split(f)?;
+                        check_split_drives(root, f, &entries)?;
+                        Ok(entries.into_iter().map(|e| (e.drive, e.frame)).collect())
+                    })
+                    .transpose()
+            };
+            let train_frames = listed(&opts.train_split)?;
+            let val_frames = listed(&opts.val_split)?.unwrap_or_default();
             let mut rest = Vec::new();
             let mut test = Vec::new();
             for date in kitti_raw_dates(root)? {
@@ -484,10 +602,18 @@ pub fn open(kind: DatasetKind, root: &Path, opts: &OpenOptions) -> Result<Splits
                         // Intrinsics follow the image if the calibration's size disagrees.
                         seq.intrinsics = k.resized(size, seq.size);
                     }
-                    if test_drives.contains(&kitti_raw_drive_name(&d)) {
+                    let name = kitti_raw_drive_name(&d);
+                    if test_drives.contains(&name) {
                         test.push(seq);
-                    } else {
+                    } else if train_frames.is_none() && val_frames.is_empty() {
                         rest.push(seq);
+                    } else {
+                        let keep = |frame: usize| {
+                            let key = (name.clone(), frame);
+                            train_frames.as_ref().is_none_or(|t| t.contains(&key))
+                                && !val_frames.contains(&key)
+                        };
+                        rest.extend(consecutive_runs(&seq, keep)?);
                     }
                 }
             }
@@ -509,7 +635,7 @@ pub fn open(kind: DatasetKind, root: &Path, opts: &OpenOptions) -> Result<Splits
             let seq_root = root.join("sequences");
             if !seq_root.is_dir() {
                 return Err(dataset_err(format!(
-                    "{}: no sequences/ folder (expected ROOT/sequences/NN/image_2)",
+                    "{}: no sequences/ folder (expected ROOT/sequences/NN/image_2 or image_0)",
                     root.display()
                 )));
             }
@@ -517,7 +643,7 @@ pub fn open(kind: DatasetKind, root: &Path, opts: &OpenOptions) -> Result<Splits
                 names
                     .iter()
                     .filter(|n| seq_root.join(n).is_dir())
-                    .map(|n| kitti_odom_sequence(root, n))
+                    .map(|n| kitti_odom_sequence(root, n, &opts.camera))
                     .collect()
             };
             Ok(Splits {

@@ -2,6 +2,7 @@
 //! validation and the demo's report use the same code.
 
 pub mod depth_metrics;
+pub mod kitti_lidar;
 pub mod pose;
 pub mod protocol;
 pub mod split;

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::{
     error::{CbwError, Result},
     eval::{
+        protocol::{Protocol, ProtocolScores},
         split::{AteScores, DepthScores},
         DepthMetrics,
     },
@@ -72,6 +73,16 @@ pub enum LogRecord {
         /// CameraNet's 5-frame snippet ATE on the test sequences.
         ate: AteScores,
     },
+    /// Depth on the `data.val_split` frames against their lidar (KITTI raw), every
+    /// `train.val_lidar_every` steps and at the end of the run.
+    Lidar {
+        /// Steps done.
+        step: usize,
+        /// The protocol (`eigen`: Garg crop, cap 80 m, per-image median scaling).
+        protocol: Protocol,
+        /// The scores.
+        scores: ProtocolScores,
+    },
 }
 
 /// Appends records to a run's metrics log.
@@ -104,9 +115,11 @@ impl MetricsLog {
                 .lines()
                 .filter(|l| match serde_json::from_str::<LogRecord>(l) {
                     Ok(LogRecord::Train { step: s, .. }) => s < step,
-                    Ok(LogRecord::Validation { step: s, .. } | LogRecord::Test { step: s, .. }) => {
-                        s <= step
-                    }
+                    Ok(
+                        LogRecord::Validation { step: s, .. }
+                        | LogRecord::Test { step: s, .. }
+                        | LogRecord::Lidar { step: s, .. },
+                    ) => s <= step,
                     Err(_) => false,
                 })
                 .flat_map(|l| [l, "\n"])

@@ -33,7 +33,11 @@ use crate::{
     config::{Config, RESOLVED_CONFIG_FILE},
     data::{datasets, HostBatch, SnippetDataset},
     error::{CbwError, Result},
-    eval::{DepthEvalOptions, DepthMetrics, DepthMetricsAccumulator},
+    eval::{
+        kitti_lidar::LidarSplit,
+        protocol::{Protocol, ProtocolOptions},
+        DepthEvalOptions, DepthMetrics, DepthMetricsAccumulator,
+    },
     losses::{cbw::LossValues, CbwLoss},
 };
 
@@ -245,6 +249,8 @@ pub struct Trainer<B: AutodiffBackend> {
     /// The loss from `loss.automask_until` on when `loss.automask_release_quantile` > 0 (the
     /// auto-mask lifted from the far pixels only), if any.
     released_loss: Option<CbwLoss>,
+    /// `data.val_split`'s frames with their lidar, scored every `train.val_lidar_every` steps.
+    lidar: Option<LidarSplit>,
     _lock: super::lock::RunLock,
 }
 
@@ -334,12 +340,12 @@ pub fn open_splits(config: &Config) -> Result<(SnippetDataset, Option<SnippetDat
             d.dataset
         )));
     }
-    let (h, w, l) = (d.height, d.width, d.snippet_length);
-    let train = SnippetDataset::new(splits.train, l, h, w)?;
+    let (h, w, l, s) = (d.height, d.width, d.snippet_length, d.frame_stride);
+    let train = SnippetDataset::with_stride(splits.train, l, s, h, w)?;
     let val = if splits.val.is_empty() {
         None
     } else {
-        Some(SnippetDataset::new(splits.val, l, h, w)?)
+        Some(SnippetDataset::with_stride(splits.val, l, s, h, w)?)
     };
     Ok((train, val))
 }
@@ -363,6 +369,15 @@ impl<B: AutodiffBackend> Trainer<B> {
             });
         }
         let steps_per_epoch = (train.len() / config.train.batch_size).max(1);
+        let lidar = match &config.data.val_split {
+            Some(split) => Some(LidarSplit::load(
+                &config.data.path,
+                split,
+                (config.data.height, config.data.width),
+                None,
+            )?),
+            None => None,
+        };
         // Nothing in the run directory is read or written before the lock is held.
         let lock = super::lock::RunLock::acquire(run_dir)?;
         checkpoint::remove_stale_temporaries(run_dir)?;
@@ -439,6 +454,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             loss,
             unmasked_loss,
             released_loss,
+            lidar,
             _lock: lock,
         })
     }
@@ -796,21 +812,25 @@ impl<B: AutodiffBackend> Trainer<B> {
                 .as_deref()
                 .is_some_and(|p| state.step.is_multiple_of(p.every.max(1)) || at_end);
             let validating = end_of_epoch && self.val.is_some();
+            let every = self.config.train.val_lidar_every;
+            let lidar_now =
+                self.lidar.is_some() && (at_end || (every > 0 && state.step.is_multiple_of(every)));
             // Evaluations see the weight average (`weight_average`) and statistics
             // re-estimated with the weights they score (`bn_recalibration`). At the end those
             // statistics are kept (in the average when there is one, else in the model) for
             // the final checkpoint and the caller; the trained weights stay as they are.
             let transformed = keep > 0 || average.is_some();
-            let evaluated = (transformed && (probing || validating || at_end)).then(|| {
-                let m = self.for_evaluation(&model, average.as_ref(), &recent);
-                if at_end && keep > 0 {
-                    match average.as_mut() {
-                        Some(avg) => avg.set_model(m.valid()),
-                        None => model = m.clone(),
+            let evaluated =
+                (transformed && (probing || validating || lidar_now || at_end)).then(|| {
+                    let m = self.for_evaluation(&model, average.as_ref(), &recent);
+                    if at_end && keep > 0 {
+                        match average.as_mut() {
+                            Some(avg) => avg.set_model(m.valid()),
+                            None => model = m.clone(),
+                        }
                     }
-                }
-                m
-            });
+                    m
+                });
             let eval_model = evaluated.as_ref().unwrap_or(&model);
             if end_of_epoch {
                 if let Some(report) = self.validate(eval_model, epoch, state.step)? {
@@ -826,6 +846,22 @@ impl<B: AutodiffBackend> Trainer<B> {
                     observer.on_validation(&report);
                     summary.validation.push(report);
                 }
+            }
+            if let Some(lidar) = self.lidar.as_ref().filter(|_| lidar_now) {
+                let record = self.score_lidar(lidar, eval_model, state.step)?;
+                if let (Some(tb), LogRecord::Lidar { step, scores, .. }) = (tb.as_mut(), &record) {
+                    let m = &scores.metrics;
+                    tb.scalars(
+                        *step,
+                        &[
+                            ("lidar/abs_rel", m.abs_rel as f32),
+                            ("lidar/rmse", m.rmse as f32),
+                            ("lidar/a1", m.a1 as f32),
+                        ],
+                    )?;
+                }
+                log.write(&record)?;
+                self.write_loss_curve(None)?;
             }
             if let Some(p) = probe.as_deref_mut() {
                 if probing {
@@ -847,6 +883,38 @@ impl<B: AutodiffBackend> Trainer<B> {
             }
         }
         Ok((model, optim, state, average))
+    }
+
+    /// The depth of `model` on the lidar split, scored with the Eigen protocol (cap 80 m,
+    /// per-image median scaling), as a metrics-log record.
+    fn score_lidar(
+        &self,
+        lidar: &LidarSplit,
+        model: &CbwModel<B>,
+        step: usize,
+    ) -> Result<LogRecord> {
+        let protocol = Protocol::Eigen;
+        let opts = ProtocolOptions {
+            protocol,
+            cap: protocol.default_cap(),
+            median_scaling: true,
+        };
+        let scores = lidar.score(&model.valid().depth, &self.device, &opts)?;
+        let m = &scores.metrics;
+        tracing::info!(
+            "step {step}: lidar ({} frames of {}, {}): AbsRel {:.4}, RMSE {:.3}, δ1 {:.3}",
+            scores.images,
+            lidar.split_file.display(),
+            protocol.name(),
+            m.abs_rel,
+            m.rmse,
+            m.a1
+        );
+        Ok(LogRecord::Lidar {
+            step,
+            protocol,
+            scores,
+        })
     }
 
     /// The model evaluations score: the weight average when there is one (else `model`), its
@@ -927,6 +995,12 @@ impl<B: AutodiffBackend> Trainer<B> {
                 LogRecord::Validation {
                     step, loss, depth, ..
                 } => add_val(&mut data, step, loss, depth),
+                // The lidar curve is the validation depth of a KITTI raw run (whose
+                // validation snippets have no depth maps of their own).
+                LogRecord::Lidar { step, scores, .. } => {
+                    data.val_depth
+                        .push((step, scores.metrics.abs_rel, scores.metrics.a1))
+                }
                 LogRecord::Test { .. } => {}
             }
         }

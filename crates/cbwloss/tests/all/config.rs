@@ -281,3 +281,58 @@ fn automask_warm_up_loss_is_the_same_loss_without_the_auto_mask() {
     );
     assert!(loss.build_released().is_none());
 }
+
+#[test]
+fn set_changes_one_key_by_its_dotted_name_and_names_a_bad_one() {
+    let c = Config::default()
+        .with_set("train.learning_rate=5e-5")
+        .and_then(|c| c.with_set("loss.automask = true"))
+        .and_then(|c| c.with_set("data.frame_stride=3"))
+        .and_then(|c| c.with_set("data.val_split=splits/val files.txt"))
+        .and_then(|c| c.with_set("data.augment.max_scale=1"))
+        .expect("sets");
+    assert_eq!(c.train.learning_rate, 5e-5);
+    assert!(c.loss.automask);
+    assert_eq!(c.data.frame_stride, 3);
+    // A value that is not TOML is taken as a string (a path here).
+    assert_eq!(
+        c.data.val_split.as_deref(),
+        Some(std::path::Path::new("splits/val files.txt"))
+    );
+    assert_eq!(c.data.augment.max_scale, 1.0);
+    // Everything else keeps its value.
+    let mut expected = Config::default();
+    expected.train.learning_rate = 5e-5;
+    expected.loss.automask = true;
+    expected.data.frame_stride = 3;
+    expected.data.val_split = Some("splits/val files.txt".into());
+    expected.data.augment.max_scale = 1.0;
+    assert_eq!(c, expected);
+    for (bad, named) in [
+        ("train.learning_rat=1", "learning_rat"),
+        ("trian.seed=1", "trian"),
+        ("train.seed=fast", "train.seed"),
+        ("train.seed", "KEY=VALUE"),
+        ("train..seed=1", "dotted key"),
+        ("train.seed.x=1", "train.seed"),
+    ] {
+        let e = Config::default().with_set(bad).expect_err(bad).to_string();
+        assert!(e.contains(named), "{bad}: {e}");
+    }
+}
+
+#[test]
+fn split_files_need_kitti_raw_and_the_frame_stride_is_bounded() {
+    let mut c = Config::default();
+    c.data.val_split = Some("val.txt".into());
+    let e = c.clone().resolve().expect_err("synthetic").to_string();
+    assert!(
+        e.contains("data.val_split") && e.contains("kitti-raw"),
+        "{e}"
+    );
+    c.data.dataset = cbwloss::data::datasets::DatasetKind::KittiRaw;
+    c.clone().resolve().expect("kitti-raw takes it");
+    c.data.frame_stride = 0;
+    let e = c.resolve().expect_err("stride 0").to_string();
+    assert!(e.contains("data.frame_stride"), "{e}");
+}

@@ -466,3 +466,246 @@ fn colour_jitter_reaches_the_networks_only() {
     assert!(b.intrinsics.iter().any(|k| *k != clean.intrinsics[0]));
     assert!(b.gt_depth.is_some() && b.gt_tgt_to_ref.is_some());
 }
+
+/// A KITTI odometry sequence with only the grey cameras (`image_0`, `image_1`; `calib.txt`
+/// with `P0` and `P1` alone), as many odometry users have it.
+fn kitti_odom_grey(root: &Path, n: usize) {
+    let d = root.join("sequences").join("04");
+    for i in 0..n {
+        for cam in ["image_0", "image_1"] {
+            let grey = image::GrayImage::from_fn(1241, 376, |x, y| {
+                image::Luma([(((x as usize + 7 * i) / 8 + y as usize / 8) % 2 * 150 + 40) as u8])
+            });
+            let path = d.join(cam).join(format!("{i:06}.png"));
+            std::fs::create_dir_all(path.parent().expect("parent")).expect("mkdir");
+            grey.save(&path).expect("png");
+        }
+    }
+    std::fs::write(
+        d.join("calib.txt"),
+        "P0: 7.070912e+02 0 6.018873e+02 0 0 7.070912e+02 1.831104e+02 0 0 0 1 0\n\
+         P1: 7.000000e+02 0 6.000000e+02 -3.798145e+02 0 7.000000e+02 1.800000e+02 0 0 0 1 0\n",
+    )
+    .expect("calib");
+}
+
+#[test]
+fn kitti_odometry_without_colour_cameras_reads_the_left_grey_camera_as_three_equal_channels() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let root = tmp.path();
+    kitti_odom_grey(root, 3);
+    let every_frame = OpenOptions {
+        static_threshold: 0.0,
+        ..OpenOptions::default()
+    };
+    let splits = datasets::open(DatasetKind::KittiOdom, root, &every_frame).expect("opens");
+    let seq = &splits.train[0];
+    assert!(seq.frames[0].to_string_lossy().contains("image_0"));
+    // P0's intrinsics, not P2's (which this calib.txt does not have).
+    assert_eq!(
+        seq.intrinsics,
+        Intrinsics::new(707.0912, 707.0912, 601.8873, 183.1104)
+    );
+    let ds = SnippetDataset::new(splits.train.clone(), 3, 64, 192).expect("snippets");
+    let batch = ds.load(&[0]).expect("loads");
+    let px = 64 * 192;
+    let target = &batch.frames[1];
+    assert_eq!(target.len(), 3 * px);
+    assert_eq!(&target[..px], &target[px..2 * px], "green = red");
+    assert_eq!(&target[..px], &target[2 * px..], "blue = red");
+    // The right grey camera by name, with P1.
+    let right = OpenOptions {
+        camera: "image_1".into(),
+        ..every_frame.clone()
+    };
+    let splits = datasets::open(DatasetKind::KittiOdom, root, &right).expect("opens");
+    assert!(splits.train[0].frames[0]
+        .to_string_lossy()
+        .contains("image_1"));
+    assert_eq!(splits.train[0].intrinsics.fx, 700.0);
+    // A camera KITTI odometry does not have is refused by name; so is a missing one.
+    for (camera, expected) in [
+        ("CAMERA_05", "not a KITTI odometry camera"),
+        ("image_2", "no image_2 folder"),
+    ] {
+        let opts = OpenOptions {
+            camera: camera.into(),
+            ..OpenOptions::default()
+        };
+        let err = datasets::open(DatasetKind::KittiOdom, root, &opts)
+            .expect_err(camera)
+            .to_string();
+        assert!(err.contains(expected), "{camera}: {err}");
+    }
+    // `data check` finds the grey camera too.
+    let report = check(
+        DatasetKind::KittiOdom,
+        root,
+        &CheckOptions::default(),
+        &|_| {},
+    );
+    assert!(report.problems.is_empty(), "{:?}", report.problems);
+    assert_eq!(report.sequences, 1);
+}
+
+/// `DATE/DRIVE FRAME l` lines for `frames` of drive `drive` of 2011_09_26.
+fn split_lines(drive: &str, frames: impl IntoIterator<Item = usize>) -> String {
+    frames
+        .into_iter()
+        .map(|i| format!("2011_09_26/2011_09_26_drive_{drive}_sync {i} l\n"))
+        .collect()
+}
+
+#[test]
+fn kitti_raw_train_and_val_splits_choose_the_frames_and_never_bridge_a_gap() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    kitti_raw(tmp.path());
+    let train = tmp.path().join("train_files.txt");
+    let val = tmp.path().join("val_files.txt");
+    // Drive 0001 has frames 0-4: train on 0, 1, 3, 4 (a gap at 2); validate on 4 (which wins).
+    std::fs::write(&train, split_lines("0001", [0, 1, 3, 4])).expect("split");
+    std::fs::write(&val, split_lines("0001", [4])).expect("split");
+    let opts = OpenOptions {
+        train_split: Some(train.clone()),
+        val_split: Some(val.clone()),
+        val_every: 0,
+        ..OpenOptions::default()
+    };
+    let splits = datasets::open(DatasetKind::KittiRaw, tmp.path(), &opts).expect("opens");
+    let names: Vec<Vec<String>> = splits
+        .train
+        .iter()
+        .map(|s| {
+            s.frames
+                .iter()
+                .map(|f| f.file_stem().unwrap().to_string_lossy().into_owned())
+                .collect()
+        })
+        .collect();
+    // Drive 0002 is not listed: not trained on. The gap at 2 splits 0001 in two runs, and the
+    // validation frame 4 is left out.
+    assert_eq!(
+        names,
+        vec![
+            vec!["0000000000".to_string(), "0000000001".to_string()],
+            vec!["0000000003".to_string()],
+        ]
+    );
+    // Without a train split every frame but the validation ones trains.
+    let opts = OpenOptions {
+        val_split: Some(val),
+        val_every: 0,
+        ..OpenOptions::default()
+    };
+    let splits = datasets::open(DatasetKind::KittiRaw, tmp.path(), &opts).expect("opens");
+    let lens: Vec<usize> = splits.train.iter().map(|s| s.frames.len()).collect();
+    assert_eq!(lens, vec![4, 4]);
+    // A drive that is not there is an error naming the split file's line.
+    std::fs::write(&train, split_lines("0001", [0]) + &split_lines("0009", [1])).expect("split");
+    let opts = OpenOptions {
+        train_split: Some(train),
+        ..OpenOptions::default()
+    };
+    let err = datasets::open(DatasetKind::KittiRaw, tmp.path(), &opts)
+        .expect_err("missing drive")
+        .to_string();
+    assert!(err.contains("train_files.txt:2:"), "{err}");
+    assert!(err.contains("2011_09_26_drive_0009_sync"), "{err}");
+}
+
+#[test]
+fn a_frame_stride_of_two_spaces_the_snippet_frames_two_apart() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    kitti_raw(tmp.path());
+    let opts = OpenOptions {
+        val_every: 0,
+        ..OpenOptions::default()
+    };
+    let splits = datasets::open(DatasetKind::KittiRaw, tmp.path(), &opts).expect("opens");
+    // Drives of 5 and 4 frames: a 3-frame snippet of stride 2 spans 5 frames, so only the
+    // first drive has one, frames 0, 2, 4.
+    let ds = SnippetDataset::with_stride(splits.train.clone(), 3, 2, 64, 192).expect("snippets");
+    let frames: Vec<(usize, Vec<usize>)> = ds
+        .snippets
+        .iter()
+        .map(|s| (s.sequence, s.frames.clone()))
+        .collect();
+    assert_eq!(frames, vec![(0, vec![0, 2, 4])]);
+    let err = SnippetDataset::with_stride(splits.train, 5, 2, 64, 192)
+        .expect_err("too short")
+        .to_string();
+    assert!(err.contains("stride 2"), "{err}");
+}
+
+#[test]
+fn training_with_a_val_split_logs_its_lidar_scores_and_the_eval_loop_gives_the_same() {
+    use cbwloss::{
+        eval::{
+            kitti_lidar::LidarSplit,
+            protocol::{Protocol, ProtocolOptions},
+        },
+        train::{metrics_log::LogRecord, metrics_log::MetricsLog, NoopObserver, Trainer},
+    };
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let raw = tmp.path().join("raw");
+    kitti_raw(&raw);
+    let train = tmp.path().join("train_files.txt");
+    let val = tmp.path().join("val_files.txt");
+    std::fs::write(&train, split_lines("0001", 1..5)).expect("split");
+    // Frame 0 is the one with a velodyne scan.
+    std::fs::write(&val, split_lines("0001", [0])).expect("split");
+    let mut c = tiny_config(&raw, 2);
+    c.data.dataset = DatasetKind::KittiRaw;
+    c.data.height = 64;
+    c.data.width = 192;
+    c.data.train_split = Some(train);
+    c.data.val_split = Some(val.clone());
+    c.train.val_lidar_every = 1;
+    c.train.tensorboard = false;
+    let run = tmp.path().join("run");
+    let mut trainer = Trainer::<B>::new(c, &run, dev(), false).expect("trainer");
+    trainer
+        .run(&std::sync::atomic::AtomicBool::new(false), &NoopObserver)
+        .expect("trains");
+    let lidar: Vec<(usize, f64, usize)> = MetricsLog::read(&run.join("metrics.jsonl"))
+        .expect("log")
+        .into_iter()
+        .filter_map(|r| match r {
+            LogRecord::Lidar {
+                step,
+                protocol,
+                scores,
+            } => {
+                assert_eq!(protocol, Protocol::Eigen);
+                Some((step, scores.metrics.abs_rel, scores.images))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(lidar.iter().map(|l| l.0).collect::<Vec<_>>(), vec![1, 2]);
+    assert!(
+        lidar.iter().all(|l| l.1.is_finite() && l.2 == 1),
+        "{lidar:?}"
+    );
+    assert!(run.join("pictures/loss.png").exists());
+    // `cbw eval depth --checkpoint` runs the same loop on the final weights.
+    let model = trainer.evaluation_model().expect("model");
+    let split = LidarSplit::load(&raw, &val, (64, 192), None).expect("loads");
+    let opts = ProtocolOptions {
+        protocol: Protocol::Eigen,
+        cap: 80.0,
+        median_scaling: true,
+    };
+    let inner = burn::module::AutodiffModule::valid(&model);
+    let scores = split.score(&inner.depth, &dev(), &opts).expect("scores");
+    assert_eq!(scores.metrics.abs_rel, lidar[1].1);
+    // A frame without its scan is an error naming the split line.
+    std::fs::write(&val, split_lines("0001", [0, 3])).expect("split");
+    let err = LidarSplit::load(&raw, &val, (64, 192), None)
+        .expect_err("no scan")
+        .to_string();
+    assert!(
+        err.contains("val_files.txt line 2") && err.contains("0000000003.bin"),
+        "{err}"
+    );
+}

@@ -542,7 +542,7 @@ fn data_check_is_clean_on_the_tiny_dataset_and_counts_it() {
         );
     }
     assert_eq!(
-        cbwloss::data::check::count_frames(DatasetKind::Ddad, tmp.path()),
+        cbwloss::data::check::count_frames(DatasetKind::Ddad, tmp.path(), "CAMERA_01"),
         10
     );
 }

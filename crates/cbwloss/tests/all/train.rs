@@ -189,7 +189,9 @@ fn resuming_drops_log_records_after_the_checkpoint() {
         .iter()
         .map(|r| match r {
             LogRecord::Train { step, .. } => (true, *step),
-            LogRecord::Validation { step, .. } | LogRecord::Test { step, .. } => (false, *step),
+            LogRecord::Validation { step, .. }
+            | LogRecord::Test { step, .. }
+            | LogRecord::Lidar { step, .. } => (false, *step),
         })
         .collect();
     assert_eq!(steps, vec![(true, 0), (true, 1), (true, 2), (false, 3)]);

@@ -1,0 +1,206 @@
+//! A model's depth on the frames of a KITTI raw split, scored against their velodyne scans
+//! (or exported ground-truth maps) with a KITTI protocol: the loop behind `cbw eval depth
+//! --checkpoint RUN --data KITTI_RAW --split-file F` and the lidar learning curve that
+//! `cbw train` logs when `data.val_split` names such frames.
+//!
+//! The frames are decoded and resized to the model's input size once, and the ground truth is
+//! projected once ([`LidarSplit::load`]); each score then only runs DepthNet
+//! ([`LidarSplit::score`]).
+
+use std::path::{Path, PathBuf};
+
+use burn::tensor::{backend::Backend, Device, Tensor, TensorData};
+
+use super::protocol::{
+    GroundTruthMap, PredictionMap, ProtocolOptions, ProtocolScorer, ProtocolScores,
+};
+use crate::{
+    data::{
+        image_io,
+        kitti::{read_split, read_velodyne, SplitEntry, VeloProjection},
+    },
+    error::{CbwError, Result},
+    models::DepthNet,
+};
+
+/// The image of a split line: `RAW/DATE/DRIVE/image_02|image_03/data/FRAME.png`.
+pub fn split_image_path(raw: &Path, e: &SplitEntry) -> PathBuf {
+    let camera = if e.side == 'r' {
+        "image_03"
+    } else {
+        "image_02"
+    };
+    raw.join(&e.drive)
+        .join(camera)
+        .join("data")
+        .join(format!("{:010}.png", e.frame))
+}
+
+/// The velodyne scan of a split line: `RAW/DATE/DRIVE/velodyne_points/data/FRAME.bin`.
+pub fn split_velodyne_path(raw: &Path, e: &SplitEntry) -> PathBuf {
+    raw.join(&e.drive)
+        .join("velodyne_points")
+        .join("data")
+        .join(format!("{:010}.bin", e.frame))
+}
+
+/// One ground-truth map: `(height, width, depths)`, metres, 0 = no measurement.
+pub type GtMap = (usize, usize, Vec<f32>);
+
+/// The frames of a split, ready to score: planar RGB at the model's size and their ground
+/// truth at the image's full size.
+#[derive(Debug, Clone)]
+pub struct LidarSplit {
+    /// The split file.
+    pub split_file: PathBuf,
+    /// Its lines, in order.
+    pub entries: Vec<SplitEntry>,
+    /// Model input height.
+    pub height: usize,
+    /// Model input width.
+    pub width: usize,
+    /// Per line, `3·height·width` planar RGB in [0, 1].
+    images: Vec<Vec<f32>>,
+    /// Per line, the ground-truth map.
+    gts: Vec<GtMap>,
+}
+
+impl LidarSplit {
+    /// Reads the split's frames from the KITTI raw root `raw` at `size` `(h, w)` and their
+    /// ground truth: `gts` when given (exported maps, one per line, in order), else each
+    /// frame's velodyne scan projected with its date's calibration (monodepth2's export).
+    /// Errors name the split file and line of a frame or scan that cannot be read.
+    pub fn load(
+        raw: &Path,
+        split_file: &Path,
+        size: (usize, usize),
+        gts: Option<Vec<GtMap>>,
+    ) -> Result<Self> {
+        let entries = read_split(split_file)?;
+        if entries.is_empty() {
+            return Err(CbwError::Dataset(format!(
+                "{}: no frames listed",
+                split_file.display()
+            )));
+        }
+        if let Some(g) = &gts {
+            if g.len() != entries.len() {
+                return Err(CbwError::Dataset(format!(
+                    "{} lists {} frames but {} ground-truth maps were given",
+                    split_file.display(),
+                    entries.len(),
+                    g.len()
+                )));
+            }
+        }
+        let at_line = |e: &SplitEntry, err: CbwError| {
+            CbwError::Dataset(format!("{} line {}: {err}", split_file.display(), e.line))
+        };
+        let (h, w) = size;
+        let mut images = Vec::with_capacity(entries.len());
+        for e in &entries {
+            let img = image_io::read_rgb_resized(&split_image_path(raw, e), h, w)
+                .map_err(|err| at_line(e, err))?;
+            images.push(img.data);
+        }
+        let gts = match gts {
+            Some(g) => g,
+            None => {
+                let mut projections: Vec<(String, VeloProjection)> = Vec::new();
+                let mut out = Vec::with_capacity(entries.len());
+                for e in &entries {
+                    let proj = match projections.iter().find(|(d, _)| d == e.date()) {
+                        Some((_, p)) => *p,
+                        None => {
+                            let p = VeloProjection::from_calib_dir(&raw.join(e.date()))
+                                .map_err(|err| at_line(e, err))?;
+                            projections.push((e.date().to_string(), p));
+                            p
+                        }
+                    };
+                    let points = read_velodyne(&split_velodyne_path(raw, e))
+                        .map_err(|err| at_line(e, err))?;
+                    out.push((proj.height, proj.width, proj.depth_map(&points)));
+                }
+                out
+            }
+        };
+        Ok(Self {
+            split_file: split_file.to_path_buf(),
+            entries,
+            height: h,
+            width: w,
+            images,
+            gts,
+        })
+    }
+
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// True when the split has no frame (never, after [`LidarSplit::load`]).
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+
+    /// The finest depth of `net` on every frame, `height·width` each, in split order.
+    pub fn predict<B: Backend>(
+        &self,
+        net: &DepthNet<B>,
+        device: &Device<B>,
+        mut progress: impl FnMut(usize),
+    ) -> Result<Vec<Vec<f32>>> {
+        let (h, w) = (self.height, self.width);
+        let mut out = Vec::with_capacity(self.images.len());
+        for (i, img) in self.images.iter().enumerate() {
+            let x = Tensor::<B, 4>::from_data(TensorData::new(img.clone(), [1, 3, h, w]), device);
+            out.push(crate::host_values(net.forward(x).depth())?);
+            progress(i + 1);
+        }
+        Ok(out)
+    }
+
+    /// Scores predictions (from [`LidarSplit::predict`]) against the ground truth. Errors name
+    /// the split line of a frame the protocol leaves no valid pixel in.
+    pub fn score_predictions(
+        &self,
+        preds: &[Vec<f32>],
+        opts: &ProtocolOptions,
+    ) -> Result<ProtocolScores> {
+        let mut scorer = ProtocolScorer::new(*opts);
+        for ((p, (gh, gw, g)), e) in preds.iter().zip(&self.gts).zip(&self.entries) {
+            let pred = PredictionMap {
+                height: self.height,
+                width: self.width,
+                values: p,
+                disparity: false,
+            };
+            let gt = GroundTruthMap {
+                height: *gh,
+                width: *gw,
+                values: g,
+            };
+            scorer.add(&pred, &gt).map_err(|err| {
+                CbwError::Dataset(format!(
+                    "{} line {}: {err}",
+                    self.split_file.display(),
+                    e.line
+                ))
+            })?;
+        }
+        scorer.finish()
+    }
+
+    /// [`LidarSplit::predict`] then [`LidarSplit::score_predictions`].
+    pub fn score<B: Backend>(
+        &self,
+        net: &DepthNet<B>,
+        device: &Device<B>,
+        opts: &ProtocolOptions,
+    ) -> Result<ProtocolScores> {
+        let preds = self.predict(net, device, |_| {})?;
+        self.score_predictions(&preds, opts)
+    }
+}

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# odom.sh NAME SEED STEPS [train flags...]: one single-threaded `cbw train --dataset kitti-odom`
+# on the shared grey odometry snippet (image_0, found because image_2 is absent), a checkpoint
+# every EVERY steps (default 100), then CameraNet's 5-frame ATE of each checkpoint against
+# poses/04.txt (`cbw eval pose --checkpoint VIEW --frames ... --gt ...`; VIEW is a run folder
+# whose newest checkpoint is that step). EXP, DATA, CBW, SIZE, THREADS as in tr.sh.
+set -u
+name=$1; seed=$2; steps=$3; shift 3
+: "${EXP:?set EXP to the scratch folder}"
+[ -f "$EXP/env.sh" ] && . "$EXP/env.sh"
+: "${DATA:?set DATA to the shared data folder}"
+CBW=${CBW:-$EXP/bin/cbw}
+every=${EVERY:-100}
+odom=$DATA/kitti-odometry-gray
+run=$EXP/runs/$name
+mkdir -p "$EXP/runs"
+export RAYON_NUM_THREADS=${THREADS:-1}
+"$CBW" train --dataset kitti-odom --data "$odom" --size "${SIZE:-96x320}" --max-steps "$steps" \
+  --seed "$seed" --run-dir "$run" --checkpoint-every "$every" --set train.keep_checkpoints=1000 \
+  "$@" > "$run.log" 2>&1 || exit 1
+for ckpt in "$run"/checkpoints/step-*; do
+  step=$(basename "$ckpt")
+  view=$run/views/$step
+  mkdir -p "$view/checkpoints"
+  cp "$run/config.toml" "$view/config.toml"
+  ln -sfn "$ckpt" "$view/checkpoints/$step"
+  echo "$step" > "$view/checkpoints/latest"
+  "$CBW" eval pose --checkpoint "$view" --frames "$odom/sequences/04/image_0" \
+    --gt "$odom/poses/04.txt" --json "$run/pose_$step.json" >> "$run.log" 2>&1
+done

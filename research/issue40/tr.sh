@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# tr.sh NAME SEED STEPS [train flags...]: one single-threaded `cbw train` on the shared KITTI
+# raw drive: trained on the frames of $EXP/train_0_39.txt, its depth on the frames of
+# $EXP/val_40_49.txt scored against their lidar (Eigen protocol) every 100 steps and at the end
+# (`lidar` records in RUN/metrics.jsonl). `setup.sh` writes both split files.
+# EXP: the scratch folder; runs go to EXP/runs/NAME (log: EXP/runs/NAME.log).
+# DATA: the shared data folder (holding kitti-raw-2011_09_26/).
+# CBW: the binary (default EXP/bin/cbw: a copy, so that rebuilding does not change a running run).
+# SIZE (default 96x320), THREADS (default 1).
+# EXP/env.sh, when present, is sourced first (e.g. DATA=... for workers started without it).
+set -u
+name=$1; seed=$2; steps=$3; shift 3
+: "${EXP:?set EXP to the scratch folder}"
+[ -f "$EXP/env.sh" ] && . "$EXP/env.sh"
+: "${DATA:?set DATA to the shared data folder}"
+CBW=${CBW:-$EXP/bin/cbw}
+run=$EXP/runs/$name
+mkdir -p "$EXP/runs"
+RAYON_NUM_THREADS=${THREADS:-1} "$CBW" train --dataset kitti-raw --data "$DATA/kitti-raw-2011_09_26" \
+  --train-split "$EXP/train_0_39.txt" --val-split "$EXP/val_40_49.txt" \
+  --size "${SIZE:-96x320}" --max-steps "$steps" --seed "$seed" --run-dir "$run" "$@" > "$run.log" 2>&1
