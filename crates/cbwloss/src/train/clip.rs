@@ -10,7 +10,7 @@
 //! Why the relative bar: with Adam, one batch whose gradient is many times the usual leaves its
 //! direction in the first moment for ~10 steps at up to ~3x the learning rate per parameter,
 //! in every parameter at once. On the demo world that is how a run that had learned for 2000
-//! steps collapsed to the sigmoid's end in one step (`bench/experiments/issue15.md`,
+//! steps collapsed to the sigmoid's end in one step (`research/issue15/issue15.md`,
 //! Finding 2o). Capping each step's gradient at a few times the usual keeps such a batch to the
 //! weight of an ordinary one.
 

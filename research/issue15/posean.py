@@ -3,7 +3,8 @@
 error (deg), translation direction error (deg), translation magnitude ratio after one global
 scale, and how input-dependent the prediction is (corr of |t| pred vs gt)."""
 import sys, numpy as np, os
-pred_root = sys.argv[1]; world = sys.argv[2] if len(sys.argv) > 2 else '/work/exp/w0'
+EXP = os.environ.get("EXP") or sys.exit("set EXP to the scratch folder")
+pred_root = sys.argv[1]; world = sys.argv[2] if len(sys.argv) > 2 else f'{EXP}/w0'
 def load(p):
     a = np.loadtxt(p).reshape(-1, 3, 4)
     T = np.tile(np.eye(4), (len(a), 1, 1)); T[:, :3, :] = a; return T

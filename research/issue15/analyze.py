@@ -4,13 +4,14 @@
 of prediction vs GT (1 = no compression)."""
 import sys, subprocess, os, glob, numpy as np
 from PIL import Image
+EXP = os.environ.get("EXP") or sys.exit("set EXP to the scratch folder")
 run = sys.argv[1]
-out = f"/work/exp/an/{os.path.basename(run)}"
-W = "/work/exp/w0/test"
+out = f"{EXP}/an/{os.path.basename(run)}"
+W = f"{EXP}/w0/test"
 if not os.path.isdir(out):
     seqs = sorted(glob.glob(f"{W}/seq_*"))
     for s in seqs:
-        subprocess.run([os.environ.get("CBW", "/work/exp/bin/cbw"), "infer", "depth", "--checkpoint", run, f"{s}/image",
+        subprocess.run([os.environ.get("CBW", f"{EXP}/bin/cbw"), "infer", "depth", "--checkpoint", run, f"{s}/image",
                         "--out", f"{out}/{os.path.basename(s)}", "--outputs", "npy", "--log", "error"],
                        check=True, env=dict(os.environ, RAYON_NUM_THREADS="1"))
 ar_s, ar_m, n_s, n_m = [], [], 0, 0

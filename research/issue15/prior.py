@@ -2,7 +2,10 @@
 """prior.py: the per-pixel-mean prior's AbsRel on static / moving pixels and by GT bin (w0)."""
 import glob, numpy as np
 from PIL import Image
-W = "/work/exp/w0"
+import sys
+import os
+EXP = os.environ.get("EXP") or sys.exit("set EXP to the scratch folder")
+W = f"{EXP}/w0"
 ld = lambda f: np.asarray(Image.open(f), dtype=np.float64) / 256.0
 acc = None; cnt = None
 for f in sorted(glob.glob(f"{W}/train/seq_*/depth/*.png")):

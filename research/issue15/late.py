@@ -2,10 +2,12 @@
 """late.py STEPS NAME=run1,run2,... : per step, mean ± std over the runs of test AbsRel (all),
 AbsRel on the moving objects (each image median-scaled on its own pixels), RMSE and 5-frame ATE, from the Test records."""
 import sys, json, statistics as st
+import os
+EXP = os.environ.get("EXP") or sys.exit("set EXP to the scratch folder")
 steps = [int(s) for s in sys.argv[1].split(",")]
 def rec(run):
     d = {}
-    for l in open(f"/work/exp/{run}/metrics.jsonl"):
+    for l in open(f"{EXP}/{run}/metrics.jsonl"):
         r = json.loads(l)
         if r.get("kind") == "test": d[r["step"]] = r
     return d

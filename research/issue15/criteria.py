@@ -2,7 +2,7 @@
 """criteria.py [--steps 400,1200,3000] GROUP=RUN,RUN,... ...: issue 15's comparison table.
 
 Each GROUP is a recipe and its runs over seeds. A run is either a cbw demo run folder under
-/work/exp (its metrics.jsonl `test` records) or a monodepth2 result folder of
+$EXP (its metrics.jsonl `test` records) or a monodepth2 result folder of
 bench/peer_monodepth2.sh (its results.json rows). For every step asked for, prints the mean
 ± sample std over the group's runs that reached it of test AbsRel, RMSE and 5-frame ATE, with
 the per-seed values, then the prior's row and the issue's thresholds.
@@ -13,8 +13,8 @@ import json
 import os
 import statistics
 import sys
+EXP = os.environ.get("EXP") or sys.exit("set EXP to the scratch folder")
 
-EXP = "/work/exp"
 PRIOR = {"abs_rel": 0.2261, "rmse": 5.62}  # per-pixel mean of the training depths, world w0
 MEAN_ODOMETRY_ATE = 0.0141
 

@@ -3,7 +3,8 @@
 printed as coarse 8x10 grids, and saved as a PNG."""
 import sys, glob, os, numpy as np
 from PIL import Image
-W = "/work/exp/w0"; run = os.path.basename(sys.argv[1]); out = f"/work/exp/an/{run}"
+EXP = os.environ.get("EXP") or sys.exit("set EXP to the scratch folder")
+W = f"{EXP}/w0"; run = os.path.basename(sys.argv[1]); out = f"{EXP}/an/{run}"
 ld = lambda f: np.asarray(Image.open(f), dtype=np.float64) / 256.0
 acc = 0; cnt = 0
 for f in sorted(glob.glob(f"{W}/train/seq_*/depth/*.png")):

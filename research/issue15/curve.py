@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
 """curve.py RUN...: step, AbsRel, RMSE, delta1, moving AbsRel at image scale, ATE of each test point."""
 import json, sys
+import os
+EXP = os.environ.get("EXP") or sys.exit("set EXP to the scratch folder")
 for name in sys.argv[1:]:
     print(name)
-    for line in open(f"/work/exp/{name}/metrics.jsonl"):
+    for line in open(f"{EXP}/{name}/metrics.jsonl"):
         d = json.loads(line)
         if d.get("kind") != "test":
             continue

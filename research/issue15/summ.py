@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """summ.py RUN...: test AbsRel / ATE curve of each demo run and LATE = mean of points from step 800 on."""
 import json, sys, glob, os
+EXP = os.environ.get("EXP") or sys.exit("set EXP to the scratch folder")
 for name in sys.argv[1:]:
-    files = glob.glob(f"/work/exp/{name}/**/metrics.jsonl", recursive=True)
+    files = glob.glob(f"{EXP}/{name}/**/metrics.jsonl", recursive=True)
     if not files:
         print(f"{name}: no metrics"); continue
     pts = []

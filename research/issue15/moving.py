@@ -4,9 +4,10 @@ pixels), how the prediction errs: median pred/GT, the share too far (>1.25x) and
 (<0.8x), by GT range; per connected object (blob of the moving mask) the median ratio."""
 import sys, os, glob, numpy as np
 from PIL import Image
+EXP = os.environ.get("EXP") or sys.exit("set EXP to the scratch folder")
 run = sys.argv[1]
-out = f"/work/exp/an/{os.path.basename(run)}"  # written by analyze.py (run it first)
-W = "/work/exp/w0/test"
+out = f"{EXP}/an/{os.path.basename(run)}"  # written by analyze.py (run it first)
+W = f"{EXP}/w0/test"
 ratios, gts = [], []
 blob_ratio = []
 for s in sorted(glob.glob(f"{W}/seq_*")):

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Pops one line at a time from queue.txt (under flock) and runs it; stops when the queue is empty.
-cd /work/exp
+: "${EXP:?set EXP to the scratch folder}"
+cd $EXP
 while true; do
   cmd=$(flock queue.lock bash -c 'l=$(head -n1 queue.txt); [ -n "$l" ] && sed -i 1d queue.txt; echo "$l"')
   [ -z "$cmd" ] && break

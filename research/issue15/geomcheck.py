@@ -2,7 +2,8 @@
 Perturbs the GT translation direction (sideways / vertical, degrees) and the principal point."""
 import numpy as np, os, sys
 from PIL import Image
-W = sys.argv[1] if len(sys.argv) > 1 else '/work/exp/w0'
+EXP = os.environ.get("EXP") or sys.exit("set EXP to the scratch folder")
+W = sys.argv[1] if len(sys.argv) > 1 else f'{EXP}/w0'
 def load_poses(p):
     a = np.loadtxt(p).reshape(-1, 3, 4); T = np.tile(np.eye(4), (len(a), 1, 1)); T[:, :3] = a; return T
 def bilinear(img, u, v):
