@@ -55,6 +55,7 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+pub use super::sequence::sub_dirs;
 use super::{
     ddad, image_io,
     kitti::{read_split, CalibFile},
@@ -163,17 +164,6 @@ pub const KITTI_ODOM_TEST: [&str; 2] = ["09", "10"];
 
 fn dataset_err(message: String) -> CbwError {
     CbwError::Dataset(message)
-}
-
-/// Sorted sub-folders of `dir`.
-pub fn sub_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut out: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| CbwError::io(dir, e))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_dir())
-        .collect();
-    out.sort();
-    Ok(out)
 }
 
 fn is_date_dir(p: &Path) -> bool {

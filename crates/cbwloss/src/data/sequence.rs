@@ -37,6 +37,17 @@ fn is_image(p: &Path) -> bool {
     )
 }
 
+/// Sorted sub-folders of `dir`.
+pub fn sub_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut out: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| CbwError::io(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    out.sort();
+    Ok(out)
+}
+
 /// The image files of a folder, sorted by name.
 pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut out: Vec<PathBuf> = std::fs::read_dir(dir)
@@ -251,7 +262,7 @@ impl Sequence {
                 split_dir.display()
             )));
         }
-        super::datasets::sub_dirs(split_dir)?
+        sub_dirs(split_dir)?
             .iter()
             .map(|d| Sequence::open(d))
             .collect()

@@ -17,14 +17,13 @@ pub mod camera;
 pub mod project;
 pub mod sample;
 pub mod se3;
+pub mod warp;
 
 pub use camera::Intrinsics;
 pub use project::{
     backproject, camera_flow_warp, camera_flow_warp_reference, pixel_grid, project,
-    transform_points, Warp,
+    transform_points,
 };
 pub use sample::{bilinear_sample, bilinear_sample_reference, in_view_mask, pixels_to_grid};
 pub use se3::{invert_pose, pose_vec_to_mat, Se3};
-
-/// Smallest depth in front of the camera that still counts as a valid projection.
-pub const MIN_PROJECTED_DEPTH: f32 = 1e-3;
+pub use warp::{Warp, MIN_PROJECTED_DEPTH};

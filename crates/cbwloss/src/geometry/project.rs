@@ -2,7 +2,10 @@
 
 use burn::tensor::{backend::Backend, Device, Tensor, TensorData};
 
-use super::{sample::in_view_mask, MIN_PROJECTED_DEPTH};
+use super::{
+    sample::in_view_mask,
+    warp::{Warp, MIN_PROJECTED_DEPTH},
+};
 
 /// The homogeneous pixel grid `(x, y, 1)` of an `(h, w)` image, `[1, 3, h·w]`, row-major
 /// (index `y·w + x`), pixel centres at integers. Created with the dtype of `like`.
@@ -47,19 +50,6 @@ pub fn project<B: Backend>(points: Tensor<B, 3>, k: Tensor<B, 3>) -> (Tensor<B, 
     let z = cam.clone().narrow(1, 2, 1);
     let xy = cam.narrow(1, 0, 2) / z.clone().clamp_min(MIN_PROJECTED_DEPTH);
     (xy, z)
-}
-
-/// The result of warping one frame's pixel grid into another frame (all on the source grid).
-#[derive(Debug, Clone)]
-pub struct Warp<B: Backend> {
-    /// Where each source pixel lands in the destination image, `[B, H, W, 2]` (x, y) pixels.
-    pub pixels: Tensor<B, 4>,
-    /// The camera flow `p̂ - p`, `[B, 2, H, W]` (eq. 3_4).
-    pub flow: Tensor<B, 4>,
-    /// The computed depth `ẑ` of each source point in the destination camera, `[B, 1, H, W]`.
-    pub computed_depth: Tensor<B, 4>,
-    /// 1 where the projection is inside the destination image and in front of it, `[B, 1, H, W]`.
-    pub valid: Tensor<B, 4>,
 }
 
 /// Warps the pixel grid of a source frame with its depth into a destination frame.

@@ -47,9 +47,7 @@ pub fn bilinear_sample_reference<B: Backend>(img: Tensor<B, 4>, pix: Tensor<B, 4
     )
 }
 
-/// Pixels this far (in pixels) past the centre grid still count as inside, so that rounding
-/// of an exact border projection (e.g. the identity warp) does not flip its validity.
-pub const BORDER_TOLERANCE: f64 = 1e-3;
+pub use super::warp::BORDER_TOLERANCE;
 
 /// The validity mask of a projection: 1 where `pix` lands inside the centre grid of an
 /// `(h, w)` image and the projected depth is in front of the camera, else 0.

@@ -12,8 +12,7 @@ use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
 use super::{dims4, flex_tensor, values};
-use crate::losses::photometric::{SSIM_C1, SSIM_C2, SSIM_WEIGHT};
-use crate::losses::ERF_EPSILON;
+use crate::losses::constants::{ERF_EPSILON, SSIM_C1, SSIM_C2, SSIM_WEIGHT};
 
 /// The fused photometric error when `B` is a CPU backend this module serves and the inputs are
 /// f32 `[B, C, H, W]` with `H, W >= 2`; otherwise the inputs come back for the composed path.

@@ -27,7 +27,7 @@ use burn_flex::FlexTensor;
 use rayon::prelude::*;
 
 use super::{dims4, flex_tensor, optional_chunks, values};
-use crate::geometry::{sample::BORDER_TOLERANCE, Warp, MIN_PROJECTED_DEPTH};
+use crate::geometry::warp::{Warp, BORDER_TOLERANCE, MIN_PROJECTED_DEPTH};
 
 /// Values per image of the packed camera: `[R | t]` (12), `K` (9), `K⁻¹` (9).
 const CAMERA: usize = 30;

@@ -12,6 +12,7 @@
 //!   the disparity scale); their warp uses the finest depth resized to the feature resolution.
 
 pub mod cbw;
+pub mod constants;
 pub mod depth_structure;
 pub mod feature_perception;
 pub mod occlusion;
@@ -26,8 +27,7 @@ pub use cbw::{
 };
 pub use weights::{LossWeights, Preset};
 
-/// ε of the robust error function `ERF(m, n) = sqrt((m - n)² + ε²)` (eq. 7).
-pub const ERF_EPSILON: f64 = 0.01;
+pub use constants::ERF_EPSILON;
 
 /// The robust error function `ERF(m, n) = sqrt((m - n)² + ε²)` (a Charbonnier penalty, eq. 7),
 /// element-wise.

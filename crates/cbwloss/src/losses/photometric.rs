@@ -4,12 +4,7 @@ use burn::tensor::{backend::Backend, module::avg_pool2d, ops::PadMode, Tensor};
 
 use super::erf;
 
-/// Weight of the SSIM part (α, eq. 8).
-pub const SSIM_WEIGHT: f64 = 0.85;
-/// SSIM stabiliser `c1 = 0.01²`.
-pub const SSIM_C1: f64 = 0.01 * 0.01;
-/// SSIM stabiliser `c2 = 0.03²`.
-pub const SSIM_C2: f64 = 0.03 * 0.03;
+pub use super::constants::{SSIM_C1, SSIM_C2, SSIM_WEIGHT};
 
 /// Structural dissimilarity `clamp((1 - SSIM(a, b)) / 2, 0, 1)` over 3x3 neighbourhoods
 /// (reflection padding, so the map keeps the input size).

@@ -10,7 +10,10 @@ use plotters::{
     },
 };
 
-use super::{plot::FONT_FAMILY, text::Canvas, Picture};
+use super::{
+    text::{Canvas, FONT_FAMILY},
+    Picture,
+};
 
 /// Text size of titles and colour bars, pixels.
 pub const LABEL_PX: f64 = 12.0;

@@ -23,10 +23,7 @@ use plotters::{
 use super::Picture;
 use crate::error::{CbwError, Result};
 
-/// The family name the embedded font is registered under (also what the SVG files name, so a
-/// viewer without it falls back to its own sans-serif).
-pub(crate) const FONT_FAMILY: &str = "sans-serif";
-pub(crate) const FONT: &[u8] = include_bytes!("../../assets/fonts/cbw-plot-sans.ttf");
+use super::text::{FONT, FONT_FAMILY};
 
 /// Registers the embedded font with plotters (once per process).
 pub(crate) fn ensure_font() {

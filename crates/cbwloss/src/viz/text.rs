@@ -13,7 +13,10 @@ use plotters_backend::{
     BackendColor, BackendCoord, BackendStyle, BackendTextStyle, DrawingBackend, DrawingErrorKind,
 };
 
-use super::plot::FONT;
+/// The family name the embedded font is registered under (also what the SVG files name, so a
+/// viewer without it falls back to its own sans-serif).
+pub(crate) const FONT_FAMILY: &str = "sans-serif";
+pub(crate) const FONT: &[u8] = include_bytes!("../../assets/fonts/cbw-plot-sans.ttf");
 
 fn font() -> Option<&'static FontRef<'static>> {
     static F: OnceLock<Option<FontRef<'static>>> = OnceLock::new();

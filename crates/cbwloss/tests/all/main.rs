@@ -14,6 +14,7 @@ mod eval;
 mod geometry;
 mod interop;
 mod kernels;
+mod layout;
 mod losses;
 mod models;
 mod presets;
