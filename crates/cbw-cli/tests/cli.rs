@@ -3,20 +3,11 @@
 
 use std::{
     path::{Path, PathBuf},
-    process::{Command, Output},
+    process::Output,
 };
 
-fn cbw(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cbw"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("runs cbw")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod kit;
+use kit::{cbw, stderr};
 
 fn synth(dir: &Path, frames: &str) {
     let out = cbw(&[

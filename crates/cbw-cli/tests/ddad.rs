@@ -5,26 +5,13 @@
 use std::{
     io::Write,
     path::{Path, PathBuf},
-    process::{Command, Output},
+    process::Output,
 };
 
+mod kit;
+use kit::{cbw, text};
+
 use serde_json::json;
-
-fn cbw(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cbw"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("runs cbw")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 const H: usize = 48;
 const W: usize = 64;

@@ -7,20 +7,10 @@
 use std::{
     io::Read,
     path::{Path, PathBuf},
-    process::{Command, Output},
 };
 
-fn cbw(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cbw"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("runs cbw")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod kit;
+use kit::{cbw, stderr};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

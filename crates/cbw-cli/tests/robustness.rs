@@ -12,21 +12,17 @@ use std::{
     time::{Duration, Instant},
 };
 
+mod kit;
+use kit::stderr;
+
 fn cbw_cmd(args: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_cbw"));
-    c.args(args)
-        .env("RUST_LOG", "warn")
-        .env("RAYON_NUM_THREADS", "1")
-        .env_remove("CBW_FAULT");
+    let mut c = kit::command(args);
+    c.env("RAYON_NUM_THREADS", "1").env_remove("CBW_FAULT");
     c
 }
 
 fn cbw(args: &[&str]) -> Output {
     cbw_cmd(args).output().expect("runs cbw")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 /// A one-sequence world of 5 frames at 64x128: 3 snippets, one batch of 2 per epoch.

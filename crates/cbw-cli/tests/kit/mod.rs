@@ -1,0 +1,31 @@
+//! The test kit the CLI test files share: the real `cbw` binary run on arguments, and its
+//! output as text. (Each test file is its own crate and uses part of it.)
+#![allow(dead_code)]
+
+use std::process::{Command, Output};
+
+/// The `cbw` binary with `args`, logging warnings only.
+pub fn command(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_cbw"));
+    c.args(args).env("RUST_LOG", "warn");
+    c
+}
+
+/// Runs `cbw` with `args` and waits for it.
+pub fn cbw(args: &[&str]) -> Output {
+    command(args).output().expect("runs cbw")
+}
+
+/// What the run wrote to stderr.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// What the run wrote to stdout, then stderr.
+pub fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
