@@ -33,11 +33,13 @@ enum Command {
     /// Train several loss presets on the same world and budget; print the ablation table.
     Ablate(commands::ablate::AblateArgs),
     /// Train DepthNet and CameraNet with the CbwLoss on a folder of sequences.
-    Train(commands::train::TrainArgs),
+    Train(Box<commands::train::TrainArgs>),
     /// Check a dataset for problems before training on it; time the data loader.
     Data(commands::data::DataArgs),
     /// Print the paper's ten loss-weight presets (SPEC §6).
     Presets(commands::presets::PresetsArgs),
+    /// List the shipped training recipes (`cbw train --recipe NAME`), or print one.
+    Recipes(commands::recipes::RecipesArgs),
     /// Generate the built-in synthetic driving world (frames, depth, poses, moving masks).
     Synth(commands::synth::SynthArgs),
     /// Score depth and pose predictions exactly as the field's reference scripts do; export
@@ -72,8 +74,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Demo(a) => commands::demo::run(a),
         Command::Ablate(a) => commands::ablate::run(a),
-        Command::Train(a) => commands::train::run(a),
+        Command::Train(a) => commands::train::run(*a),
         Command::Presets(a) => commands::presets::run(a),
+        Command::Recipes(a) => commands::recipes::run(a),
         Command::Data(a) => commands::data::run(a),
         Command::Synth(a) => commands::synth::run(a),
         Command::Bench(a) => commands::bench::run(a),

@@ -1003,10 +1003,49 @@ fn train_reads_a_folder_of_frames_with_normalised_intrinsics() {
         ],
     );
     assert!(out.status.success(), "{}", stderr(&out));
-    let cfg = std::fs::read_to_string(run.join("config.toml")).expect("config");
-    assert!(cfg.contains("dataset = \"folder\""), "{cfg}");
+    let cfg = cbwloss::config::Config::from_run_dir(&run).expect("config");
+    assert_eq!(
+        cfg.data.dataset,
+        cbwloss::data::datasets::DatasetKind::Folder
+    );
+    // Real data trains with the real-video recipe by default, under the flags (--preset).
+    assert!(
+        cfg.loss.automask && cfg.loss.automask_dsc,
+        "real-video recipe"
+    );
+    assert_eq!(cfg.data.motion_stride, 0.07);
+    assert_eq!(cfg.loss.preset, cbwloss::losses::Preset::Baseline);
     let log = std::fs::read_to_string(run.join("metrics.jsonl")).expect("log");
     assert!(log.contains("\"data_ms\""), "{log}");
+    // `--recipe paper` trains the paper's loss on the same frames.
+    let paper = tmp.path().join("paper");
+    let out = train(
+        &clip,
+        &paper,
+        &[
+            "--dataset",
+            "folder",
+            "--max-steps",
+            "1",
+            "--recipe",
+            "paper",
+        ],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let cfg = cbwloss::config::Config::from_run_dir(&paper).expect("config");
+    assert!(!cfg.loss.automask && cfg.data.motion_stride == 0.0);
+    // An unknown recipe is refused with the names.
+    let out = train(
+        &clip,
+        &tmp.path().join("x"),
+        &["--dataset", "folder", "--recipe", "fast"],
+    );
+    assert!(
+        !out.status.success() && stderr(&out).contains("real-video"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!tmp.path().join("x").exists(), "nothing written");
 }
 
 #[test]
@@ -1261,4 +1300,24 @@ fn bench_profiles_the_step_op_by_op() {
         md.to_str().unwrap(),
     ]);
     assert!(!out.status.success());
+}
+
+#[test]
+fn recipes_lists_the_shipped_recipes_and_shows_one() {
+    let out = cbw(&["recipes"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("paper") && text.contains("real-video"),
+        "{text}"
+    );
+    let out = cbw(&["recipes", "--show", "real-video"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("automask = true") && text.contains("motion_stride"),
+        "{text}"
+    );
+    let out = cbw(&["recipes", "--show", "fast"]);
+    assert!(!out.status.success() && stderr(&out).contains("real-video"));
 }

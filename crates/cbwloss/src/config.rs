@@ -58,6 +58,11 @@ pub struct DataConfig {
     /// too little between consecutive frames for the warp to see its motion; a stride of k
     /// widens every snippet's baseline k times.
     pub frame_stride: usize,
+    /// When > 0, each sequence gets its own stride instead of `frame_stride`: the smallest
+    /// (up to [`crate::data::datasets::MAX_MOTION_STRIDE`]) at which the median mean absolute
+    /// grey difference between a snippet's neighbours reaches this value
+    /// ([`crate::data::datasets::motion_stride`]). 0: off.
+    pub motion_stride: f64,
     /// KITTI raw: a split file (e.g. the Eigen test list) whose drives are never trained on.
     pub split_file: Option<PathBuf>,
     /// KITTI raw: train only on the frames this split file lists (`DATE/DRIVE FRAME [l|r]`
@@ -92,6 +97,7 @@ impl Default for DataConfig {
             width: 416,
             snippet_length: 3,
             frame_stride: 1,
+            motion_stride: 0.0,
             split_file: None,
             train_split: None,
             val_split: None,
@@ -620,6 +626,13 @@ impl Config {
                 "data.frame_stride = {}: must be a number of frames in 1..=30 (1: consecutive \
                  frames)",
                 d.frame_stride
+            )));
+        }
+        if !(d.motion_stride.is_finite() && (0.0..1.0).contains(&d.motion_stride)) {
+            return Err(invalid(format!(
+                "data.motion_stride = {}: must be a mean grey difference in [0, 1) (e.g. 0.07; \
+                 0: off)",
+                d.motion_stride
             )));
         }
         if d.camera.trim().is_empty() {

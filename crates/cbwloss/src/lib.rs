@@ -24,6 +24,7 @@ pub mod kernels;
 pub mod losses;
 pub mod memory;
 pub mod models;
+pub mod recipes;
 pub mod train;
 pub mod viz;
 

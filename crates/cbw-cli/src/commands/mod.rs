@@ -8,6 +8,7 @@ pub mod eval;
 pub mod infer;
 pub mod interop;
 pub mod presets;
+pub mod recipes;
 pub mod synth;
 pub mod train;
 

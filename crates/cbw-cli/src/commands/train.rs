@@ -71,7 +71,13 @@ pub struct TrainArgs {
     /// Loss-weight preset (see `cbw presets`); default: full.
     #[arg(long)]
     preset: Option<Preset>,
-    /// A TOML file overriding the defaults (unknown keys are an error).
+    /// A recipe (`cbw recipes` lists them) or a TOML file of one: the layer of settings under
+    /// --config and the flags. Default: `paper` on the built-in world, `real-video` on real
+    /// data (the paper's loss + auto-mask + a frame stride from the motion, without which the
+    /// depth runs to the cap on slow driving).
+    #[arg(long, value_name = "NAME|FILE")]
+    recipe: Option<String>,
+    /// A TOML file overriding the recipe (unknown keys are an error).
     #[arg(long)]
     config: Option<PathBuf>,
     /// The run directory (default: runs/PRESET).
@@ -209,6 +215,7 @@ impl TrainArgs {
             || self.fps.is_some()
             || self.preset.is_some()
             || self.config.is_some()
+            || self.recipe.is_some()
             || self.backbone.is_some()
             || self.pose_net.is_some()
             || self.inverse_pose.is_some()
@@ -240,11 +247,31 @@ impl TrainArgs {
             || self.checkpoint_every.is_some()
     }
 
-    /// Defaults, then the TOML file, then the flags.
+    /// Defaults, then the recipe, then the TOML file, then the flags, then `--set`. Without
+    /// `--recipe` the recipe is the dataset's default ([`cbwloss::recipes::default_for`]),
+    /// known once the file and flags have said which dataset it is.
     fn build_config(&self) -> Result<Config> {
+        let (name, text) = match &self.recipe {
+            Some(r) => cbwloss::recipes::load(r)?,
+            None => {
+                let dataset = self.layered(Config::default())?.data.dataset;
+                let r = cbwloss::recipes::default_for(dataset);
+                (r.name.to_string(), r.toml.to_string())
+            }
+        };
+        tracing::info!("recipe `{name}` (`cbw recipes --show NAME` prints one)");
+        self.layered(Config::default().with_toml_layer(&text, &name)?)
+    }
+
+    /// `base`, then the TOML file, then the flags, then `--set`.
+    fn layered(&self, base: Config) -> Result<Config> {
         let mut c = match &self.config {
-            Some(p) => Config::from_toml_file(p)?,
-            None => Config::default(),
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading {}", p.display()))?;
+                base.with_toml_layer(&text, &p.display().to_string())?
+            }
+            None => base,
         };
         if let Some(v) = &self.data {
             c.data.path = v.clone();

@@ -153,10 +153,24 @@ impl SnippetDataset {
         height: usize,
         width: usize,
     ) -> Result<Self> {
-        if stride == 0 {
-            return Err(CbwError::Invalid(
-                "snippet frame stride must be >= 1".into(),
-            ));
+        let strides = vec![stride; sequences.len()];
+        Self::with_strides(sequences, snippet_len, &strides, height, width)
+    }
+
+    /// [`Self::with_stride`] with a stride per sequence (`strides[i]` for `sequences[i]`).
+    pub fn with_strides(
+        sequences: Vec<Sequence>,
+        snippet_len: usize,
+        strides: &[usize],
+        height: usize,
+        width: usize,
+    ) -> Result<Self> {
+        if strides.len() != sequences.len() || strides.contains(&0) {
+            return Err(CbwError::Invalid(format!(
+                "{} snippet frame strides (each >= 1) for {} sequences",
+                strides.len(),
+                sequences.len()
+            )));
         }
         if snippet_len < 3 || snippet_len.is_multiple_of(2) {
             return Err(CbwError::Invalid(format!(
@@ -180,6 +194,7 @@ impl SnippetDataset {
         sizes.into_iter().collect::<Result<Vec<()>>>()?;
         let mut snippets = Vec::new();
         for (si, s) in sequences.iter().enumerate() {
+            let stride = strides[si];
             let span = (snippet_len - 1) * stride + 1;
             if s.frames.len() < span {
                 continue;
@@ -197,7 +212,12 @@ impl SnippetDataset {
                 .map(|s| s.dir.display().to_string())
                 .collect();
             return Err(CbwError::Dataset(format!(
-                "no snippet of {snippet_len} frames (stride {stride}) in [{}]: the dataset is empty or its sequences are too short",
+                "no snippet of {snippet_len} frames (stride {}) in [{}]: the dataset is empty or its sequences are too short",
+                strides
+                    .iter()
+                    .map(usize::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", "),
                 dirs.join(", ")
             )));
         }

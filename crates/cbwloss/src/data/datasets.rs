@@ -514,6 +514,47 @@ pub fn non_static_frames(frames: &[PathBuf], threshold: f64) -> Result<Vec<usize
     Ok(keep)
 }
 
+/// The largest stride [`motion_stride`] gives.
+pub const MAX_MOTION_STRIDE: usize = 8;
+
+/// The frame stride that gives a sequence's snippets enough motion: the smallest `k` in
+/// `1..=max_stride` whose median mean-absolute grey difference between frames `k` apart (on the
+/// 1/8 grid of the static-frame filter) reaches `min_difference`, or `max_stride` when none
+/// does; 1 when `min_difference <= 0` or the sequence is too short to measure.
+///
+/// A slow car in traffic changes the picture little from one frame to the next (KITTI raw's
+/// shared drive: median 0.038 at stride 1, 0.073 at stride 3), a car at 12 m/s a lot (the
+/// grey odometry snippet: 0.104 at stride 1).
+pub fn motion_stride(frames: &[PathBuf], min_difference: f64, max_stride: usize) -> Result<usize> {
+    if min_difference <= 0.0 || frames.len() < 3 {
+        return Ok(1);
+    }
+    let thumbs: Vec<Result<Vec<f32>>> = frames.par_iter().map(|f| grey_thumbnail(f)).collect();
+    let thumbs = thumbs.into_iter().collect::<Result<Vec<_>>>()?;
+    let max_stride = max_stride.max(1);
+    for k in 1..=max_stride {
+        if k >= thumbs.len() {
+            return Ok(k.saturating_sub(1).max(1));
+        }
+        let mut diffs: Vec<f64> = (0..thumbs.len() - k)
+            .map(|i| {
+                let (a, b) = (&thumbs[i], &thumbs[i + k]);
+                let n = a.len().min(b.len()).max(1);
+                a.iter()
+                    .zip(b)
+                    .map(|(x, y)| (x - y).abs() as f64)
+                    .sum::<f64>()
+                    / n as f64
+            })
+            .collect();
+        diffs.sort_by(f64::total_cmp);
+        if diffs[diffs.len() / 2] >= min_difference {
+            return Ok(k);
+        }
+    }
+    Ok(max_stride)
+}
+
 fn grey_thumbnail(path: &Path) -> Result<Vec<f32>> {
     let img = image_io::read_rgb(path)?;
     let (h, w) = (img.height, img.width);

@@ -340,12 +340,42 @@ pub fn open_splits(config: &Config) -> Result<(SnippetDataset, Option<SnippetDat
             d.dataset
         )));
     }
-    let (h, w, l, s) = (d.height, d.width, d.snippet_length, d.frame_stride);
-    let train = SnippetDataset::with_stride(splits.train, l, s, h, w)?;
+    let (h, w, l) = (d.height, d.width, d.snippet_length);
+    let strides = |seqs: &[crate::data::sequence::Sequence]| -> Result<Vec<usize>> {
+        seqs.iter()
+            .map(|s| {
+                if d.motion_stride <= 0.0 {
+                    return Ok(d.frame_stride);
+                }
+                // Never so wide that the sequence has no snippet left.
+                let fits = (s.frames.len().saturating_sub(1) / (l - 1).max(1)).max(1);
+                let k = datasets::motion_stride(
+                    &s.frames,
+                    d.motion_stride,
+                    datasets::MAX_MOTION_STRIDE.min(fits),
+                )?;
+                tracing::info!(
+                    "{}: frame stride {k} (data.motion_stride = {})",
+                    s.dir.display(),
+                    d.motion_stride
+                );
+                Ok(k)
+            })
+            .collect()
+    };
+    let train_strides = strides(&splits.train)?;
+    let train = SnippetDataset::with_strides(splits.train, l, &train_strides, h, w)?;
     let val = if splits.val.is_empty() {
         None
     } else {
-        Some(SnippetDataset::with_stride(splits.val, l, s, h, w)?)
+        let val_strides = strides(&splits.val)?;
+        Some(SnippetDataset::with_strides(
+            splits.val,
+            l,
+            &val_strides,
+            h,
+            w,
+        )?)
     };
     Ok((train, val))
 }

@@ -336,3 +336,53 @@ fn split_files_need_kitti_raw_and_the_frame_stride_is_bounded() {
     let e = c.resolve().expect_err("stride 0").to_string();
     assert!(e.contains("data.frame_stride"), "{e}");
 }
+
+#[test]
+fn recipes_layer_over_the_defaults_and_real_data_defaults_to_real_video() {
+    use cbwloss::{data::datasets::DatasetKind, recipes};
+    // Every shipped recipe parses, resolves, and says what it is for.
+    for r in &recipes::RECIPES {
+        let c = Config::default()
+            .with_toml_layer(r.toml, r.name)
+            .unwrap_or_else(|e| panic!("{}: {e}", r.name));
+        c.resolve().unwrap_or_else(|e| panic!("{}: {e}", r.name));
+        assert!(!r.summary.is_empty());
+    }
+    // The paper's recipe is the built-in defaults, and the default on the built-in world.
+    let paper = recipes::default_for(DatasetKind::Synthetic);
+    assert_eq!(paper.name, "paper");
+    assert_eq!(
+        Config::default()
+            .with_toml_layer(paper.toml, "paper")
+            .unwrap(),
+        Config::default()
+    );
+    // Real data gets the real-video recipe: auto-mask (with the DSC) and a motion stride.
+    for kind in [
+        DatasetKind::KittiRaw,
+        DatasetKind::KittiOdom,
+        DatasetKind::Ddad,
+        DatasetKind::Folder,
+    ] {
+        assert_eq!(recipes::default_for(kind).name, "real-video");
+    }
+    let real = recipes::find("real-video").expect("shipped");
+    let c = Config::default()
+        .with_toml_layer(real.toml, "real-video")
+        .unwrap();
+    assert!(c.loss.automask && c.loss.automask_dsc);
+    assert_eq!(c.data.motion_stride, 0.07);
+    // A layer merges table by table: a later file that sets one [loss] key keeps the rest.
+    let c = c
+        .with_toml_layer("[loss]\nmin_reprojection = true\n", "mine.toml")
+        .unwrap();
+    assert!(c.loss.automask && c.loss.min_reprojection);
+    let e = c
+        .with_toml_layer("[loss]\nautomsk = true\n", "mine.toml")
+        .expect_err("typo")
+        .to_string();
+    assert!(e.contains("automsk") && e.contains("mine.toml"), "{e}");
+    // An unknown name that is no file lists the recipes.
+    let e = recipes::load("fast").expect_err("unknown").to_string();
+    assert!(e.contains("paper") && e.contains("real-video"), "{e}");
+}

@@ -709,3 +709,24 @@ fn training_with_a_val_split_logs_its_lidar_scores_and_the_eval_loop_gives_the_s
         "{err}"
     );
 }
+
+#[test]
+fn the_motion_stride_is_the_smallest_whose_median_grey_difference_reaches_the_target() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    // Frame i is a flat grey of level 10·i: frames k apart differ by 10·k/255.
+    let frames: Vec<std::path::PathBuf> = (0..12)
+        .map(|i| {
+            let p = tmp.path().join(format!("{i:03}.png"));
+            let v = (10 * i) as u8;
+            image_io::write_rgb8(&p, 16, 16, &[v; 16 * 16 * 3]).expect("png");
+            p
+        })
+        .collect();
+    let stride = |target: f64, max: usize| datasets::motion_stride(&frames, target, max).unwrap();
+    assert_eq!(stride(0.0, 8), 1, "off");
+    assert_eq!(stride(0.03, 8), 1); // 10/255 = 0.039 at stride 1
+    assert_eq!(stride(0.07, 8), 2); // 0.078 at stride 2
+    assert_eq!(stride(0.11, 8), 3); // 0.118 at stride 3
+    assert_eq!(stride(0.9, 8), 8, "never reached: the largest allowed");
+    assert_eq!(stride(0.9, 4), 4);
+}
