@@ -4,17 +4,10 @@
 # every EVERY steps (default 100), then CameraNet's 5-frame ATE of each checkpoint against
 # poses/04.txt (`cbw eval pose --checkpoint VIEW --frames ... --gt ...`; VIEW is a run folder
 # whose newest checkpoint is that step). EXP, DATA, CBW, SIZE, THREADS as in tr.sh.
-set -u
-name=$1; seed=$2; steps=$3; shift 3
-: "${EXP:?set EXP to the scratch folder}"
-[ -f "$EXP/env.sh" ] && . "$EXP/env.sh"
-: "${DATA:?set DATA to the shared data folder}"
-CBW=${CBW:-$EXP/bin/cbw}
+. "$(dirname "$0")/run_env.sh"
+shift 3
 every=${EVERY:-100}
 odom=$DATA/kitti-odometry-gray
-run=$EXP/runs/$name
-mkdir -p "$EXP/runs"
-export RAYON_NUM_THREADS=${THREADS:-1}
 "$CBW" train --dataset kitti-odom --data "$odom" --size "${SIZE:-96x320}" --max-steps "$steps" \
   --seed "$seed" --run-dir "$run" --checkpoint-every "$every" --set train.keep_checkpoints=1000 \
   "$@" > "$run.log" 2>&1 || exit 1

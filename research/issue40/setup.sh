@@ -9,4 +9,4 @@ drive=2011_09_26/2011_09_26_drive_0000_sync
 for i in $(seq 0 39); do echo "$drive $i l"; done > "$EXP/train_0_39.txt"
 for i in $(seq 40 49); do echo "$drive $i l"; done > "$EXP/val_40_49.txt"
 cp "$repo/target/release/cbw" "$EXP/bin/cbw.new" && mv "$EXP/bin/cbw.new" "$EXP/bin/cbw"
-cp "$repo"/research/issue40/*.sh "$repo"/research/issue40/*.py "$EXP/"
+cp "$repo"/research/worker.sh "$repo"/research/issue40/*.sh "$repo"/research/issue40/*.py "$EXP/"

@@ -8,14 +8,8 @@
 # CBW: the binary (default EXP/bin/cbw: a copy, so that rebuilding does not change a running run).
 # SIZE (default 96x320), THREADS (default 1).
 # EXP/env.sh, when present, is sourced first (e.g. DATA=... for workers started without it).
-set -u
-name=$1; seed=$2; steps=$3; shift 3
-: "${EXP:?set EXP to the scratch folder}"
-[ -f "$EXP/env.sh" ] && . "$EXP/env.sh"
-: "${DATA:?set DATA to the shared data folder}"
-CBW=${CBW:-$EXP/bin/cbw}
-run=$EXP/runs/$name
-mkdir -p "$EXP/runs"
-RAYON_NUM_THREADS=${THREADS:-1} "$CBW" train --dataset kitti-raw --data "$DATA/kitti-raw-2011_09_26" \
+. "$(dirname "$0")/run_env.sh"
+shift 3
+"$CBW" train --dataset kitti-raw --data "$DATA/kitti-raw-2011_09_26" \
   --train-split "$EXP/train_0_39.txt" --val-split "$EXP/val_40_49.txt" \
   --size "${SIZE:-96x320}" --max-steps "$steps" --seed "$seed" --run-dir "$run" "$@" > "$run.log" 2>&1

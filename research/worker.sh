@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Pops one line at a time from queue.txt (under flock) and runs it; stops when the queue is empty.
+# worker.sh: (any issue's experiments) pops one line at a time from $EXP/queue.txt (under flock) and runs it; stops when
+# the queue is empty. Start two for two single-threaded runs at once.
 : "${EXP:?set EXP to the scratch folder}"
-cd $EXP
+cd "$EXP" || exit 1
+touch queue.lock queue.txt
 while true; do
   cmd=$(flock queue.lock bash -c 'l=$(head -n1 queue.txt); [ -n "$l" ] && sed -i 1d queue.txt; echo "$l"')
   [ -z "$cmd" ] && break
