@@ -139,6 +139,10 @@ impl TrainSummary {
     }
 }
 
+/// A batch's mean predicted depth past which training warns that the depth is running to the
+/// far end of its range (100, [`crate::models::depth_net`]): half of it.
+const RUNAWAY_DEPTH_MEAN: f32 = 50.0;
+
 /// Whether a depth batch `[B, 1, H, W]` holds one value only (relative spread below 1e-6).
 fn depth_is_constant<B: Backend>(depth: &Tensor<B, 4>) -> bool {
     let d = depth.clone().detach();
@@ -347,8 +351,10 @@ pub fn open_splits(config: &Config) -> Result<(SnippetDataset, Option<SnippetDat
                 if d.motion_stride <= 0.0 {
                     return Ok(d.frame_stride);
                 }
-                // Never so wide that the sequence has no snippet left.
-                let fits = (s.frames.len().saturating_sub(1) / (l - 1).max(1)).max(1);
+                // Never so wide that it costs the sequence more than half of its snippets
+                // (n - (L-1)·k >= (n - (L-1)) / 2): a short clip keeps consecutive frames.
+                let gap = (l - 1).max(1);
+                let fits = ((s.frames.len() + gap) / (2 * gap)).max(1);
                 let k = datasets::motion_stride(
                     &s.frames,
                     d.motion_stride,
@@ -674,6 +680,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         let keep = self.config.train.bn_recalibration;
         let mut recent: VecDeque<HostBatch> = VecDeque::new();
         let clip = self.config.train.global_clip();
+        let mut warned_runaway = false;
         while state.step < total {
             let lr = self.config.train.learning_rate_at(state.step, total);
             if stop.load(Ordering::SeqCst) {
@@ -705,6 +712,18 @@ impl<B: AutodiffBackend> Trainer<B> {
                     value,
                     weights: crate::models::first_non_finite_param(&model),
                 });
+            }
+            if !warned_runaway && depth_mean.is_some_and(|d| d > RUNAWAY_DEPTH_MEAN) {
+                warned_runaway = true;
+                tracing::warn!(
+                    "step {}: the mean predicted depth is {:.1}, past half the depth range's \
+                     far end (100): the depth is running to infinity, where every warp is an \
+                     identity and CameraNet stops learning. On slow footage or traffic moving \
+                     with the camera, train with `--recipe real-video` (the default on real \
+                     data) or a frame stride (`--set data.motion_stride=0.07`)",
+                    state.step,
+                    depth_mean.unwrap_or_default()
+                );
             }
             if summary.depth_saturated_at.is_none() && depth_is_constant(&pass.tgt_depth) {
                 summary.depth_saturated_at = Some(state.step);
