@@ -377,11 +377,28 @@ fn demo_writes_a_scored_report_and_pictures() {
 fn demo_trains_the_chosen_camera_net() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (out, world) = (tmp.path().join("run"), tmp.path().join("world"));
-    let args = tiny_world_run("demo", &out, &world, 1, &["--pose-net", "resnet18"]);
+    let args = tiny_world_run(
+        "demo",
+        &out,
+        &world,
+        1,
+        &["--pose-net", "resnet18", "--set", "train.weight_decay=0.02"],
+    );
     let o = cbw(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(o.status.success(), "demo failed: {}", stderr(&o));
-    let config = std::fs::read_to_string(out.join("config.toml")).expect("config.toml");
-    assert!(config.contains("pose_net = \"resnet18\""), "{config}");
+    let config = cbwloss::config::Config::from_run_dir(&out).expect("config.toml");
+    assert_eq!(
+        config.model.pose_net,
+        cbwloss::models::PoseNetKind::Resnet18
+    );
+    // `--set` reaches any key, after the flags.
+    assert_eq!(config.train.weight_decay, 0.02);
+    let bad = cbw(&["demo", "--set", "train.weight_decy=1"]);
+    assert!(
+        !bad.status.success() && stderr(&bad).contains("weight_decy"),
+        "{}",
+        stderr(&bad)
+    );
     let bad = cbw(&["demo", "--pose-net", "pn9"]);
     assert!(
         !bad.status.success() && stderr(&bad).contains("pn9"),

@@ -31,7 +31,7 @@ pub fn run(args: AblateArgs) -> Result<()> {
         tracing::info!("preset {preset}: {}", preset.paper_label());
         let opts = args
             .common
-            .options(*preset, args.out.join(preset.name()), 2);
+            .options(*preset, args.out.join(preset.name()), 2)?;
         let Some(report) = run_one(&opts)? else {
             return Err(super::Interrupted {
                 resume_with: "cbw ablate with the same flags".into(),

@@ -198,11 +198,20 @@ pub struct WorldAndBudget {
     /// same image change as a sideways or vertical translation.
     #[arg(long, default_value_t = cbwloss::data::augment::AugmentConfig::default().max_scale)]
     pub max_zoom: f64,
+    /// Set any training configuration key (repeatable), after the flags above:
+    /// `--set train.weight_average=0.99`. Keys as in RUN/config.toml (`cbw train --help`).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 impl WorldAndBudget {
     /// The demo options for one preset.
-    pub fn options(&self, preset: Preset, run_dir: PathBuf, pictures: usize) -> DemoOptions {
+    pub fn options(
+        &self,
+        preset: Preset,
+        run_dir: PathBuf,
+        pictures: usize,
+    ) -> Result<DemoOptions> {
         let synth = SynthConfig {
             train_sequences: self.sequences,
             val_sequences: 1,
@@ -261,14 +270,17 @@ impl WorldAndBudget {
         config.data.augment.max_scale = self.max_zoom;
         config.train.checkpoint_every = 50;
         config.train.val_max_snippets = Some(16);
-        DemoOptions {
+        for assignment in &self.set {
+            config = config.with_set(assignment)?;
+        }
+        Ok(DemoOptions {
             world_dir: self.world.clone(),
             run_dir,
             synth,
             config,
             pictures,
             eval_every: self.eval_every,
-        }
+        })
     }
 }
 
@@ -286,7 +298,7 @@ pub fn run_one(opts: &DemoOptions) -> Result<Option<cbwloss::demo::DemoReport>> 
 pub fn run(args: DemoArgs) -> Result<()> {
     let opts = args
         .common
-        .options(args.preset, args.out.clone(), args.pictures);
+        .options(args.preset, args.out.clone(), args.pictures)?;
     super::train::install_ctrlc()?;
     let Some(report) = run_one(&opts)? else {
         return Err(super::Interrupted {
