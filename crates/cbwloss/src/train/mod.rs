@@ -7,14 +7,18 @@ pub mod clip;
 pub mod lock;
 pub mod metrics_log;
 pub mod model;
+pub mod observer;
+mod splits;
 pub mod tensorboard;
 pub mod trainer;
+mod validation;
 
 pub use average::WeightAverage;
 pub use model::{
     forward_loss, forward_loss_given_poses, predict_poses, recalibrate_batch_norm, CbwModel,
     ForwardPass, PoseOutput,
 };
-pub use trainer::{
-    NoopObserver, Probe, StepReport, TrainObserver, TrainSummary, Trainer, ValidationReport,
+pub use observer::{
+    NoopObserver, Probe, StepReport, TrainObserver, TrainSummary, ValidationReport,
 };
+pub use trainer::Trainer;

@@ -20,6 +20,7 @@ use std::{
     path::{Path, PathBuf},
 };
 
+use super::observer::ValidationReport;
 use crate::error::{CbwError, Result};
 
 /// The folder of a run's event files.
@@ -377,4 +378,44 @@ pub fn read_events(path: &Path) -> Result<Vec<Event>> {
         at = start + len + 4;
     }
     Ok(out)
+}
+
+/// A validation's scalars and pictures as TensorBoard events.
+pub fn write_validation_events(tb: &mut EventWriter, r: &ValidationReport) -> Result<()> {
+    let mut scalars = vec![("val/loss", r.loss)];
+    if let Some(d) = r.depth {
+        scalars.extend([
+            ("val/abs_rel", d.abs_rel as f32),
+            ("val/sq_rel", d.sq_rel as f32),
+            ("val/rmse", d.rmse as f32),
+            ("val/rmse_log", d.rmse_log as f32),
+            ("val/a1", d.a1 as f32),
+        ]);
+    }
+    tb.scalars(r.step, &scalars)?;
+    for (tag, picture) in &r.pictures {
+        tb.image(r.step, tag, picture)?;
+    }
+    Ok(())
+}
+
+/// A learning-curve point's test scores as TensorBoard scalars.
+pub fn write_test_events(
+    tb: &mut EventWriter,
+    step: usize,
+    depth: &crate::eval::split::DepthScores,
+    ate: &crate::eval::split::AteScores,
+) -> Result<()> {
+    let mut scalars = vec![("test/ate_5_frame", ate.mean as f32)];
+    if let Some(d) = depth.all {
+        scalars.extend([
+            ("test/abs_rel", d.abs_rel as f32),
+            ("test/rmse", d.rmse as f32),
+            ("test/a1", d.a1 as f32),
+        ]);
+    }
+    if let Some(d) = depth.moving_image_scaled {
+        scalars.push(("test/moving_abs_rel_image_scaled", d.abs_rel as f32));
+    }
+    tb.scalars(step, &scalars)
 }

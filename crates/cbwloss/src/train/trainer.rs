@@ -21,123 +21,25 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::kernels::adamw::FusedAdamW;
 use crate::train::tensorboard::{EventWriter, TB_DIR};
-use crate::viz::Picture;
 
+pub use super::splits::open_splits;
+pub use super::tensorboard::write_test_events;
+use super::tensorboard::write_validation_events;
 use super::{
     average::WeightAverage,
     checkpoint::{self, TrainState},
     metrics_log::{LogRecord, MetricsLog},
     model::{forward_loss, recalibrate_batch_norm, CbwModel},
+    observer::{Probe, StepReport, TrainObserver, TrainSummary},
+    splits::precheck_data,
 };
 use crate::{
     config::{Config, RESOLVED_CONFIG_FILE},
-    data::{datasets, HostBatch, SnippetDataset},
+    data::{HostBatch, SnippetDataset},
     error::{CbwError, Result},
-    eval::{
-        kitti_lidar::LidarSplit,
-        protocol::{Protocol, ProtocolOptions},
-        DepthEvalOptions, DepthMetrics, DepthMetricsAccumulator,
-    },
-    losses::{cbw::LossValues, CbwLoss},
+    eval::kitti_lidar::LidarSplit,
+    losses::CbwLoss,
 };
-
-/// What the loop reports after each step.
-#[derive(Debug, Clone)]
-pub struct StepReport {
-    /// Steps done (this one included).
-    pub step: usize,
-    /// Steps the run will do in total.
-    pub total_steps: usize,
-    /// Epoch of this step (0-based).
-    pub epoch: usize,
-    /// The loss values.
-    pub values: LossValues,
-    /// Time spent waiting for the batch, ms.
-    pub data_ms: f64,
-    /// Forward + backward + optimiser, ms.
-    pub step_ms: f64,
-}
-
-/// Validation at the end of an epoch.
-#[derive(Debug, Clone)]
-pub struct ValidationReport {
-    /// Epoch that ended (0-based).
-    pub epoch: usize,
-    /// Steps done.
-    pub step: usize,
-    /// Mean validation loss.
-    pub loss: f32,
-    /// Depth metrics (median-scaled) when the validation data has ground truth.
-    pub depth: Option<DepthMetrics>,
-    /// Pictures of the validation, by TensorBoard tag: the first targets with their predicted
-    /// (and ground-truth) depth, and the first snippet's occlusion masks.
-    pub pictures: Vec<(String, Picture)>,
-}
-
-/// Receives progress from the loop (the CLI draws a progress bar with it).
-pub trait TrainObserver: Sync {
-    /// The loop starts at `start_step` of `total_steps`.
-    fn on_start(&self, _start_step: usize, _total_steps: usize) {}
-    /// A step finished.
-    fn on_step(&self, _report: &StepReport) {}
-    /// Validation finished.
-    fn on_validation(&self, _report: &ValidationReport) {}
-    /// A checkpoint was written.
-    fn on_checkpoint(&self, _dir: &Path) {}
-}
-
-/// An observer that ignores everything.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct NoopObserver;
-impl TrainObserver for NoopObserver {}
-
-/// A learning-curve probe: called with the steps done and the current model (without autodiff)
-/// every `every` steps and at the end of the run; the record it returns is appended to the
-/// metrics log.
-pub struct Probe<'a, B: AutodiffBackend> {
-    /// Steps between calls.
-    pub every: usize,
-    /// The probe.
-    #[allow(clippy::type_complexity)]
-    pub call: Box<dyn FnMut(usize, &CbwModel<B::InnerBackend>) -> Result<LogRecord> + 'a>,
-}
-
-/// What a finished (or stopped) run did.
-#[derive(Debug, Clone)]
-pub struct TrainSummary {
-    /// Steps done in total (including those before a resume).
-    pub steps: usize,
-    /// True when the run stopped on request before its end.
-    pub stopped: bool,
-    /// The last training loss values.
-    pub last: Option<LossValues>,
-    /// Every step's total loss in this invocation, in order.
-    pub losses: Vec<f32>,
-    /// The last checkpoint written.
-    pub checkpoint: Option<PathBuf>,
-    /// Validation results of this invocation.
-    pub validation: Vec<ValidationReport>,
-    /// Milliseconds the steps of this invocation waited for their batch, in total.
-    pub data_wait_ms: f64,
-    /// Milliseconds of forward + backward + optimiser of this invocation, in total.
-    pub compute_ms: f64,
-    /// The first step of this invocation at which DepthNet predicted one depth for every pixel
-    /// of the batch (its sigmoid saturated: the gradient through it is zero, so such a run
-    /// does not recover), if it happened.
-    pub depth_saturated_at: Option<usize>,
-}
-
-impl TrainSummary {
-    /// The share of the step time (wait + compute) spent waiting for data, in [0, 1].
-    pub fn data_wait_share(&self) -> f64 {
-        let total = self.data_wait_ms + self.compute_ms;
-        if total > 0.0 {
-            self.data_wait_ms / total
-        } else {
-            0.0
-        }
-    }
-}
 
 /// A batch's mean predicted depth past which training warns that the depth is running to the
 /// far end of its range (100, [`crate::models::depth_net`]): half of it.
@@ -151,30 +53,6 @@ fn depth_is_constant<B: Backend>(depth: &Tensor<B, 4>) -> bool {
         Ok(v) if v.len() == 2 => v[0] - v[1] <= 1e-6 * v[0].abs(),
         _ => false,
     }
-}
-
-/// The first snippet's occlusion masks (white = occluded; black = consistent flows) on the
-/// target grid (ref->tgt) and the first reference's grid (tgt->ref), when the loss computes
-/// them.
-fn occlusion_pictures<B: Backend>(
-    out: &crate::losses::LossOutput<B>,
-    h: usize,
-    w: usize,
-) -> Result<Vec<(String, Picture)>> {
-    let mut pictures = Vec::new();
-    for (tag, maps) in [
-        ("val/occlusion_ref_to_tgt", &out.tgt_maps),
-        ("val/occlusion_tgt_to_ref", &out.ref_maps),
-    ] {
-        if let Some(occ) = maps.first().and_then(|m| m.occlusion.clone()) {
-            let v = crate::host_values(occ)?;
-            pictures.push((
-                tag.to_string(),
-                Picture::from_scalar(h, w, &v[..h * w], 0.0, 1.0, crate::viz::gray),
-            ));
-        }
-    }
-    Ok(pictures)
 }
 
 /// The batch's mean finest target depth and mean CameraNet translation length (one read-back),
@@ -191,79 +69,36 @@ fn scale_diagnostics<B: Backend>(
     }
 }
 
-/// A validation's scalars and pictures as TensorBoard events.
-fn write_validation_events(tb: &mut EventWriter, r: &ValidationReport) -> Result<()> {
-    let mut scalars = vec![("val/loss", r.loss)];
-    if let Some(d) = r.depth {
-        scalars.extend([
-            ("val/abs_rel", d.abs_rel as f32),
-            ("val/sq_rel", d.sq_rel as f32),
-            ("val/rmse", d.rmse as f32),
-            ("val/rmse_log", d.rmse_log as f32),
-            ("val/a1", d.a1 as f32),
-        ]);
-    }
-    tb.scalars(r.step, &scalars)?;
-    for (tag, picture) in &r.pictures {
-        tb.image(r.step, tag, picture)?;
-    }
-    Ok(())
-}
-
-/// A learning-curve point's test scores as TensorBoard scalars.
-pub fn write_test_events(
-    tb: &mut EventWriter,
-    step: usize,
-    depth: &crate::eval::split::DepthScores,
-    ate: &crate::eval::split::AteScores,
-) -> Result<()> {
-    let mut scalars = vec![("test/ate_5_frame", ate.mean as f32)];
-    if let Some(d) = depth.all {
-        scalars.extend([
-            ("test/abs_rel", d.abs_rel as f32),
-            ("test/rmse", d.rmse as f32),
-            ("test/a1", d.a1 as f32),
-        ]);
-    }
-    if let Some(d) = depth.moving_image_scaled {
-        scalars.push(("test/moving_abs_rel_image_scaled", d.abs_rel as f32));
-    }
-    tb.scalars(step, &scalars)
-}
-
 /// The optimiser of a training run.
 pub type Optim<B> = OptimizerAdaptor<FusedAdamW, CbwModel<B>, B>;
 
 /// A training run bound to its run directory.
 pub struct Trainer<B: AutodiffBackend> {
-    config: Config,
-    run_dir: PathBuf,
-    device: Device<B>,
-    train: SnippetDataset,
-    val: Option<SnippetDataset>,
-    model: Option<CbwModel<B>>,
+    pub(super) config: Config,
+    pub(super) run_dir: PathBuf,
+    pub(super) device: Device<B>,
+    pub(super) train: SnippetDataset,
+    pub(super) val: Option<SnippetDataset>,
+    pub(super) model: Option<CbwModel<B>>,
     /// The weight average evaluations use (`train.weight_average` > 0).
-    average: Option<WeightAverage<B>>,
-    optim: Optim<B>,
-    state: TrainState,
-    loss: CbwLoss,
+    pub(super) average: Option<WeightAverage<B>>,
+    pub(super) optim: Optim<B>,
+    pub(super) state: TrainState,
+    pub(super) loss: CbwLoss,
     /// The loss before `loss.automask_from` and from `loss.automask_until` on (the settings
     /// without the auto-mask), if any.
-    unmasked_loss: Option<CbwLoss>,
+    pub(super) unmasked_loss: Option<CbwLoss>,
     /// The loss from `loss.automask_until` on when `loss.automask_release_quantile` > 0 (the
     /// auto-mask lifted from the far pixels only), if any.
-    released_loss: Option<CbwLoss>,
+    pub(super) released_loss: Option<CbwLoss>,
     /// `data.val_split`'s frames with their lidar, scored every `train.val_lidar_every` steps.
-    lidar: Option<LidarSplit>,
-    _lock: super::lock::RunLock,
+    pub(super) lidar: Option<LidarSplit>,
+    pub(super) _lock: super::lock::RunLock,
 }
 
 /// Where a training loop left off: the model, the optimizer, the position and the weight
 /// average.
 type Position<B> = (CbwModel<B>, Optim<B>, TrainState, Option<WeightAverage<B>>);
-
-/// Validation targets shown in each epoch's `pictures/val_epoch_NNN.png`.
-const VAL_PANEL_ROWS: usize = 4;
 
 /// Consecutive updates with a non-finite gradient after which training stops with an error.
 pub const MAX_SKIPPED_IN_A_ROW: usize = 5;
@@ -283,107 +118,6 @@ pub fn optimizer<B: AutodiffBackend>(config: &Config) -> Optim<B> {
             .with_grad_clipping(burn::grad_clipping::GradientClippingConfig::Norm(n as f32).init()),
         None => optim,
     }
-}
-
-/// The check `cbw data check` makes, before a run starts (so a corrupt frame or depth map
-/// stops it with the file's name before step 0, not at the step that loads it): every frame
-/// decoded once. Real datasets whose static-frame pass decodes every training frame anyway
-/// are checked here by their headers (the pass then fails on a corrupt frame, naming it). A
-/// video input is decoded by ffmpeg later and not checked here.
-fn precheck_data(config: &Config) -> Result<()> {
-    use crate::data::{check, datasets::DatasetKind};
-    let d = &config.data;
-    // A video file is decoded (and so checked) when opened; DDAD's root may be its index file.
-    if d.path.is_file() && d.dataset != DatasetKind::Ddad {
-        return Ok(());
-    }
-    let decodes_anyway = d.dataset != DatasetKind::Synthetic && d.static_threshold > 0.0;
-    tracing::info!(
-        "checking {} ({})",
-        d.path.display(),
-        if decodes_anyway {
-            "headers; the static-frame pass decodes the frames"
-        } else {
-            "decoding every frame"
-        }
-    );
-    let report = check::check(
-        d.dataset,
-        &d.path,
-        &check::CheckOptions {
-            snippet_length: d.snippet_length,
-            split_file: d.split_file.clone(),
-            decode: !decodes_anyway,
-            camera: d.camera.clone(),
-        },
-        &|_| {},
-    );
-    match report.problems.first() {
-        None => Ok(()),
-        Some(first) => Err(CbwError::Dataset(format!(
-            "{} has {} problem{}; the first: {first} (`cbw data check --data {} --dataset {}` \
-             lists them all)",
-            d.path.display(),
-            report.problems.len(),
-            if report.problems.len() == 1 { "" } else { "s" },
-            d.path.display(),
-            d.dataset
-        ))),
-    }
-}
-
-/// Opens the `train` (required) and `val` (optional) splits of the configured dataset
-/// (`data.dataset` picks the reader, [`crate::data::datasets`]).
-pub fn open_splits(config: &Config) -> Result<(SnippetDataset, Option<SnippetDataset>)> {
-    let d = &config.data;
-    let splits = datasets::open(d.dataset, &d.path, &d.open_options())?;
-    if splits.train.is_empty() {
-        return Err(CbwError::Dataset(format!(
-            "{}: no training sequence found for the `{}` layout",
-            d.path.display(),
-            d.dataset
-        )));
-    }
-    let (h, w, l) = (d.height, d.width, d.snippet_length);
-    let strides = |seqs: &[crate::data::sequence::Sequence]| -> Result<Vec<usize>> {
-        seqs.iter()
-            .map(|s| {
-                if d.motion_stride <= 0.0 {
-                    return Ok(d.frame_stride);
-                }
-                // Never so wide that it costs the sequence more than half of its snippets
-                // (n - (L-1)·k >= (n - (L-1)) / 2): a short clip keeps consecutive frames.
-                let gap = (l - 1).max(1);
-                let fits = ((s.frames.len() + gap) / (2 * gap)).max(1);
-                let k = datasets::motion_stride(
-                    &s.frames,
-                    d.motion_stride,
-                    datasets::MAX_MOTION_STRIDE.min(fits),
-                )?;
-                tracing::info!(
-                    "{}: frame stride {k} (data.motion_stride = {})",
-                    s.dir.display(),
-                    d.motion_stride
-                );
-                Ok(k)
-            })
-            .collect()
-    };
-    let train_strides = strides(&splits.train)?;
-    let train = SnippetDataset::with_strides(splits.train, l, &train_strides, h, w)?;
-    let val = if splits.val.is_empty() {
-        None
-    } else {
-        let val_strides = strides(&splits.val)?;
-        Some(SnippetDataset::with_strides(
-            splits.val,
-            l,
-            &val_strides,
-            h,
-            w,
-        )?)
-    };
-    Ok((train, val))
 }
 
 impl<B: AutodiffBackend> Trainer<B> {
@@ -498,7 +232,7 @@ impl<B: AutodiffBackend> Trainer<B> {
     /// The loss in force at `step`: without the auto-mask before `loss.automask_from` and
     /// from `loss.automask_until` on (or, with `loss.automask_release_quantile`, from then on
     /// without it on the far pixels only).
-    fn loss_at(&self, step: usize) -> &CbwLoss {
+    pub(super) fn loss_at(&self, step: usize) -> &CbwLoss {
         let l = &self.config.loss;
         if let Some(released) = &self.released_loss {
             if l.automask_until.is_some_and(|u| step >= u) {
@@ -934,38 +668,6 @@ impl<B: AutodiffBackend> Trainer<B> {
         Ok((model, optim, state, average))
     }
 
-    /// The depth of `model` on the lidar split, scored with the Eigen protocol (cap 80 m,
-    /// per-image median scaling), as a metrics-log record.
-    fn score_lidar(
-        &self,
-        lidar: &LidarSplit,
-        model: &CbwModel<B>,
-        step: usize,
-    ) -> Result<LogRecord> {
-        let protocol = Protocol::Eigen;
-        let opts = ProtocolOptions {
-            protocol,
-            cap: protocol.default_cap(),
-            median_scaling: true,
-        };
-        let scores = lidar.score(&model.valid().depth, &self.device, &opts)?;
-        let m = &scores.metrics;
-        tracing::info!(
-            "step {step}: lidar ({} frames of {}, {}): AbsRel {:.4}, RMSE {:.3}, δ1 {:.3}",
-            scores.images,
-            lidar.split_file.display(),
-            protocol.name(),
-            m.abs_rel,
-            m.rmse,
-            m.a1
-        );
-        Ok(LogRecord::Lidar {
-            step,
-            protocol,
-            scores,
-        })
-    }
-
     /// The model evaluations score: the weight average when there is one (else `model`), its
     /// BatchNorm statistics re-estimated over `recent` (the last training batches; see
     /// [`recalibrate_batch_norm`]) when `bn_recalibration` is set.
@@ -1011,175 +713,5 @@ impl<B: AutodiffBackend> Trainer<B> {
         observer.on_checkpoint(&dir);
         summary.checkpoint = Some(dir);
         Ok(())
-    }
-
-    /// Writes `RUN/pictures/loss.png` (and `loss.svg`) from the metrics log, plus a validation
-    /// point not yet logged: the training loss, the validation loss, the validation depth
-    /// metrics when the run has ground truth, and the learning rate's schedule so far.
-    fn write_loss_curve(&self, pending: Option<(usize, f32, Option<DepthMetrics>)>) -> Result<()> {
-        let path = self.run_dir.join(super::metrics_log::METRICS_FILE);
-        if !path.exists() {
-            return Ok(());
-        }
-        let mut data = crate::viz::LossCurveData {
-            run: self
-                .run_dir
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_else(|| self.run_dir.display().to_string()),
-            ..Default::default()
-        };
-        let add_val = |data: &mut crate::viz::LossCurveData,
-                       step: usize,
-                       loss: f32,
-                       depth: Option<DepthMetrics>| {
-            data.val.push((step, loss));
-            if let Some(d) = depth {
-                data.val_depth.push((step, d.abs_rel, d.a1));
-            }
-        };
-        for r in MetricsLog::read(&path)? {
-            match r {
-                LogRecord::Train { step, total, .. } => data.train.push((step, total)),
-                LogRecord::Validation {
-                    step, loss, depth, ..
-                } => add_val(&mut data, step, loss, depth),
-                // The lidar curve is the validation depth of a KITTI raw run (whose
-                // validation snippets have no depth maps of their own).
-                LogRecord::Lidar { step, scores, .. } => {
-                    data.val_depth
-                        .push((step, scores.metrics.abs_rel, scores.metrics.a1))
-                }
-                LogRecord::Test { .. } => {}
-            }
-        }
-        if let Some((step, loss, depth)) = pending {
-            add_val(&mut data, step, loss, depth);
-        }
-        // The schedule up to the last step logged (about 400 points).
-        if let Some(last) = data.train.last().map(|p| p.0) {
-            let total = self.total_steps();
-            let every = (last / 400).max(1);
-            data.learning_rate = (0..=last)
-                .filter(|s| s % every == 0 || *s == last)
-                .map(|s| (s, self.config.train.learning_rate_at(s, total)))
-                .collect();
-        }
-        let dir = self.run_dir.join("pictures");
-        std::fs::create_dir_all(&dir).map_err(|e| CbwError::io(&dir, e))?;
-        crate::viz::loss_figure(&data).save(&dir.join("loss.png"))
-    }
-
-    /// Validation loss (and depth metrics when ground truth exists) over the validation split.
-    fn validate(
-        &self,
-        model: &CbwModel<B>,
-        epoch: usize,
-        step: usize,
-    ) -> Result<Option<ValidationReport>> {
-        let Some(val) = &self.val else {
-            return Ok(None);
-        };
-        let inner = model.valid();
-        let n = self
-            .config
-            .train
-            .val_max_snippets
-            .unwrap_or(val.len())
-            .min(val.len())
-            .max(1);
-        // Evenly spaced snippets, so a capped validation still spans every sequence.
-        let picks: Vec<usize> = (0..n).map(|i| i * val.len() / n).collect();
-        let bs = self.config.train.batch_size;
-        let mut loss_sum = 0.0f64;
-        let mut batches = 0usize;
-        let mut metrics = DepthMetricsAccumulator::default();
-        let opts = DepthEvalOptions::default();
-        // A panel of the first few validation targets: input | predicted depth (| ground truth).
-        let mut panel_rows = Vec::new();
-        let mut pictures = Vec::new();
-        // The loss in force at this step (validation of a warm-up step skips the auto-mask too).
-        let in_force = self.loss_at(step);
-        let mut with_maps = in_force.clone();
-        with_maps.collect_maps = true;
-        for (k, chunk) in picks.chunks(bs).enumerate() {
-            let host = val.load(chunk)?;
-            let batch = host.to_device::<B::InnerBackend>(&self.device);
-            // The first batch keeps the loss's maps, for the occlusion pictures.
-            let loss = if k == 0 { &with_maps } else { in_force };
-            let pass = forward_loss(&inner, &batch, loss, self.config.model.inverse_pose);
-            if k == 0 {
-                pictures.extend(occlusion_pictures(&pass.loss, host.height, host.width)?);
-            }
-            let values = pass.loss.breakdown.values();
-            if let Some((term, value)) = values.first_non_finite() {
-                return Err(CbwError::NonFiniteLoss {
-                    step,
-                    term: format!("validation {term}"),
-                    value,
-                    weights: crate::models::first_non_finite_param(&inner),
-                });
-            }
-            loss_sum += values.total as f64;
-            batches += 1;
-            if panel_rows.len() < VAL_PANEL_ROWS {
-                let pred = crate::host_values(pass.tgt_depth.clone())?;
-                let (h, w) = (host.height, host.width);
-                let tgt = &host.frames[host.target_slot()];
-                for b in 0..host.batch.min(VAL_PANEL_ROWS - panel_rows.len()) {
-                    use crate::viz::{disparity_top, ColourBar, Panel};
-                    let d = &pred[b * h * w..(b + 1) * h * w];
-                    let mut row = vec![
-                        Panel::new(
-                            format!("input: validation snippet {}", chunk[b]),
-                            Picture::from_planar(h, w, &tgt[b * 3 * h * w..(b + 1) * 3 * h * w]),
-                        ),
-                        Panel::new("predicted depth", Picture::from_depth(h, w, d))
-                            .with_bar(ColourBar::depth(disparity_top(d), "model units")),
-                    ];
-                    if let Some(gt) = &host.gt_depth {
-                        let g = &gt[b * h * w..(b + 1) * h * w];
-                        row.push(
-                            Panel::new("ground truth", Picture::from_depth(h, w, g))
-                                .with_bar(ColourBar::depth(disparity_top(g), "m")),
-                        );
-                    }
-                    panel_rows.push(row);
-                }
-            }
-            if let Some(gt) = &host.gt_depth {
-                let pred = crate::host_values(pass.tgt_depth)?;
-                let px = host.height * host.width;
-                for b in 0..host.batch {
-                    metrics.add(
-                        &gt[b * px..(b + 1) * px],
-                        &pred[b * px..(b + 1) * px],
-                        None,
-                        &opts,
-                        chunk[b],
-                    )?;
-                }
-            }
-        }
-        let dir = self.run_dir.join("pictures");
-        std::fs::create_dir_all(&dir).map_err(|e| CbwError::io(&dir, e))?;
-        // Input | predicted depth (| ground truth) per row, titled, with colour bars.
-        let columns = panel_rows.first().map_or(1, Vec::len);
-        let panel = crate::viz::composite(&panel_rows.concat(), columns);
-        panel.save(&dir.join(format!("val_epoch_{epoch:03}.png")))?;
-        pictures.insert(0, ("val/depth".to_string(), panel));
-        let depth = metrics.mean();
-        self.write_loss_curve(Some((
-            step,
-            (loss_sum / batches.max(1) as f64) as f32,
-            depth,
-        )))?;
-        Ok(Some(ValidationReport {
-            epoch,
-            step,
-            loss: (loss_sum / batches.max(1) as f64) as f32,
-            depth,
-            pictures,
-        }))
     }
 }
