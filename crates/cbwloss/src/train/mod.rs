@@ -4,6 +4,7 @@
 pub mod average;
 pub mod checkpoint;
 pub mod clip;
+pub mod gradients;
 pub mod lock;
 pub mod metrics_log;
 pub mod model;

@@ -444,7 +444,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                     step: state.step,
                     term: term.to_string(),
                     value,
-                    weights: crate::models::first_non_finite_param(&model),
+                    weights: super::gradients::first_non_finite_param(&model),
                 });
             }
             if !warned_runaway && depth_mean.is_some_and(|d| d > RUNAWAY_DEPTH_MEAN) {
@@ -474,10 +474,10 @@ impl<B: AutodiffBackend> Trainer<B> {
             // backward pass); applying it would poison every weight. Skip such an update and
             // say so; the run stops only if it keeps happening. The global norm is one read
             // per step; only when it is not finite are the gradients searched for culprits.
-            let grad_norm = crate::models::global_grad_norm(&model, &grads);
+            let grad_norm = super::gradients::global_grad_norm(&model, &grads);
             let bad = match grad_norm {
                 Some(_) => Vec::new(),
-                None => crate::models::non_finite_grads(&model, &grads),
+                None => super::gradients::non_finite_grads(&model, &grads),
             };
             let mut grad_clip_factor = None;
             if bad.is_empty() {
@@ -485,7 +485,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                     let d = clip.apply(norm, state.grad_norm_average);
                     state.grad_norm_average = Some(d.running);
                     if d.factor < 1.0 {
-                        crate::models::scale_grads(&model, &mut grads, d.factor as f32);
+                        super::gradients::scale_grads(&model, &mut grads, d.factor as f32);
                         grad_clip_factor = Some(d.factor as f32);
                     }
                 }
@@ -499,7 +499,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                 } else {
                     // CameraNet's gradients go through a second step at its own rate; the
                     // optimizer's state is per parameter, so the split changes nothing else.
-                    let camera = crate::models::take_grads(&model.camera, &mut grads);
+                    let camera = super::gradients::take_grads(&model.camera, &mut grads);
                     model = optim.step(lr, model, grads);
                     model = optim.step(lr * pose_factor, model, camera);
                 }
@@ -519,7 +519,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                         step: state.step,
                         term: format!("gradient of `{}`", bad[0]),
                         value: f32::NAN,
-                        weights: crate::models::first_non_finite_param(&model),
+                        weights: super::gradients::first_non_finite_param(&model),
                     });
                 }
             }

@@ -190,7 +190,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                     step,
                     term: format!("validation {term}"),
                     value,
-                    weights: crate::models::first_non_finite_param(&inner),
+                    weights: super::gradients::first_non_finite_param(&inner),
                 });
             }
             loss_sum += values.total as f64;

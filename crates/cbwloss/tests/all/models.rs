@@ -240,10 +240,10 @@ fn non_finite_gradients_are_found_and_named() {
     let lin = LinearConfig::new(3, 2).init::<crate::common::B>(&crate::common::dev());
     let x = crate::common::tensor(vec![1.0, 2.0, 3.0], [1, 3]);
     let grads = GradientsParams::from_grads(lin.forward(x).sum().backward(), &lin);
-    assert!(cbwloss::models::non_finite_grads(&lin, &grads).is_empty());
+    assert!(cbwloss::train::gradients::non_finite_grads(&lin, &grads).is_empty());
     let bad = crate::common::tensor(vec![1.0, f32::INFINITY, 3.0], [1, 3]);
     let grads = GradientsParams::from_grads(lin.forward(bad).sum().backward(), &lin);
-    let names = cbwloss::models::non_finite_grads(&lin, &grads);
+    let names = cbwloss::train::gradients::non_finite_grads(&lin, &grads);
     assert_eq!(names.len(), 1, "{names:?}"); // the weight's gradient holds inf; the bias's is 1
 }
 
@@ -255,17 +255,17 @@ fn the_global_gradient_norm_takes_every_tensor_and_scaling_scales_them_all() {
     let lin = LinearConfig::new(3, 2).init::<crate::common::B>(&crate::common::dev());
     let x = crate::common::tensor(vec![1.0, 2.0, 3.0], [1, 3]);
     let mut grads = GradientsParams::from_grads(lin.forward(x).sum().backward(), &lin);
-    let norm = cbwloss::models::global_grad_norm(&lin, &grads).expect("a finite norm");
+    let norm = cbwloss::train::gradients::global_grad_norm(&lin, &grads).expect("a finite norm");
     assert!((norm - 30f64.sqrt()).abs() < 1e-5, "{norm}");
-    cbwloss::models::scale_grads(&lin, &mut grads, 0.5);
-    let half = cbwloss::models::global_grad_norm(&lin, &grads).expect("a finite norm");
+    cbwloss::train::gradients::scale_grads(&lin, &mut grads, 0.5);
+    let half = cbwloss::train::gradients::global_grad_norm(&lin, &grads).expect("a finite norm");
     assert!((half - 30f64.sqrt() / 2.0).abs() < 1e-5, "{half}");
     let bias = grads
         .get::<crate::common::Inner, 1>(lin.bias.as_ref().expect("a bias").id)
         .expect("the bias's gradient");
     assert_eq!(crate::common::to_vec(bias), vec![0.5, 0.5]);
     assert_eq!(
-        cbwloss::models::global_grad_norm(&lin, &GradientsParams::new()),
+        cbwloss::train::gradients::global_grad_norm(&lin, &GradientsParams::new()),
         None,
         "no gradient, no norm"
     );
