@@ -25,24 +25,27 @@ pub struct Recipe {
 pub const RECIPES: [Recipe; 2] = [
     Recipe {
         name: "paper",
-        summary: "the paper's CbwLoss and training settings (the default on the built-in world)",
+        summary: "the paper's CbwLoss and training settings (the default on the built-in world \
+                  and on kitti-odom)",
         toml: include_str!("../recipes/paper.toml"),
     },
     Recipe {
         name: "real-video",
         summary: "the paper's loss + auto-mask + a frame stride from the motion (the default on \
-                  real data: kitti-raw, kitti-odom, ddad, folder)",
+                  kitti-raw, ddad and folder)",
         toml: include_str!("../recipes/real-video.toml"),
     },
 ];
 
-/// The recipe `cbw train` uses when none is named: `paper` on the built-in world, `real-video`
-/// on real data (where the paper's recipe runs the depth to the cap on slow driving; see the
-/// recipe's comments).
+/// The recipe `cbw train` uses when none is named: `real-video` on KITTI raw, DDAD and your
+/// own frames (where the paper's recipe runs the depth to the cap on slow driving in traffic;
+/// see the recipe's comments), `paper` on the built-in world and on KITTI odometry (recorded
+/// at driving speed; there the auto-mask from step 0 sent CameraNet's 5-frame ATE to 1.0-1.3
+/// where the paper's recipe scores 0.016-0.072: research/issue40, Finding 5).
 pub fn default_for(dataset: DatasetKind) -> &'static Recipe {
     match dataset {
-        DatasetKind::Synthetic => &RECIPES[0],
-        _ => &RECIPES[1],
+        DatasetKind::Synthetic | DatasetKind::KittiOdom => &RECIPES[0],
+        DatasetKind::KittiRaw | DatasetKind::Ddad | DatasetKind::Folder => &RECIPES[1],
     }
 }
 

@@ -72,9 +72,9 @@ pub struct TrainArgs {
     #[arg(long)]
     preset: Option<Preset>,
     /// A recipe (`cbw recipes` lists them) or a TOML file of one: the layer of settings under
-    /// --config and the flags. Default: `paper` on the built-in world, `real-video` on real
-    /// data (the paper's loss + auto-mask + a frame stride from the motion, without which the
-    /// depth runs to the cap on slow driving).
+    /// --config and the flags. Default: `real-video` on kitti-raw, ddad and folder (the
+    /// paper's loss + auto-mask + a frame stride from the motion, without which the depth runs
+    /// to the cap on slow driving), `paper` on synthetic and kitti-odom.
     #[arg(long, value_name = "NAME|FILE")]
     recipe: Option<String>,
     /// A TOML file overriding the recipe (unknown keys are an error).

@@ -357,15 +357,16 @@ fn recipes_layer_over_the_defaults_and_real_data_defaults_to_real_video() {
             .unwrap(),
         Config::default()
     );
-    // Real data gets the real-video recipe: auto-mask (with the DSC) and a motion stride.
+    // Real video gets the real-video recipe: auto-mask (with the DSC) and a motion stride;
+    // KITTI odometry, recorded at driving speed, the paper's.
     for kind in [
         DatasetKind::KittiRaw,
-        DatasetKind::KittiOdom,
         DatasetKind::Ddad,
         DatasetKind::Folder,
     ] {
         assert_eq!(recipes::default_for(kind).name, "real-video");
     }
+    assert_eq!(recipes::default_for(DatasetKind::KittiOdom).name, "paper");
     let real = recipes::find("real-video").expect("shipped");
     let c = Config::default()
         .with_toml_layer(real.toml, "real-video")
