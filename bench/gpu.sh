@@ -20,6 +20,6 @@ $CBW bench --device cuda --size 128x416 --backbone resnet18 --batch-size 2 \
   2>&1 | tee "$OUT/bench_128x416_rn18.txt"
 $CBW synth --out "$OUT/world" --sequences 8 --frames 40 --size 128x416 2>&1 | tail -1
 /usr/bin/time -v $CBW train --device cuda --data "$OUT/world" --run-dir "$OUT/run" \
-  --size 128x416 --max-steps 300 --checkpoint-every 100 2> "$OUT/train_time.txt" | tail -3
+  --size 128x416 --max-steps 300 --set train.checkpoint_every=100 2> "$OUT/train_time.txt" | tail -3
 tail -n 3 "$OUT/run/metrics.jsonl" > "$OUT/train_last_steps.jsonl"
 echo "done: $OUT"

@@ -9,7 +9,7 @@ shift 3
 every=${EVERY:-100}
 odom=$DATA/kitti-odometry-gray
 "$CBW" train --dataset kitti-odom --data "$odom" --size "${SIZE:-96x320}" --max-steps "$steps" \
-  --seed "$seed" --run-dir "$run" --checkpoint-every "$every" --set train.keep_checkpoints=1000 \
+  --seed "$seed" --run-dir "$run" --set train.checkpoint_every="$every" --set train.keep_checkpoints=1000 \
   "$@" > "$run.log" 2>&1 || exit 1
 for ckpt in "$run"/checkpoints/step-*; do
   step=$(basename "$ckpt")

@@ -374,7 +374,7 @@ fn demo_writes_a_scored_report_and_pictures() {
 }
 
 #[test]
-fn demo_trains_the_chosen_camera_net() {
+fn demo_layers_its_recipe_then_the_flags_then_set() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (out, world) = (tmp.path().join("run"), tmp.path().join("world"));
     let args = tiny_world_run(
@@ -382,24 +382,38 @@ fn demo_trains_the_chosen_camera_net() {
         &out,
         &world,
         1,
-        &["--pose-net", "resnet18", "--set", "train.weight_decay=0.02"],
+        &[
+            "--recipe",
+            "long-run",
+            "--set",
+            "model.pose_net=resnet18",
+            "--set",
+            "train.weight_decay=0.02",
+        ],
     );
     let o = cbw(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(o.status.success(), "demo failed: {}", stderr(&o));
     let config = cbwloss::config::Config::from_run_dir(&out).expect("config.toml");
+    // `--set` reaches any key, after the flags.
     assert_eq!(
         config.model.pose_net,
         cbwloss::models::PoseNetKind::Resnet18
     );
-    // `--set` reaches any key, after the flags.
     assert_eq!(config.train.weight_decay, 0.02);
+    // The recipe's keys, over the demo's budget (which long-run extends), under the flags.
+    assert_eq!(config.loss.automask_until, Some(3000));
+    assert!(config.loss.min_reprojection);
+    assert_eq!(config.train.learning_rate, 5e-4);
+    assert_eq!(config.train.weight_average, 0.99);
+    assert_eq!(config.train.max_steps, Some(1));
+    assert_eq!((config.data.height, config.data.width), (64, 128));
     let bad = cbw(&["demo", "--set", "train.weight_decy=1"]);
     assert!(
         !bad.status.success() && stderr(&bad).contains("weight_decy"),
         "{}",
         stderr(&bad)
     );
-    let bad = cbw(&["demo", "--pose-net", "pn9"]);
+    let bad = cbw(&["demo", "--set", "model.pose_net=pn9"]);
     assert!(
         !bad.status.success() && stderr(&bad).contains("pn9"),
         "{}",
@@ -1337,4 +1351,30 @@ fn recipes_lists_the_shipped_recipes_and_shows_one() {
     );
     let out = cbw(&["recipes", "--show", "fast"]);
     assert!(!out.status.success() && stderr(&out).contains("real-video"));
+}
+
+#[test]
+fn training_commands_list_about_twenty_flags_and_reach_the_rest_by_key() {
+    for command in ["train", "demo", "ablate"] {
+        let out = cbw(&[command, "--help"]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let text = String::from_utf8_lossy(&out.stdout);
+        let flags: Vec<&str> = text
+            .lines()
+            .map(str::trim_start)
+            .filter(|l| l.starts_with("--") || l.starts_with("-h"))
+            .collect();
+        assert!(
+            flags.len() <= 22,
+            "{command}: {} flags\n{}",
+            flags.len(),
+            flags.join("\n")
+        );
+        for shared in ["--recipe", "--config", "--set", "--seed", "--max-steps"] {
+            assert!(
+                flags.iter().any(|f| f.starts_with(shared)),
+                "{command} lacks {shared}"
+            );
+        }
+    }
 }

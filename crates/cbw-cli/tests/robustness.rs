@@ -55,8 +55,8 @@ fn train_args(world: &Path, run: &Path, steps: usize) -> Vec<String> {
         "64x128",
         "--max-steps",
         &steps.to_string(),
-        "--checkpoint-every",
-        "1",
+        "--set",
+        "train.checkpoint_every=1",
     ]
     .map(String::from)
     .to_vec()
@@ -514,7 +514,11 @@ fn settings_out_of_range_and_sizes_the_networks_cannot_take_are_refused() {
             "100000",
             "larger than the training set (3 snippets)",
         ),
-        ("--max-zoom", "3", "max_scale = 3 must be in [1, 2]"),
+        (
+            "--set",
+            "data.augment.max_scale=3",
+            "max_scale = 3 must be in [1, 2]",
+        ),
     ] {
         let mut args = train_args(&world, &run, 2);
         args.extend([flag.to_string(), value.to_string()]);

@@ -456,6 +456,8 @@ impl Config {
 
     /// This configuration with one setting changed by its dotted key, as `--set KEY=VALUE`
     /// writes it: `train.learning_rate=5e-5`, `loss.automask=true`, `data.val_split=val.txt`.
+    /// `loss.preset=NAME` drops explicit weights (the preset's apply); `loss.weights.NAME=W`
+    /// changes one weight and keeps the preset's others.
     /// The value is read as a TOML value (number, boolean, string, array) and, when it is not
     /// one, as a string. An unknown key or a value of the wrong type is an error naming it.
     pub fn with_set(&self, assignment: &str) -> Result<Config> {
@@ -481,6 +483,21 @@ impl Config {
             .unwrap_or_else(|| toml::Value::String(raw.to_string()));
         let mut root = toml::Value::try_from(self)
             .map_err(|e| invalid(format!("cannot represent the configuration: {e}")))?;
+        if let Some(loss) = root.get_mut("loss").and_then(|l| l.as_table_mut()) {
+            match parts[..] {
+                // A new preset brings its own weights, as `--preset` does.
+                ["loss", "preset"] => {
+                    loss.remove("weights");
+                }
+                // One weight changed on top of the preset's others.
+                ["loss", "weights", _] if !loss.contains_key("weights") => {
+                    let weights = toml::Value::try_from(self.loss.resolved_weights())
+                        .map_err(|e| invalid(format!("cannot represent the weights: {e}")))?;
+                    loss.insert("weights".into(), weights);
+                }
+                _ => {}
+            }
+        }
         let mut node = &mut root;
         for (i, part) in parts.iter().enumerate() {
             let table = node.as_table_mut().ok_or_else(|| {

@@ -25,13 +25,16 @@ pub fn run(args: AblateArgs) -> Result<()> {
     if args.presets.is_empty() {
         bail!("--presets: name at least one preset");
     }
+    if args.common.settings.preset.is_some() {
+        bail!("--preset names one preset; `cbw ablate` trains each of --presets");
+    }
     super::train::install_ctrlc()?;
     let mut rows = Vec::new();
     for preset in &args.presets {
         tracing::info!("preset {preset}: {}", preset.paper_label());
         let opts = args
             .common
-            .options(*preset, args.out.join(preset.name()), 2)?;
+            .options(Some(*preset), args.out.join(preset.name()), 2)?;
         let Some(report) = run_one(&opts)? else {
             return Err(super::Interrupted {
                 resume_with: "cbw ablate with the same flags".into(),

@@ -9,6 +9,7 @@ pub mod infer;
 pub mod interop;
 pub mod presets;
 pub mod recipes;
+pub mod settings;
 pub mod synth;
 pub mod train;
 

@@ -1,4 +1,4 @@
-//! The patched CPU backend (`vendor/burn-flex`, see its PATCHES.md) against independent
+//! The patched CPU backend (`vendor/burn-flex`, see `vendor/patches/PATCHES.md`) against independent
 //! references: 2D convolution forward, input gradient, weight gradient and bias gradient
 //! against direct f64 loops written here, for strides, paddings (including padding beyond the
 //! kernel's reach), dilation, groups, 1x1 and even kernels, multi-tile images and the batched

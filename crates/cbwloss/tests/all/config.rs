@@ -343,7 +343,7 @@ fn recipes_layer_over_the_defaults_and_real_data_defaults_to_real_video() {
     // Every shipped recipe parses, resolves, and says what it is for.
     for r in &recipes::RECIPES {
         let c = Config::default()
-            .with_toml_layer(r.toml, r.name)
+            .with_recipe(r.name)
             .unwrap_or_else(|e| panic!("{}: {e}", r.name));
         c.resolve().unwrap_or_else(|e| panic!("{}: {e}", r.name));
         assert!(!r.summary.is_empty());
@@ -386,4 +386,82 @@ fn recipes_layer_over_the_defaults_and_real_data_defaults_to_real_video() {
     // An unknown name that is no file lists the recipes.
     let e = recipes::load("fast").expect_err("unknown").to_string();
     assert!(e.contains("paper") && e.contains("real-video"), "{e}");
+}
+
+#[test]
+fn a_recipe_extends_its_base_and_a_cycle_is_refused() {
+    use cbwloss::recipes;
+    // long-run is the demo's budget with issue 15's additions: the demo's keys where it is
+    // silent, its own where it speaks.
+    let demo = Config::default().with_recipe("demo").expect("demo");
+    let long = Config::default().with_recipe("long-run").expect("long-run");
+    assert_eq!(long.train.learning_rate, demo.train.learning_rate);
+    assert_eq!(long.train.weight_average, 0.99);
+    assert_eq!((long.data.height, long.data.width), (64, 160));
+    assert_eq!(long.train.max_steps, Some(4000));
+    assert_eq!(long.loss.automask_until, Some(3000));
+    let names: Vec<String> = recipes::chain("long-run")
+        .expect("chain")
+        .into_iter()
+        .map(|l| l.source)
+        .collect();
+    assert_eq!(names, ["demo", "long-run"]);
+    // A file may extend a shipped recipe, or another file; a cycle is an error naming it.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (dir.path().join("a.toml"), dir.path().join("b.toml"));
+    std::fs::write(
+        &a,
+        format!("extends = \"{}\"\n[train]\nseed = 7\n", b.display()),
+    )
+    .unwrap();
+    std::fs::write(
+        &b,
+        "extends = \"long-run\"\n[train]\nseed = 3\nbeta1 = 0.8\n",
+    )
+    .unwrap();
+    let c = Config::default()
+        .with_recipe(a.to_str().unwrap())
+        .expect("a <- b <- long-run <- demo");
+    assert_eq!((c.train.seed, c.train.beta1), (7, 0.8));
+    assert_eq!(c.train.max_steps, Some(4000));
+    std::fs::write(&b, format!("extends = \"{}\"\n", a.display())).unwrap();
+    let e = Config::default()
+        .with_recipe(a.to_str().unwrap())
+        .expect_err("cycle")
+        .to_string();
+    assert!(e.contains("extends itself"), "{e}");
+    std::fs::write(&b, "extends = 3\n").unwrap();
+    let e = Config::default()
+        .with_recipe(b.to_str().unwrap())
+        .expect_err("not a name")
+        .to_string();
+    assert!(e.contains("extends") && e.contains("b.toml"), "{e}");
+}
+
+#[test]
+fn a_preset_brings_its_weights_and_one_weight_can_be_set_on_top() {
+    use cbwloss::losses::Preset;
+    // One weight over the preset's others.
+    let c = Config::default()
+        .with_set("loss.weights.dsc_tgt=0.2")
+        .expect("one weight");
+    let mut expected = Preset::Full.weights();
+    expected.dsc_tgt = 0.2;
+    assert_eq!(c.loss.resolved_weights(), expected);
+    // A new preset drops explicit weights, by --set and by a layer that names no weights.
+    let c2 = c.with_set("loss.preset=baseline").expect("preset");
+    assert_eq!(c2.loss.resolved_weights(), Preset::Baseline.weights());
+    let c3 = c
+        .with_toml_layer("[loss]\npreset = \"lp-bi\"\n", "mine.toml")
+        .expect("layer");
+    assert_eq!(c3.loss.resolved_weights(), Preset::LpBi.weights());
+    // The monodepth2-like recipe names its weights and keeps them.
+    let md2 = Config::default()
+        .with_recipe("monodepth2-like")
+        .expect("recipe");
+    let w = md2.loss.resolved_weights();
+    assert_eq!(
+        (w.photo_tgt, w.photo_ref, w.smooth_depth_tgt),
+        (1.0, 0.0, 0.001)
+    );
 }
