@@ -24,12 +24,23 @@ pub fn predict_depth<B: Backend>(
     device: &Device<B>,
 ) -> Result<Vec<f32>> {
     let (mh, mw) = model_size;
-    let input = resize_planar(image, mh, mw);
-    let x = Tensor::<B, 4>::from_data(TensorData::new(input, [1, 3, mh, mw]), device);
-    let depth = crate::host_values(net.forward(x).depth())?;
+    let depth = depth_at_input_size(net, resize_planar(image, mh, mw), model_size, device)?;
     let disp: Vec<f32> = depth.iter().map(|d| 1.0 / d).collect();
     let disp = resize_bilinear_half_pixel(&disp, mh, mw, image.height, image.width);
     Ok(disp.iter().map(|d| scale / d).collect())
+}
+
+/// DepthNet's finest depth of one image already at the network's input size `(h, w)` (planar
+/// RGB in [0, 1], `3·h·w` values): `h·w` values at that size. The one prediction path of
+/// inference, the KITTI lidar evaluation and the DDAD evaluation.
+pub fn depth_at_input_size<B: Backend>(
+    net: &DepthNet<B>,
+    planar: Vec<f32>,
+    (h, w): (usize, usize),
+    device: &Device<B>,
+) -> Result<Vec<f32>> {
+    let x = Tensor::<B, 4>::from_data(TensorData::new(planar, [1, 3, h, w]), device);
+    crate::host_values(net.forward(x).depth())
 }
 
 /// Bilinear (half-pixel) resize of a planar RGB image to `h x w`, channel by channel.

@@ -15,7 +15,7 @@ use cbwloss::{
         pose::{positions_relative_to_first, steps_of},
         protocol::{
             score_predictions, GroundTruthMap, PredictionMap, Protocol, ProtocolOptions,
-            ProtocolScorer, ProtocolScores,
+            ProtocolScores,
         },
         split::{ate_scores, evaluate_depth, predict_frame_steps, window_ates, AteScores},
         trajectory::{score_trajectory, Trajectory, TrajectoryFormat, TrajectoryScores},
@@ -488,51 +488,27 @@ fn ddad_checkpoint_depth(
             index.path.display()
         );
     }
-    let (h, w) = (config.data.height, config.data.width);
     let cap = a.cap.unwrap_or(protocol.default_cap());
-    let mut scorer = ProtocolScorer::new(ProtocolOptions {
+    let bar = progress::bar(samples.len() as u64, "depth");
+    let opts = ProtocolOptions {
         protocol,
         cap,
         median_scaling,
-    });
-    let bar = progress::bar(samples.len() as u64, "depth");
-    for s in &samples {
-        let img = image_io::read_rgb_resized(&s.sample.image, h, w)?;
-        let x = burn::tensor::Tensor::<cbwloss::CpuBackend, 4>::from_data(
-            burn::tensor::TensorData::new(img.data, [1, 3, h, w]),
-            &device,
-        );
-        let pred = cbwloss::host_values(model.depth.forward(x).depth())?;
-        let gt = s.depth_map()?;
-        scorer
-            .add(
-                &PredictionMap {
-                    height: h,
-                    width: w,
-                    values: &pred,
-                    disparity: false,
-                },
-                &GroundTruthMap {
-                    height: s.projection.height,
-                    width: s.projection.width,
-                    values: &gt,
-                },
-            )
-            .with_context(|| {
-                format!(
-                    "{} against the lidar {}",
-                    s.sample.image.display(),
-                    s.point_cloud.display()
-                )
-            })?;
-        bar.inc(1);
-    }
+    };
+    let scores = cbwloss::eval::ddad_lidar::score_samples(
+        &model.depth,
+        &device,
+        &samples,
+        (config.data.height, config.data.width),
+        opts,
+        |_| bar.inc(1),
+    )?;
     bar.finish_and_clear();
     Ok(DepthReport {
         protocol,
         cap,
         median_scaling,
-        scores: scorer.finish()?,
+        scores,
         moving_objects: None,
         moving_objects_image_scaled: None,
     })

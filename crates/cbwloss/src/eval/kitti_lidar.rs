@@ -9,7 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::tensor::{backend::Backend, Device, Tensor, TensorData};
+use burn::tensor::{backend::Backend, Device};
 
 use super::protocol::{
     GroundTruthMap, PredictionMap, ProtocolOptions, ProtocolScorer, ProtocolScores,
@@ -155,8 +155,12 @@ impl LidarSplit {
         let (h, w) = (self.height, self.width);
         let mut out = Vec::with_capacity(self.images.len());
         for (i, img) in self.images.iter().enumerate() {
-            let x = Tensor::<B, 4>::from_data(TensorData::new(img.clone(), [1, 3, h, w]), device);
-            out.push(crate::host_values(net.forward(x).depth())?);
+            out.push(crate::infer::depth_at_input_size(
+                net,
+                img.clone(),
+                (h, w),
+                device,
+            )?);
             progress(i + 1);
         }
         Ok(out)

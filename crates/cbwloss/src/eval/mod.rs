@@ -1,6 +1,7 @@
 //! Evaluation: depth metrics with median scaling (SPEC §8) and the snippet ATE. Training-time
 //! validation and the demo's report use the same code.
 
+pub mod ddad_lidar;
 pub mod depth_metrics;
 pub mod kitti_lidar;
 pub mod pose;
