@@ -1,6 +1,8 @@
 //! The run configuration: defaults written once here; a TOML file overrides them (unknown keys
 //! are an error naming the key); the resolved configuration is saved in the run directory
 //! before step 0 and read back by resume, evaluation and inference.
+//!
+//! Longer than 600 lines as one idea: every setting, its default and its check, in one place.
 
 use std::path::{Path, PathBuf};
 

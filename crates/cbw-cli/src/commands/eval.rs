@@ -1,4 +1,7 @@
 //! `cbw eval`: depth protocols, pose metrics and the KITTI and DDAD ground-truth exports.
+//!
+//! Longer than 600 lines as one idea: the three `cbw eval` commands' flags, checks and reports;
+//! the evaluation loops are in `cbwloss::eval`.
 
 use std::path::{Path, PathBuf};
 

@@ -5,6 +5,8 @@
 //! entries whose snippet would cross a drive boundary. For DDAD: scenes the index lists that are
 //! not on disk, samples with missing datums, calibration without the chosen camera (or the
 //! lidar), point clouds that are not `N x C` (C >= 3) float arrays, images of the wrong size.
+//!
+//! Longer than 600 lines as one idea: one check per layout, each reporting in the same form.
 
 use std::path::{Path, PathBuf};
 

@@ -2,6 +2,9 @@
 //! a folder (or video) of your own frames. Each reads the official layout directly, with no
 //! preprocessing step, and yields [`Sequence`]s split into train / val / test.
 //!
+//! Longer than 600 lines as one idea: the readers of the layouts, about a third of it the layouts'
+//! documentation; DDAD's reader is `ddad/`.
+//!
 //! # KITTI raw (`kitti-raw`)
 //! ```text
 //! ROOT/2011_09_26/calib_cam_to_cam.txt          P_rect_02 (intrinsics), S_rect_02 (size)

@@ -1,6 +1,9 @@
 //! The CbwLoss (paper eq. cbwloss, total): `L_total = L_photo^biw + L_feat^bi + L_dsc^bi + L_s^bi`,
 //! combined from the term modules into a typed breakdown of named terms.
 //!
+//! Longer than 600 lines as one idea: the paper's total loss, term by term in both directions;
+//! each term's computation is in its own module.
+//!
 //! Directions: **ref->tgt** lives on the target grid (the target depth and `T_tgt_to_ref` warp
 //! `I_ref` into `Î_tgt`); **tgt->ref** lives on the reference grid (the reference depth and
 //! `T_ref_to_tgt` warp `I_tgt` into `Î_ref`). Aggregation: see [`crate::losses`].

@@ -1,5 +1,8 @@
 //! The training loop: batches prefetched on a background thread, AdamW, per-step metrics log,
 //! validation every epoch, atomic checkpoints, clean stop on request, NaN/Inf detection.
+//!
+//! Longer than 600 lines as one idea, the loop: a step, its schedule, when to checkpoint, the stop;
+//! validation, observers and sinks, splits, gradients and checkpoints are their own modules.
 
 use std::{
     collections::VecDeque,
