@@ -33,7 +33,7 @@ fn env<T: std::str::FromStr>(k: &str, d: T) -> T {
         .unwrap_or(d)
 }
 
-fn main() {
+pub fn main() {
     let world = PathBuf::from(std::env::var("WORLD").expect("WORLD"));
     let steps: usize = env("STEPS", 400);
     let mode = std::env::var("POSE").unwrap_or("net".into());

@@ -16,8 +16,8 @@ use cbwloss::{
 use std::{collections::BTreeMap, path::Path};
 type B = cbwloss::CpuBackend;
 
-fn main() {
-    let mut a = std::env::args().skip(1);
+pub fn main() {
+    let mut a = crate::args().skip(1);
     let run = a.next().expect("RUN_DIR");
     let world = a.next().expect("WORLD_DIR");
     let n: usize = a.next().map(|v| v.parse().unwrap()).unwrap_or(24);

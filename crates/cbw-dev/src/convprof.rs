@@ -13,8 +13,8 @@ fn time<F: FnMut()>(mut f: F) -> f64 {
     s.elapsed().as_secs_f64() * 1000.0 / 3.0
 }
 
-fn main() {
-    let args: Vec<usize> = std::env::args()
+pub fn main() {
+    let args: Vec<usize> = crate::args()
         .skip(1)
         .map(|a| a.parse().expect("b h w"))
         .collect();

@@ -11,9 +11,9 @@ fn t<F: FnMut()>(name: &str, mut f: F) {
     }
     println!("{name}: {:.0} ms", s.elapsed().as_secs_f64() * 500.0);
 }
-fn main() {
+pub fn main() {
     let d = Default::default();
-    let args: Vec<usize> = std::env::args()
+    let args: Vec<usize> = crate::args()
         .skip(1)
         .map(|a| a.parse().expect("h w"))
         .collect();

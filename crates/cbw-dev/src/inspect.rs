@@ -23,8 +23,8 @@ impl ModuleVisitor<B> for Show {
         );
     }
 }
-fn main() {
-    let run = std::env::args().nth(1).expect("RUN_DIR");
+pub fn main() {
+    let run = crate::args().nth(1).expect("RUN_DIR");
     let d = Default::default();
     let (_c, model) =
         cbwloss::train::checkpoint::load_run::<B>(std::path::Path::new(&run), &d).unwrap();

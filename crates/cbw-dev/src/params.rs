@@ -1,6 +1,6 @@
 //! Prints the trainable parameter counts of the networks (compare SPEC §8).
 use cbwloss::models::*;
-fn main() {
+pub fn main() {
     let d = Default::default();
     type B = cbwloss::CpuTrainBackend;
     for b in [Backbone::Resnet18, Backbone::Resnet50] {
