@@ -30,13 +30,13 @@ pub const RECIPES: [Recipe; 5] = [
     Recipe {
         name: "paper",
         summary: "the paper's CbwLoss and training settings (the default of `cbw train` on the \
-                  built-in world and on kitti-odom)",
+                  built-in world)",
         toml: include_str!("../recipes/paper.toml"),
     },
     Recipe {
         name: "real-video",
-        summary: "the paper's loss + auto-mask + a frame stride from the motion (the default of \
-                  `cbw train` on kitti-raw, ddad and folder)",
+        summary: "the paper's loss + auto-mask after a 100-step warm-up + a frame stride from \
+                  the motion (the default of `cbw train` on real data)",
         toml: include_str!("../recipes/real-video.toml"),
     },
     Recipe {
@@ -66,15 +66,17 @@ pub const EXTENDS_KEY: &str = "extends";
 /// How many recipes one `extends` chain may hold (a longer one is taken for a cycle).
 const MAX_CHAIN: usize = 8;
 
-/// The recipe `cbw train` uses when none is named: `real-video` on KITTI raw, DDAD and your
-/// own frames (where the paper's recipe runs the depth to the cap on slow driving in traffic;
-/// see the recipe's comments), `paper` on the built-in world and on KITTI odometry (recorded
-/// at driving speed; there the auto-mask from step 0 sent CameraNet's 5-frame ATE to 1.0-1.3
-/// where the paper's recipe scores 0.016-0.072: research/issue40, Finding 5).
+/// The recipe `cbw train` uses when none is named: `real-video` on real data (KITTI raw and
+/// odometry, DDAD, your own frames: there the paper's recipe runs the depth to the cap on slow
+/// driving in traffic; see the recipe's comments and research/issue40, Findings 1-6), `paper`
+/// on the built-in world (where issue 15 measured it).
 pub fn default_for(dataset: DatasetKind) -> &'static Recipe {
     match dataset {
-        DatasetKind::Synthetic | DatasetKind::KittiOdom => &RECIPES[0],
-        DatasetKind::KittiRaw | DatasetKind::Ddad | DatasetKind::Folder => &RECIPES[1],
+        DatasetKind::Synthetic => &RECIPES[0],
+        DatasetKind::KittiRaw
+        | DatasetKind::KittiOdom
+        | DatasetKind::Ddad
+        | DatasetKind::Folder => &RECIPES[1],
     }
 }
 

@@ -18,7 +18,7 @@ use crate::progress;
 /// Train DepthNet and CameraNet with the CbwLoss.
 ///
 /// Settings come from the defaults, then a recipe (`--recipe`; by default `real-video` on
-/// kitti-raw, ddad and folder, `paper` on synthetic and kitti-odom), then `--config FILE.toml`,
+/// kitti-raw, kitti-odom, ddad and folder, `paper` on synthetic), then `--config FILE.toml`,
 /// then the flags below, then `--set KEY=VALUE`; every setting has a key (RUN/config.toml lists
 /// them all). The resolved configuration is written to RUN_DIR/config.toml before the first
 /// step; checkpoints go to RUN_DIR/checkpoints/ and per-step metrics to RUN_DIR/metrics.jsonl.

@@ -357,21 +357,22 @@ fn recipes_layer_over_the_defaults_and_real_data_defaults_to_real_video() {
             .unwrap(),
         Config::default()
     );
-    // Real video gets the real-video recipe: auto-mask (with the DSC) and a motion stride;
-    // KITTI odometry, recorded at driving speed, the paper's.
+    // Real video gets the real-video recipe: auto-mask (with the DSC) after a 100-step
+    // warm-up, and a motion stride.
     for kind in [
         DatasetKind::KittiRaw,
+        DatasetKind::KittiOdom,
         DatasetKind::Ddad,
         DatasetKind::Folder,
     ] {
         assert_eq!(recipes::default_for(kind).name, "real-video");
     }
-    assert_eq!(recipes::default_for(DatasetKind::KittiOdom).name, "paper");
     let real = recipes::find("real-video").expect("shipped");
     let c = Config::default()
         .with_toml_layer(real.toml, "real-video")
         .unwrap();
     assert!(c.loss.automask && c.loss.automask_dsc);
+    assert_eq!(c.loss.automask_from, 100);
     assert_eq!(c.data.motion_stride, 0.07);
     // A layer merges table by table: a later file that sets one [loss] key keeps the rest.
     let c = c
