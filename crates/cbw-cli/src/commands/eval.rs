@@ -10,10 +10,11 @@ use cbwloss::{
     data::{
         datasets::DatasetKind,
         ddad::{self, DdadSplit},
-        image_io, kitti,
+        image_io,
         sequence::Sequence,
     },
     eval::{
+        export_gt,
         kitti_lidar::LidarSplit,
         pose::{positions_relative_to_first, steps_of},
         protocol::{
@@ -657,34 +658,6 @@ fn pose(a: PoseArgs) -> Result<()> {
 /// Writes `count` maps (`map(i)` gives the i-th, saved as `{i:06}.npy`) and the `extra` text
 /// files into `out` through a temporary sibling folder, renamed into place when everything is
 /// written (nothing half-written under `out`; an existing `out` is replaced).
-fn write_map_folder(
-    out: &Path,
-    count: usize,
-    mut map: impl FnMut(usize) -> Result<NpyArray>,
-    extra: &[(&str, String)],
-) -> Result<()> {
-    let tmp = out.with_extension("partial");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).with_context(|| format!("removing {}", tmp.display()))?;
-    }
-    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    let bar = progress::bar(count as u64, "export");
-    for i in 0..count {
-        map(i)?.write(&tmp.join(format!("{i:06}.npy")))?;
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    for (name, text) in extra {
-        write_atomic(&tmp.join(name), text.as_bytes())?;
-    }
-    if out.exists() {
-        std::fs::remove_dir_all(out).with_context(|| format!("replacing {}", out.display()))?;
-    }
-    std::fs::rename(&tmp, out).with_context(|| format!("writing {}", out.display()))?;
-    tracing::info!("{count} ground-truth maps in {}", out.display());
-    Ok(())
-}
-
 fn export_gt(a: ExportGtArgs) -> Result<()> {
     match a.dataset {
         DatasetKind::KittiRaw => export_gt_kitti(a),
@@ -702,91 +675,25 @@ fn export_gt_ddad(a: ExportGtArgs) -> Result<()> {
         .parse()
         .map_err(anyhow::Error::msg)?;
     let index = ddad::DatasetIndex::open(&a.raw)?;
-    // Every input is resolved first (scenes, calibration, image sizes) so that a bad one
-    // stops the export before anything is written.
-    let samples = ddad::ground_truth_samples(&index, split, &a.camera)?;
-    if samples.is_empty() {
-        bail!(
-            "{}: the {split} split lists no scenes with samples",
-            index.path.display()
-        );
-    }
-    for s in &samples {
-        if !s.point_cloud.is_file() {
-            bail!(
-                "{}: sample {}: missing point cloud {}",
-                s.scene.display(),
-                s.sample.index,
-                s.point_cloud.display()
-            );
-        }
-    }
-    let base = index.path.parent().unwrap_or(Path::new("."));
-    let files: String = samples
-        .iter()
-        .enumerate()
-        .map(|(i, s)| {
-            let image = s.sample.image.strip_prefix(base).unwrap_or(&s.sample.image);
-            format!("{i:06} {}\n", image.display())
-        })
-        .collect();
-    write_map_folder(
-        &a.out,
-        samples.len(),
-        |i| {
-            let s = &samples[i];
-            Ok(NpyArray {
-                shape: vec![s.projection.height, s.projection.width],
-                data: s.depth_map()?,
-            })
-        },
-        &[("files.txt", files)],
-    )
+    let samples = export_gt::ddad_samples(&index, split, &a.camera)?;
+    let bar = progress::bar(samples.len() as u64, "export");
+    let n = export_gt::export_ddad(&index, &samples, &a.out, |_| bar.inc(1))?;
+    bar.finish_and_clear();
+    tracing::info!("{n} ground-truth maps in {}", a.out.display());
+    Ok(())
 }
 
+/// KITTI raw: the velodyne ground truth of every line of the split file.
 fn export_gt_kitti(a: ExportGtArgs) -> Result<()> {
     let split = PathBuf::from(
         a.split
             .as_deref()
             .context("--split FILE is required for kitti-raw (e.g. the Eigen test files)")?,
     );
-    let entries = kitti::read_split(&split)?;
-    if entries.is_empty() {
-        bail!("{}: no frames listed", split.display());
-    }
-    // Check every input first so nothing is half-written.
-    let mut jobs = Vec::new();
-    for (i, e) in entries.iter().enumerate() {
-        let velo = a
-            .raw
-            .join(&e.drive)
-            .join("velodyne_points/data")
-            .join(format!("{:010}.bin", e.frame));
-        if !velo.is_file() {
-            bail!(
-                "{} line {}: missing velodyne scan {}",
-                split.display(),
-                i + 1,
-                velo.display()
-            );
-        }
-        jobs.push((a.raw.join(e.date()), velo));
-    }
-    let mut projections = std::collections::HashMap::new();
-    write_map_folder(
-        &a.out,
-        jobs.len(),
-        |i| {
-            let (calib, velo) = &jobs[i];
-            if !projections.contains_key(calib) {
-                projections.insert(calib.clone(), kitti::VeloProjection::from_calib_dir(calib)?);
-            }
-            let proj: &kitti::VeloProjection = &projections[calib];
-            Ok(NpyArray {
-                shape: vec![proj.height, proj.width],
-                data: proj.depth_map(&kitti::read_velodyne(velo)?),
-            })
-        },
-        &[],
-    )
+    let scans = export_gt::kitti_scans(&a.raw, &split)?;
+    let bar = progress::bar(scans.len() as u64, "export");
+    let n = export_gt::export_kitti(&scans, &a.out, |_| bar.inc(1))?;
+    bar.finish_and_clear();
+    tracing::info!("{n} ground-truth maps in {}", a.out.display());
+    Ok(())
 }

@@ -3,6 +3,7 @@
 
 pub mod ddad_lidar;
 pub mod depth_metrics;
+pub mod export_gt;
 pub mod kitti_lidar;
 pub mod pose;
 pub mod protocol;
