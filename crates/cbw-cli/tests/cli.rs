@@ -401,7 +401,7 @@ fn demo_layers_its_recipe_then_the_flags_then_set() {
     );
     assert_eq!(config.train.weight_decay, 0.02);
     // The recipe's keys, over the demo's budget (which long-run extends), under the flags.
-    assert_eq!(config.loss.automask_until, Some(3000));
+    assert_eq!(config.loss.automask.and_then(|a| a.until), Some(3000));
     assert!(config.loss.min_reprojection);
     assert_eq!(config.train.learning_rate, 5e-4);
     assert_eq!(config.train.weight_average, 0.99);
@@ -1041,7 +1041,7 @@ fn train_reads_a_folder_of_frames_with_normalised_intrinsics() {
     );
     // Real data trains with the real-video recipe by default, under the flags (--preset).
     assert!(
-        cfg.loss.automask && cfg.loss.automask_dsc,
+        cfg.loss.automask.is_some_and(|a| a.dsc),
         "real-video recipe"
     );
     assert_eq!(cfg.data.motion_stride, 0.07);
@@ -1064,7 +1064,7 @@ fn train_reads_a_folder_of_frames_with_normalised_intrinsics() {
     );
     assert!(out.status.success(), "{}", stderr(&out));
     let cfg = cbwloss::config::Config::from_run_dir(&paper).expect("config");
-    assert!(!cfg.loss.automask && cfg.data.motion_stride == 0.0);
+    assert!(cfg.loss.automask.is_none() && cfg.data.motion_stride == 0.0);
     // An unknown recipe is refused with the names.
     let out = train(
         &clip,
@@ -1346,7 +1346,7 @@ fn recipes_lists_the_shipped_recipes_and_shows_one() {
     assert!(out.status.success(), "{}", stderr(&out));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
-        text.contains("automask = true") && text.contains("motion_stride"),
+        text.contains("[loss.automask]") && text.contains("motion_stride"),
         "{text}"
     );
     let out = cbw(&["recipes", "--show", "fast"]);

@@ -156,8 +156,8 @@ pub fn chain(name_or_file: &str) -> Result<Vec<Layer>> {
 
 impl Config {
     /// This configuration with a TOML layer on top: every key the text sets replaces this
-    /// configuration's value, tables merge key by key (so a layer that sets `loss.automask`
-    /// keeps the other `[loss]` keys). Unknown keys are an error naming the key and `source`.
+    /// configuration's value, tables merge key by key (so a layer that sets `loss.automask.from`
+    /// keeps the other `[loss]` keys; keys of earlier versions are read as today's). Unknown keys are an error naming the key and `source`.
     pub fn with_toml_layer(&self, text: &str, source: &str) -> Result<Config> {
         let layer: toml::Table = toml::from_str(text).map_err(|e| CbwError::Config {
             path: Some(source.into()),
@@ -182,22 +182,8 @@ impl Config {
         };
         let mut root = toml::Value::try_from(self)
             .map_err(|e| invalid(format!("cannot represent the configuration: {e}")))?;
-        fn merge(into: &mut toml::Value, from: toml::Table) {
-            let Some(table) = into.as_table_mut() else {
-                *into = toml::Value::Table(from);
-                return;
-            };
-            for (k, v) in from {
-                match (table.get_mut(&k), v) {
-                    (Some(existing @ toml::Value::Table(_)), toml::Value::Table(t)) => {
-                        merge(existing, t)
-                    }
-                    (_, v) => {
-                        table.insert(k, v);
-                    }
-                }
-            }
-        }
+        let mut layer = layer;
+        Config::upgrade_layer(&mut layer).map_err(invalid)?;
         let sets_preset_only = layer
             .get("loss")
             .and_then(|l| l.as_table())
@@ -207,7 +193,7 @@ impl Config {
                 loss.remove("weights");
             }
         }
-        merge(&mut root, layer);
+        crate::config::merge_toml(&mut root, layer);
         let text = toml::to_string(&root).map_err(|e| invalid(e.to_string()))?;
         Config::from_toml_str(&text).map_err(invalid)
     }

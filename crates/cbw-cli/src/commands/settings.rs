@@ -20,7 +20,7 @@ pub struct SettingsArgs {
     /// an error naming it).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Set any key (repeatable), after everything else: `--set loss.automask=true --set
+    /// Set any key (repeatable), after everything else: `--set loss.automask.from=100 --set
     /// train.weight_average=0.99`. Keys as in RUN/config.toml; `--set loss.weights.dsc_tgt=0.2`
     /// changes one weight of the preset.
     #[arg(long = "set", value_name = "KEY=VALUE")]

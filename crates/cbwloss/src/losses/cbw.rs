@@ -20,6 +20,7 @@ use super::{
     depth_structure::{adaptive_weights, depth_diff, depth_diff_local, depth_diff_relative},
     feature_perception::feature_error,
     occlusion::{occlusion_mask, valid_weight},
+    options::{Automask, AutomaskPhase, DscEpsilon, LossConfig, SmoothnessOn},
     photometric::photometric_error,
     reduce::masked_mean,
     smoothness::{edge_aware_smoothness, mean_normalised},
@@ -52,7 +53,7 @@ pub enum TermName {
     /// λf_ref · edge-aware feature smoothness of the references.
     SmoothFeatRef,
     /// Beyond the paper: the scale gauge, `w · (mean ln ẑ)²` on the target's finest depth
-    /// ([`LossOptions::scale_gauge`]).
+    /// ([`LossConfig::scale_gauge`]).
     ScaleGauge,
 }
 
@@ -214,125 +215,24 @@ pub struct LossOutput<B: Backend> {
     pub ref_maps: Vec<DirectionMaps<B>>,
 }
 
-/// What the depth smoothness term (eq. 22) is computed on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum SmoothnessOn {
-    /// Depth divided by its per-image mean (the paper and SPEC §9.4; SC-SfMLearner).
-    #[default]
-    Depth,
-    /// Disparity (1 / depth) divided by its per-image mean (monodepth2).
-    Disparity,
-}
-
-impl std::str::FromStr for SmoothnessOn {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        match s {
-            "depth" => Ok(SmoothnessOn::Depth),
-            "disparity" => Ok(SmoothnessOn::Disparity),
-            _ => Err(format!(
-                "unknown smoothness target `{s}`; expected depth or disparity"
-            )),
-        }
-    }
-}
-
-/// Choices beyond the paper's weights (all off by default, as in the paper).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct LossOptions {
-    /// monodepth2's auto-masking: where the unwarped reference already matches a pixel at
-    /// least as well as the warped one (static scenes, objects moving with the camera), the
-    /// pixel contributes that identity error (no gradient) instead of its warped error. With
-    /// `min_reprojection` the test is monodepth2's: the smallest warped error against the
-    /// smallest identity error.
-    pub automask: bool,
-    /// With `automask`: the pixels the auto-mask leaves out of a direction's photometric term
-    /// are left out of its depth structure consistency too (beyond monodepth2, which has no
-    /// such term): they count as zeros of the DSC's mean over the in-view pixels, as they
-    /// count as constants in the photometric mean. Without it the DSC's ε keeps pushing their
-    /// depth up with nothing to hold it, which ran the scale away (issue 15, Finding 2).
-    #[serde(default)]
-    pub automask_dsc: bool,
-    /// With `automask`: pixels whose rigid flow (the camera flow of the predicted depth and
-    /// pose) is below this many pixels are never auto-masked (0: off). Where the scene barely
-    /// moves (far depths) the warped and the unwarped reference look alike and the auto-mask
-    /// drops pixels the warp does explain, leaving their depth to the smoothness; the objects
-    /// that move with the camera, which the auto-mask is for, have a large rigid flow.
-    #[serde(default)]
-    pub automask_min_flow: f64,
-    /// With `automask`: a relative margin on the keep test (0: monodepth2's). A pixel is
-    /// auto-masked only where its warped error exceeds `(1 + margin)` times the identity error,
-    /// so pixels the warp explains about as well as the unwarped reference (far, barely moving
-    /// scenery, where the two errors are alike) keep their photometric signal, and pixels the
-    /// identity explains clearly better (objects moving with the camera, a standing camera)
-    /// stay masked.
-    #[serde(default)]
-    pub automask_margin: f64,
-    /// With `automask`: pixels whose own depth is among the largest `1 - q` fraction of their
-    /// image's depths (beyond the image's `q`-quantile) are never auto-masked (0: off). The
-    /// far, barely moving scenery looks alike warped and unwarped, so the auto-mask drops it
-    /// and its depth drifts near; objects that move with the camera, which the auto-mask is
-    /// for, are predicted at moderate depths and stay masked. Per image, so it follows the
-    /// depth's scale.
-    #[serde(default)]
-    pub automask_far_quantile: f64,
-    /// monodepth2's per-pixel minimum over the references in the ref->tgt photometric term:
-    /// each target pixel takes the reference whose photometric error is smallest there (with
-    /// that reference's occlusion and adaptive weights), instead of one mean per reference.
-    /// The term keeps the weight of the sum over references it replaces (N_ref times the mean
-    /// of the minimum, so it equals the sum where the references agree); the other terms stay
-    /// summed over references, as in the paper. The tgt->ref term lives on each reference's
-    /// own grid and keeps its mean.
-    pub min_reprojection: bool,
-    /// What the depth smoothness is computed on.
-    pub smoothness_on: SmoothnessOn,
-    /// The ε of the depth structure difference (DSC and the adaptive weights) in units of each
-    /// image's mean depth instead of absolute depth units (the paper): the term becomes
-    /// scale-invariant, like the photometric ones ([`depth_structure::depth_diff_relative`]).
-    #[serde(default)]
-    pub relative_dsc_epsilon: bool,
-    /// The ε of the depth structure difference in units of the two compared depths' own mean
-    /// ([`depth_structure::depth_diff_local`]): the term becomes a function of the relative
-    /// depth difference alone and stops pushing depth up where depths agree (the paper's
-    /// absolute ε pushes hardest on the nearest depths, which compresses the depth range).
-    /// Exclusive with `relative_dsc_epsilon`; needs a scale gauge to hold the depth's scale.
-    #[serde(default)]
-    pub local_dsc_epsilon: bool,
-    /// Every depth of a snippet divided by the target's mean depth before the loss (applied in
-    /// [`crate::train::forward_loss`]): the loss stops depending on the depth's overall scale, a
-    /// direction it is otherwise flat along but for the ε terms, so the scale can neither run
-    /// away nor collapse onto the sigmoid's ends (Wang et al. 2018, "Learning depth from
-    /// monocular videos using direct methods", normalise depth for the same reason).
-    #[serde(default)]
-    pub normalize_depth: bool,
-    /// Weight `w` of a scale gauge (0: off): `w · (mean ln ẑ)²` over the target's finest depth
-    /// in the batch, which holds the geometric mean depth near 1. The photometric terms do not
-    /// see the depth's overall scale (depth and CameraNet's translations can scale together),
-    /// the DSC's absolute ε pushes it up, and without a counterweight (e.g. with the auto-mask,
-    /// which drops the pixels that hold it) the scale runs to the depth range's far end. One
-    /// number for the whole batch, so images keep their own depth ranges.
-    #[serde(default)]
-    pub scale_gauge: f64,
-    /// Beyond the paper: the fraction of each image's in-view pixels with the largest
-    /// (unweighted) photometric error that the photometric terms leave out (0: none). Pixels
-    /// no rigid warp explains (moving objects, occlusions the flow check misses) are the
-    /// largest errors; left out, their depth follows from the rest of the image instead of a
-    /// wrong photometric signal.
-    #[serde(default)]
-    pub photo_outlier_fraction: f64,
-}
-
 /// The CbwLoss with its weights.
 #[derive(Debug, Clone)]
 pub struct CbwLoss {
     /// The λ of every term.
     pub weights: LossWeights,
-    /// Choices beyond the paper.
-    pub options: LossOptions,
+    /// The `[loss]` settings it was built from (its choices beyond the paper).
+    pub options: LossConfig,
+    /// Which of the auto-mask's phases it computes (with `options.automask`).
+    pub phase: AutomaskPhase,
     /// Keep the finest-scale per-pixel maps in the output.
     pub collect_maps: bool,
+}
+
+impl LossConfig {
+    /// The loss these settings describe, in its auto-masked phase.
+    pub fn build(&self) -> CbwLoss {
+        CbwLoss::with_options(self.resolved_weights(), *self)
+    }
 }
 
 /// The four weights of one direction.
@@ -426,15 +326,42 @@ impl<B: Backend> Accumulator<B> {
 impl CbwLoss {
     /// A loss with the given weights, without map collection.
     pub fn new(weights: LossWeights) -> Self {
-        Self::with_options(weights, LossOptions::default())
+        Self::with_options(weights, LossConfig::default())
     }
 
-    /// A loss with the given weights and options, without map collection.
-    pub fn with_options(weights: LossWeights, options: LossOptions) -> Self {
+    /// A loss with the given weights and the other settings of `options` (whose own weights
+    /// and preset give way to `weights`), in the auto-masked phase, without map collection.
+    pub fn with_options(weights: LossWeights, options: LossConfig) -> Self {
         Self {
             weights,
-            options,
+            options: LossConfig {
+                weights: Some(weights),
+                ..options
+            },
+            phase: AutomaskPhase::Masked,
             collect_maps: false,
+        }
+    }
+
+    /// The same loss in another of the auto-mask's phases.
+    pub fn in_phase(&self, phase: AutomaskPhase) -> Self {
+        Self {
+            phase,
+            ..self.clone()
+        }
+    }
+
+    /// The auto-mask in force: `[loss.automask]` outside its unmasked phase, with the release
+    /// quantile in its released phase.
+    fn active_automask(&self) -> Option<Automask> {
+        let a = self.options.automask?;
+        match self.phase {
+            AutomaskPhase::Masked => Some(Automask {
+                release_quantile: 0.0,
+                ..a
+            }),
+            AutomaskPhase::Released => Some(a),
+            AutomaskPhase::Unmasked => None,
         }
     }
 
@@ -535,7 +462,8 @@ impl CbwLoss {
 
         // The auto-mask's identity errors: the unwarped reference against the target (the same
         // map on either grid: the error is symmetric). They do not depend on the scale.
-        let identity: Option<Vec<Tensor<B, 4>>> = self.options.automask.then(|| {
+        let active = self.active_automask();
+        let identity: Option<Vec<Tensor<B, 4>>> = active.is_some().then(|| {
             x.ref_images
                 .iter()
                 .map(|r| photometric_error(x.tgt_image.clone(), r.clone()).detach())
@@ -543,12 +471,12 @@ impl CbwLoss {
         });
         // The auto-mask of reference `i`'s directions.
         let automask = |i: usize| {
-            identity.as_ref().map(|v| AutoMask {
+            identity.as_ref().zip(active).map(|(v, a)| AutoMask {
                 identity: &v[i],
-                dsc: self.options.automask_dsc,
-                min_flow: self.options.automask_min_flow,
-                margin: self.options.automask_margin,
-                far_quantile: self.options.automask_far_quantile,
+                dsc: a.dsc,
+                min_flow: a.min_flow,
+                margin: a.margin,
+                far_quantile: a.release_quantile,
             })
         };
         let smooth_input = |d: Tensor<B, 4>| match self.options.smoothness_on {
@@ -587,7 +515,7 @@ impl CbwLoss {
                         warp_f.as_ref(),
                         tgt_dir,
                         i,
-                        DscEpsilon::of(&self.options),
+                        self.options.dsc_epsilon,
                         automask(i),
                     );
                     tgt_photo.extend(r.photo);
@@ -606,7 +534,7 @@ impl CbwLoss {
                         warp_b.as_ref(),
                         ref_dir,
                         i,
-                        DscEpsilon::of(&self.options),
+                        self.options.dsc_epsilon,
                         automask(i),
                     );
                     let photo = r.photo.and_then(|p| self.reduce_photo(vec![p]));
@@ -696,41 +624,18 @@ impl CbwLoss {
     }
 }
 
-/// The units of the depth structure difference's ε.
-#[derive(Debug, Clone, Copy)]
-enum DscEpsilon {
-    /// Absolute depth units (the paper).
-    Absolute,
-    /// Each image's mean depth ([`LossOptions::relative_dsc_epsilon`]).
-    ImageMean,
-    /// The two compared depths' own mean ([`LossOptions::local_dsc_epsilon`]).
-    Local,
-}
-
-impl DscEpsilon {
-    fn of(options: &LossOptions) -> Self {
-        if options.local_dsc_epsilon {
-            Self::Local
-        } else if options.relative_dsc_epsilon {
-            Self::ImageMean
-        } else {
-            Self::Absolute
-        }
-    }
-}
-
 /// The auto-mask of one reference's directions.
 #[derive(Debug)]
 struct AutoMask<'a, B: Backend> {
     /// The unwarped photometric error, `[B, 1, H, W]`, no gradient.
     identity: &'a Tensor<B, 4>,
-    /// Whether the masked pixels leave the DSC too (`LossOptions::automask_dsc`).
+    /// Whether the masked pixels leave the DSC too ([`Automask::dsc`]).
     dsc: bool,
-    /// `LossOptions::automask_min_flow`.
+    /// [`Automask::min_flow`].
     min_flow: f64,
-    /// `LossOptions::automask_margin`.
+    /// [`Automask::margin`].
     margin: f64,
-    /// `LossOptions::automask_far_quantile`.
+    /// [`Automask::release_quantile`] in the released phase, else 0.
     far_quantile: f64,
 }
 
@@ -786,7 +691,7 @@ fn direction<B: Backend>(
                 let scale = d.clone().mean_dims(&[1, 2, 3]);
                 depth_diff_relative(warp.computed_depth.clone(), sampled, scale)
             }
-            DscEpsilon::Local => depth_diff_local(warp.computed_depth.clone(), sampled),
+            DscEpsilon::LocalMean => depth_diff_local(warp.computed_depth.clone(), sampled),
             DscEpsilon::Absolute => depth_diff(warp.computed_depth.clone(), sampled),
         }
     });
@@ -822,7 +727,7 @@ fn direction<B: Backend>(
         }
         if let (true, Some(id)) = (mask_dsc, identity.as_ref()) {
             // The auto-mask's keep test (warped error below the identity error), here for
-            // the DSC (`LossOptions::automask_dsc`).
+            // the DSC ([`Automask::dsc`]).
             dsc_keep = Some(err.clone().lower(id.clone()).float().detach());
         }
         maps.synthesized = Some(synth);

@@ -16,15 +16,16 @@ pub mod constants;
 pub mod depth_structure;
 pub mod feature_perception;
 pub mod occlusion;
+pub mod options;
 pub mod photometric;
 pub mod reduce;
 pub mod smoothness;
 pub mod weights;
 
 pub use cbw::{
-    inlier_mask, CbwLoss, DirectionMaps, LossBreakdown, LossInputs, LossOptions, LossOutput,
-    SmoothnessOn, TermName,
+    inlier_mask, CbwLoss, DirectionMaps, LossBreakdown, LossInputs, LossOutput, TermName,
 };
+pub use options::{Automask, AutomaskPhase, DscEpsilon, LossConfig, SmoothnessOn};
 pub use weights::{LossWeights, Preset};
 
 pub use constants::ERF_EPSILON;

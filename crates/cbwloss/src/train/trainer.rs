@@ -87,13 +87,8 @@ pub struct Trainer<B: AutodiffBackend> {
     pub(super) average: Option<WeightAverage<B>>,
     pub(super) optim: Optim<B>,
     pub(super) state: TrainState,
+    /// The loss of `[loss]`; each step computes it in the auto-mask's phase of that step.
     pub(super) loss: CbwLoss,
-    /// The loss before `loss.automask_from` and from `loss.automask_until` on (the settings
-    /// without the auto-mask), if any.
-    pub(super) unmasked_loss: Option<CbwLoss>,
-    /// The loss from `loss.automask_until` on when `loss.automask_release_quantile` > 0 (the
-    /// auto-mask lifted from the far pixels only), if any.
-    pub(super) released_loss: Option<CbwLoss>,
     /// `data.val_split`'s frames with their lidar, scored every `train.val_lidar_every` steps.
     pub(super) lidar: Option<LidarSplit>,
     pub(super) _lock: super::lock::RunLock,
@@ -205,8 +200,6 @@ impl<B: AutodiffBackend> Trainer<B> {
             crate::io::write_atomic(&config_path, config.to_toml().as_bytes())?;
         }
         let loss = config.loss.build();
-        let unmasked_loss = config.loss.build_unmasked();
-        let released_loss = config.loss.build_released();
         let decay = config.train.weight_average;
         // A run resumed from a checkpoint without an average (one that started without it)
         // starts its average at the resumed weights.
@@ -225,31 +218,15 @@ impl<B: AutodiffBackend> Trainer<B> {
             optim,
             state,
             loss,
-            unmasked_loss,
-            released_loss,
             lidar,
             _lock: lock,
         })
     }
 
-    /// The loss in force at `step`: without the auto-mask before `loss.automask_from` and
-    /// from `loss.automask_until` on (or, with `loss.automask_release_quantile`, from then on
-    /// without it on the far pixels only).
-    pub(super) fn loss_at(&self, step: usize) -> &CbwLoss {
-        let l = &self.config.loss;
-        if let Some(released) = &self.released_loss {
-            if l.automask_until.is_some_and(|u| step >= u) {
-                return released;
-            }
-        }
-        match &self.unmasked_loss {
-            Some(unmasked)
-                if step < l.automask_from || l.automask_until.is_some_and(|u| step >= u) =>
-            {
-                unmasked
-            }
-            _ => &self.loss,
-        }
+    /// The loss in force at `step`: in the auto-mask's phase of that step
+    /// ([`crate::losses::LossConfig::phase_at`]).
+    pub(super) fn loss_at(&self, step: usize) -> CbwLoss {
+        self.loss.in_phase(self.config.loss.phase_at(step))
     }
 
     /// The resolved configuration.
@@ -281,18 +258,14 @@ impl<B: AutodiffBackend> Trainer<B> {
         (self.train.len() / self.config.train.batch_size).max(1)
     }
 
-    /// Steps the whole run does.
+    /// Steps the whole run does: `train.max_steps` when set, else `train.epochs` epochs.
     pub fn total_steps(&self) -> usize {
-        let by_epochs = self
-            .config
-            .train
-            .epochs
-            .saturating_mul(self.steps_per_epoch());
-        match self.config.train.max_steps {
-            Some(m) if self.config.train.epochs == 0 => m,
-            Some(m) => m.min(by_epochs),
-            None => by_epochs,
-        }
+        self.config.train.max_steps.unwrap_or_else(|| {
+            self.config
+                .train
+                .epochs
+                .saturating_mul(self.steps_per_epoch())
+        })
     }
 
     fn epoch_order(&self, epoch: usize) -> Vec<usize> {
@@ -439,7 +412,7 @@ impl<B: AutodiffBackend> Trainer<B> {
                 }
             }
             let loss = self.loss_at(state.step);
-            let pass = forward_loss(&model, &batch, loss, self.config.model.inverse_pose);
+            let pass = forward_loss(&model, &batch, &loss, self.config.model.inverse_pose);
             let values = pass.loss.breakdown.values();
             let (depth_mean, translation_mean) = scale_diagnostics(&pass);
             if let Some((term, value)) = values.first_non_finite() {

@@ -179,7 +179,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             let host = val.load(chunk)?;
             let batch = host.to_device::<B::InnerBackend>(&self.device);
             // The first batch keeps the loss's maps, for the occlusion pictures.
-            let loss = if k == 0 { &with_maps } else { in_force };
+            let loss = if k == 0 { &with_maps } else { &in_force };
             let pass = forward_loss(&inner, &batch, loss, self.config.model.inverse_pose);
             if k == 0 {
                 pictures.extend(occlusion_pictures(&pass.loss, host.height, host.width)?);

@@ -1,6 +1,9 @@
 //! Configuration: defaults once, TOML overrides, unknown keys rejected by name.
 
-use cbwloss::{config::Config, losses::Preset};
+use cbwloss::{
+    config::{Automask, Config, DscEpsilon, LossConfig},
+    losses::{AutomaskPhase, Preset},
+};
 
 #[test]
 fn defaults_follow_the_paper() {
@@ -58,84 +61,61 @@ fn bad_values_are_rejected() {
         assert!(e.contains("loss.photo_outlier_fraction"), "{e}");
     }
     c.loss.photo_outlier_fraction = 0.0;
-    c.loss.automask_dsc = true;
-    let e = c
-        .clone()
-        .resolve()
-        .expect_err("automask_dsc alone")
-        .to_string();
-    assert!(e.contains("loss.automask_dsc"), "{e}");
-    c.loss.automask = true;
-    assert!(c.clone().resolve().is_ok());
-    (c.loss.automask, c.loss.automask_dsc) = (false, false);
-    c.loss.automask_from = 100;
-    let e = c
-        .clone()
-        .resolve()
-        .expect_err("automask_from alone")
-        .to_string();
-    assert!(e.contains("loss.automask_from"), "{e}");
-    c.loss.automask_from = 0;
-    c.loss.automask_until = Some(100);
-    let e = c
-        .clone()
-        .resolve()
-        .expect_err("automask_until alone")
-        .to_string();
-    assert!(e.contains("loss.automask_until"), "{e}");
-    (c.loss.automask, c.loss.automask_from) = (true, 100);
-    let e = c
-        .clone()
-        .resolve()
-        .expect_err("automask_until not after automask_from")
-        .to_string();
-    assert!(e.contains("not after loss.automask_from"), "{e}");
-    c.loss.automask_until = Some(101);
-    assert!(c.clone().resolve().is_ok());
-    (c.loss.automask, c.loss.automask_from, c.loss.automask_until) = (false, 0, None);
-    for (flow, automask) in [(1.0, false), (-1.0, true), (f64::NAN, true)] {
-        c.loss.automask_min_flow = flow;
-        c.loss.automask = automask;
-        let e = c.clone().resolve().expect_err("bad gate").to_string();
-        assert!(e.contains("loss.automask_min_flow"), "{e}");
+    // The auto-mask's settings live in its table, so none can be set without it.
+    let with_mask = |a: Automask| {
+        let mut c = c.clone();
+        c.loss.automask = Some(a);
+        c.resolve().map_err(|e| e.to_string())
+    };
+    let e = with_mask(Automask {
+        from: 100,
+        until: Some(100),
+        ..Default::default()
+    })
+    .expect_err("until not after from");
+    assert!(e.contains("not after loss.automask.from"), "{e}");
+    assert!(with_mask(Automask {
+        from: 100,
+        until: Some(101),
+        ..Default::default()
+    })
+    .is_ok());
+    for flow in [-1.0, f64::NAN] {
+        let e = with_mask(Automask {
+            min_flow: flow,
+            ..Default::default()
+        })
+        .expect_err("bad gate");
+        assert!(e.contains("loss.automask.min_flow"), "{e}");
     }
-    (c.loss.automask_min_flow, c.loss.automask) = (0.0, false);
-    for (margin, automask) in [(0.1, false), (-0.1, true), (f64::INFINITY, true)] {
-        c.loss.automask_margin = margin;
-        c.loss.automask = automask;
-        let e = c.clone().resolve().expect_err("bad margin").to_string();
-        assert!(e.contains("loss.automask_margin"), "{e}");
+    for margin in [-0.1, f64::INFINITY] {
+        let e = with_mask(Automask {
+            margin,
+            ..Default::default()
+        })
+        .expect_err("bad margin");
+        assert!(e.contains("loss.automask.margin"), "{e}");
     }
-    (c.loss.automask_margin, c.loss.automask) = (0.0, false);
     for (q, until) in [
         (0.5, None),
         (1.0, Some(10)),
         (-0.5, Some(10)),
         (f64::NAN, Some(10)),
     ] {
-        c.loss.automask_release_quantile = q;
-        (c.loss.automask, c.loss.automask_until) = (true, until);
-        let e = c
-            .clone()
-            .resolve()
-            .expect_err("bad release quantile")
-            .to_string();
-        assert!(e.contains("loss.automask_release_quantile"), "{q}: {e}");
+        let e = with_mask(Automask {
+            release_quantile: q,
+            until,
+            ..Default::default()
+        })
+        .expect_err("bad release quantile");
+        assert!(e.contains("loss.automask.release_quantile"), "{q}: {e}");
     }
-    c.loss.automask_release_quantile = 0.5;
-    assert!(c.clone().resolve().is_ok());
-    (
-        c.loss.automask_release_quantile,
-        c.loss.automask,
-        c.loss.automask_until,
-    ) = (0.0, false, None);
-    c.loss.relative_dsc_epsilon = true;
-    c.loss.local_dsc_epsilon = true;
-    let e = c.clone().resolve().expect_err("two units of ε").to_string();
-    assert!(e.contains("local_dsc_epsilon"), "{e}");
-    c.loss.relative_dsc_epsilon = false;
-    assert!(c.clone().resolve().is_ok());
-    c.loss.local_dsc_epsilon = false;
+    assert!(with_mask(Automask {
+        release_quantile: 0.5,
+        until: Some(10),
+        ..Default::default()
+    })
+    .is_ok());
     for k in [0.5, 0.0, f64::NAN, f64::INFINITY] {
         c.train.grad_clip_relative = Some(k);
         let e = c
@@ -231,68 +211,114 @@ fn learning_rate_schedule_warms_up_then_decays_once() {
 }
 
 #[test]
-fn automask_warm_up_loss_is_the_same_loss_without_the_auto_mask() {
-    let mut loss = cbwloss::config::LossConfig {
-        automask: true,
-        automask_dsc: true,
+fn the_auto_masks_phase_follows_the_step_from_from_to_until() {
+    let mut loss = LossConfig {
+        automask: Some(Automask {
+            dsc: true,
+            ..Default::default()
+        }),
         ..Default::default()
     };
-    assert!(
-        loss.build_unmasked().is_none(),
-        "from step 0 there is no warm-up"
+    let phases = |l: &LossConfig| [0, 49, 50, 79, 80, 1000].map(|s| l.phase_at(s));
+    use AutomaskPhase::{Masked, Released, Unmasked};
+    assert_eq!(phases(&loss), [Masked; 6], "from step 0 on, throughout");
+    let a = loss.automask.as_mut().expect("on");
+    a.from = 50;
+    assert_eq!(
+        phases(&loss),
+        [Unmasked, Unmasked, Masked, Masked, Masked, Masked]
     );
-    loss.automask_from = 50;
-    let warmup = loss.build_unmasked().expect("a warm-up loss");
+    let a = loss.automask.as_mut().expect("on");
+    a.until = Some(80);
+    assert_eq!(
+        phases(&loss),
+        [Unmasked, Unmasked, Masked, Masked, Unmasked, Unmasked],
+        "without a release quantile the whole mask is lifted at until"
+    );
+    let a = loss.automask.as_mut().expect("on");
+    a.release_quantile = 0.6;
+    assert_eq!(
+        phases(&loss),
+        [Unmasked, Unmasked, Masked, Masked, Released, Released]
+    );
+    // Every phase is the same loss (weights and the other options), only its phase differs.
     let full = loss.build();
-    assert!(full.options.automask && full.options.automask_dsc);
-    assert!(!warmup.options.automask && !warmup.options.automask_dsc);
+    assert_eq!(full.phase, Masked);
+    let warmup = full.in_phase(Unmasked);
+    assert_eq!(warmup.options, full.options);
     assert_eq!(warmup.weights, full.weights);
-    let plain = cbwloss::config::LossConfig::default().build();
-    assert_eq!(warmup.options, plain.options);
-    loss.automask_from = 0;
-    loss.automask_until = Some(80);
-    let unmasked = loss
-        .build_unmasked()
-        .expect("an unmasked loss after automask_until");
-    assert_eq!(unmasked.options, plain.options);
-    assert!(
-        loss.build_released().is_none(),
-        "without a release quantile the whole mask is lifted"
-    );
-    loss.automask_release_quantile = 0.6;
-    let released = loss.build_released().expect("a released loss");
+    loss.automask = None;
+    assert_eq!(phases(&loss), [Masked; 6], "without the auto-mask");
+}
+
+#[test]
+fn old_flat_loss_keys_are_read_as_the_automask_table_and_the_epsilon_unit() {
+    // A run directory's config.toml as earlier versions wrote it (abridged).
+    let old = "[loss]\npreset = \"full\"\nautomask = true\nautomask_dsc = true\n\
+               automask_from = 100\nautomask_release_quantile = 0.0\nautomask_min_flow = 0.0\n\
+               automask_margin = 0.0\nrelative_dsc_epsilon = false\nlocal_dsc_epsilon = true\n";
+    let c = Config::from_toml_str(old).expect("an old run's config reads");
     assert_eq!(
-        released.options,
-        cbwloss::losses::LossOptions {
-            automask_far_quantile: 0.6,
-            ..full.options
-        },
-        "the auto-mask kept, lifted from beyond the 0.6 depth quantile"
+        c.loss.automask,
+        Some(Automask {
+            from: 100,
+            dsc: true,
+            ..Default::default()
+        })
     );
+    assert_eq!(c.loss.dsc_epsilon, DscEpsilon::LocalMean);
+    let off = "[loss]\nautomask = false\nautomask_dsc = false\nautomask_from = 0\n\
+               automask_margin = 0.0\nrelative_dsc_epsilon = false\nlocal_dsc_epsilon = false\n";
+    let c = Config::from_toml_str(off).expect("reads");
+    assert_eq!(c.loss, LossConfig::default());
+    // What the old reader refused stays refused, naming the key.
+    for (text, key) in [
+        ("[loss]\nautomask_from = 100\n", "automask_from"),
+        (
+            "[loss]\nautomask = false\nautomask_dsc = true\n",
+            "automask_dsc",
+        ),
+        (
+            "[loss]\nrelative_dsc_epsilon = true\nlocal_dsc_epsilon = true\n",
+            "local_dsc_epsilon",
+        ),
+    ] {
+        let e = Config::from_toml_str(text).expect_err(text);
+        assert!(e.contains(key), "{text}: {e}");
+    }
+    // `--set` and layers with old keys merge into today's table.
+    let c = Config::default()
+        .with_recipe("real-video")
+        .and_then(|c| c.with_set("loss.automask_margin=0.2"))
+        .expect("sets");
+    let a = c.loss.automask.expect("on");
+    assert_eq!((a.from, a.margin, a.dsc), (100, 0.2, true));
+    let c = c.with_set("loss.automask=true").expect("sets");
+    assert_eq!(c.loss.automask, Some(a), "true keeps the table as it is");
+    let c = c.with_set("loss.automask=false").expect("sets");
+    assert_eq!(c.loss.automask, None);
+    let c = c.with_set("loss.automask.until=500").expect("sets");
     assert_eq!(
-        loss.build().options.automask_far_quantile,
-        0.0,
-        "before automask_until the whole mask applies"
+        c.loss.automask,
+        Some(Automask {
+            until: Some(500),
+            ..Default::default()
+        }),
+        "a key of the table turns the auto-mask on"
     );
-    loss.automask = false;
-    assert!(
-        loss.build_unmasked().is_none(),
-        "without the auto-mask there is none"
-    );
-    assert!(loss.build_released().is_none());
 }
 
 #[test]
 fn set_changes_one_key_by_its_dotted_name_and_names_a_bad_one() {
     let c = Config::default()
         .with_set("train.learning_rate=5e-5")
-        .and_then(|c| c.with_set("loss.automask = true"))
+        .and_then(|c| c.with_set("loss.automask.from = 10"))
         .and_then(|c| c.with_set("data.frame_stride=3"))
         .and_then(|c| c.with_set("data.val_split=splits/val files.txt"))
         .and_then(|c| c.with_set("data.augment.max_scale=1"))
         .expect("sets");
     assert_eq!(c.train.learning_rate, 5e-5);
-    assert!(c.loss.automask);
+    assert_eq!(c.loss.automask.map(|a| a.from), Some(10));
     assert_eq!(c.data.frame_stride, 3);
     // A value that is not TOML is taken as a string (a path here).
     assert_eq!(
@@ -303,7 +329,10 @@ fn set_changes_one_key_by_its_dotted_name_and_names_a_bad_one() {
     // Everything else keeps its value.
     let mut expected = Config::default();
     expected.train.learning_rate = 5e-5;
-    expected.loss.automask = true;
+    expected.loss.automask = Some(Automask {
+        from: 10,
+        ..Default::default()
+    });
     expected.data.frame_stride = 3;
     expected.data.val_split = Some("splits/val files.txt".into());
     expected.data.augment.max_scale = 1.0;
@@ -371,14 +400,15 @@ fn recipes_layer_over_the_defaults_and_real_data_defaults_to_real_video() {
     let c = Config::default()
         .with_toml_layer(real.toml, "real-video")
         .unwrap();
-    assert!(c.loss.automask && c.loss.automask_dsc);
-    assert_eq!(c.loss.automask_from, 100);
+    let a = c.loss.automask.expect("the auto-mask on");
+    assert!(a.dsc);
+    assert_eq!(a.from, 100);
     assert_eq!(c.data.motion_stride, 0.07);
     // A layer merges table by table: a later file that sets one [loss] key keeps the rest.
     let c = c
         .with_toml_layer("[loss]\nmin_reprojection = true\n", "mine.toml")
         .unwrap();
-    assert!(c.loss.automask && c.loss.min_reprojection);
+    assert!(c.loss.automask == Some(a) && c.loss.min_reprojection);
     let e = c
         .with_toml_layer("[loss]\nautomsk = true\n", "mine.toml")
         .expect_err("typo")
@@ -400,7 +430,7 @@ fn a_recipe_extends_its_base_and_a_cycle_is_refused() {
     assert_eq!(long.train.weight_average, 0.99);
     assert_eq!((long.data.height, long.data.width), (64, 160));
     assert_eq!(long.train.max_steps, Some(4000));
-    assert_eq!(long.loss.automask_until, Some(3000));
+    assert_eq!(long.loss.automask.and_then(|a| a.until), Some(3000));
     let names: Vec<String> = recipes::chain("long-run")
         .expect("chain")
         .into_iter()

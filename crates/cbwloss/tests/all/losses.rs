@@ -9,7 +9,8 @@ use cbwloss::{
         photometric::{photometric_error, SSIM_WEIGHT},
         reduce::masked_mean,
         smoothness::{edge_aware_smoothness, edge_aware_smoothness_reference, mean_normalised},
-        CbwLoss, LossInputs, LossOptions, LossWeights, Preset, SmoothnessOn, TermName, ERF_EPSILON,
+        Automask, AutomaskPhase, CbwLoss, LossConfig, LossInputs, LossWeights, Preset,
+        SmoothnessOn, TermName, ERF_EPSILON,
     },
 };
 
@@ -247,7 +248,7 @@ fn term(loss: &CbwLoss, x: &LossInputs<B>, name: TermName) -> f64 {
 
 /// The loss with `options` on top of the full preset (feature smoothness off: random features
 /// are not smooth, and these tests look at the photometric terms).
-fn full_with(options: LossOptions) -> CbwLoss {
+fn full_with(options: LossConfig) -> CbwLoss {
     let mut weights = Preset::Full.weights();
     weights.smooth_feat_tgt = 0.0;
     weights.smooth_feat_ref = 0.0;
@@ -262,9 +263,9 @@ fn automask_replaces_pixels_the_unwarped_reference_explains_by_the_identity_erro
     let d = 0.1;
     let x = static_inputs(6, 8, d);
     let get = |loss: &CbwLoss, t: TermName| term(loss, &x, t);
-    let plain = full_with(LossOptions::default());
-    let masked = full_with(LossOptions {
-        automask: true,
+    let plain = full_with(LossConfig::default());
+    let masked = full_with(LossConfig {
+        automask: Some(Automask::default()),
         ..Default::default()
     });
     let floor = (1.0 - SSIM_WEIGHT) * ERF_EPSILON;
@@ -292,13 +293,15 @@ fn automask_dsc_leaves_the_automasked_pixels_out_of_the_depth_structure_consiste
     let back = pose_vec_to_mat(tensor(vec![-0.15, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]));
     x.tgt_to_ref = vec![shift.clone(), shift];
     x.ref_to_tgt = vec![back.clone(), back];
-    let automask_only = full_with(LossOptions {
-        automask: true,
+    let automask_only = full_with(LossConfig {
+        automask: Some(Automask::default()),
         ..Default::default()
     });
-    let with_dsc = full_with(LossOptions {
-        automask: true,
-        automask_dsc: true,
+    let with_dsc = full_with(LossConfig {
+        automask: Some(Automask {
+            dsc: true,
+            ..Default::default()
+        }),
         ..Default::default()
     });
     for t in [TermName::DscTgt, TermName::DscRef] {
@@ -320,10 +323,12 @@ fn automask_min_flow_keeps_the_pixels_whose_rigid_flow_is_below_the_gate() {
     x.tgt_to_ref = vec![shift.clone(), shift];
     x.ref_to_tgt = vec![back.clone(), back];
     let with = |automask: bool, min_flow: f64| {
-        full_with(LossOptions {
-            automask,
-            automask_dsc: automask,
-            automask_min_flow: min_flow,
+        full_with(LossConfig {
+            automask: automask.then_some(Automask {
+                dsc: true,
+                min_flow,
+                ..Default::default()
+            }),
             ..Default::default()
         })
     };
@@ -371,13 +376,18 @@ fn automask_far_quantile_keeps_the_pixels_beyond_the_images_depth_quantile() {
     x.tgt_to_ref = vec![shift.clone(), shift];
     x.ref_to_tgt = vec![back.clone(), back];
     let with = |automask: bool, min_flow: f64, far_quantile: f64| {
-        full_with(LossOptions {
-            automask,
-            automask_dsc: automask,
-            automask_min_flow: min_flow,
-            automask_far_quantile: far_quantile,
+        // The far quantile applies in the auto-mask's released phase (from `until` on).
+        full_with(LossConfig {
+            automask: automask.then_some(Automask {
+                dsc: true,
+                min_flow,
+                until: Some(1),
+                release_quantile: far_quantile,
+                ..Default::default()
+            }),
             ..Default::default()
         })
+        .in_phase(AutomaskPhase::Released)
     };
     let (plain, masked) = (with(false, 0.0, 0.0), with(true, 0.0, 0.0));
     let (far, gate) = (with(true, 0.0, 0.5), with(true, 0.3, 0.0));
@@ -414,10 +424,12 @@ fn automask_margin_keeps_the_pixels_whose_warped_error_is_within_the_margin() {
     x.tgt_to_ref = vec![shift.clone(), shift];
     x.ref_to_tgt = vec![back.clone(), back];
     let with = |automask: bool, margin: f64| {
-        full_with(LossOptions {
-            automask,
-            automask_dsc: automask,
-            automask_margin: margin,
+        full_with(LossConfig {
+            automask: automask.then_some(Automask {
+                dsc: true,
+                margin,
+                ..Default::default()
+            }),
             ..Default::default()
         })
     };
@@ -462,9 +474,11 @@ fn automask_dsc_counts_masked_pixels_as_zeros_of_the_mean_over_every_in_view_pix
     weights.dsc_tgt = 0.5;
     let mut loss = CbwLoss::with_options(
         weights,
-        LossOptions {
-            automask: true,
-            automask_dsc: true,
+        LossConfig {
+            automask: Some(Automask {
+                dsc: true,
+                ..Default::default()
+            }),
             ..Default::default()
         },
     );
@@ -521,8 +535,8 @@ fn automasked_pixels_pass_no_gradient_to_the_depth() {
         weights.photo_tgt = 1.0;
         let loss = CbwLoss::with_options(
             weights,
-            LossOptions {
-                automask,
+            LossConfig {
+                automask: automask.then_some(Automask::default()),
                 ..Default::default()
             },
         );
@@ -549,27 +563,27 @@ fn min_reprojection_takes_the_better_reference_per_pixel() {
     x.ref_images[1] = image(11, 1, 6, 8);
     let aw = 1.0 - ERF_EPSILON / (2.0 * d as f64); // λ_aw = 1, equal depths
     let floor = (1.0 - SSIM_WEIGHT) * ERF_EPSILON * aw;
-    let photo_tgt = |o: LossOptions| term(&full_with(o), &x, TermName::PhotoTgt);
-    let min = photo_tgt(LossOptions {
+    let photo_tgt = |o: LossConfig| term(&full_with(o), &x, TermName::PhotoTgt);
+    let min = photo_tgt(LossConfig {
         min_reprojection: true,
         ..Default::default()
     });
     assert!((min - 2.0 * floor).abs() < 1e-6, "min {min} vs 2·{floor}");
-    assert!(photo_tgt(LossOptions::default()) > 2.0 * floor + 0.05);
+    assert!(photo_tgt(LossConfig::default()) > 2.0 * floor + 0.05);
     // With the auto-mask too: reference 0 also explains every pixel unwarped (monodepth2's
     // test compares the two minima), so every pixel takes that identity error, unweighted.
-    let both = photo_tgt(LossOptions {
+    let both = photo_tgt(LossConfig {
         min_reprojection: true,
-        automask: true,
+        automask: Some(Automask::default()),
         ..Default::default()
     });
     assert!((both - 2.0 * floor / aw).abs() < 1e-6, "{both}");
     // Where the references agree, the minimum is the sum it replaces.
     let agree = static_inputs(6, 8, d);
-    let on_agree = |o: LossOptions| term(&full_with(o), &agree, TermName::PhotoTgt);
+    let on_agree = |o: LossConfig| term(&full_with(o), &agree, TermName::PhotoTgt);
     let (sum, min) = (
-        on_agree(LossOptions::default()),
-        on_agree(LossOptions {
+        on_agree(LossConfig::default()),
+        on_agree(LossConfig {
             min_reprojection: true,
             ..Default::default()
         }),
@@ -594,7 +608,7 @@ fn smoothness_on_disparity_normalises_the_inverse_depth() {
     let smooth = |on: SmoothnessOn| {
         let loss = CbwLoss::with_options(
             weights,
-            LossOptions {
+            LossConfig {
                 smoothness_on: on,
                 ..Default::default()
             },
@@ -672,7 +686,7 @@ fn the_scale_gauge_is_the_squared_mean_log_depth_and_pulls_the_scale_towards_one
     let gauge = |w: f64| {
         CbwLoss::with_options(
             LossWeights::from_row([0.0; 14]),
-            LossOptions {
+            LossConfig {
                 scale_gauge: w,
                 ..Default::default()
             },
@@ -742,7 +756,7 @@ fn with_an_outlier_fraction_the_photometric_term_drops_the_worst_pixels() {
     let photo = |fraction: f64| {
         let loss = CbwLoss::with_options(
             weights,
-            LossOptions {
+            LossConfig {
                 photo_outlier_fraction: fraction,
                 ..Default::default()
             },

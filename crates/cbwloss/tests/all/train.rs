@@ -100,19 +100,21 @@ fn five_frame_snippets_predicted_inverse_and_other_pose_nets_train() {
 
 #[test]
 fn the_auto_mask_applies_from_its_step_on_and_stops_at_its_last_or_is_lifted_from_the_far_pixels() {
-    // Training is deterministic: before `automask_from` the losses are those of a run without
+    // Training is deterministic: before `automask.from` the losses are those of a run without
     // the auto-mask, from that step on they are not; and a run whose auto-mask stops at
-    // `automask_until` matches one whose mask goes on up to that step, not after it.
+    // `automask.until` matches one whose mask goes on up to that step, not after it.
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = tmp.path().join("world");
     tiny_world(&world, 6);
     let released = |automask: bool, from: usize, until: Option<usize>, q: f64, name: &str| {
         let mut c = tiny_config(&world, 4);
-        c.loss.automask = automask;
-        c.loss.automask_dsc = automask;
-        c.loss.automask_from = from;
-        c.loss.automask_until = until;
-        c.loss.automask_release_quantile = q;
+        c.loss.automask = automask.then_some(cbwloss::config::Automask {
+            dsc: true,
+            from,
+            until,
+            release_quantile: q,
+            ..Default::default()
+        });
         Trainer::<B>::new(c, &tmp.path().join(name), dev(), false)
             .expect("trainer")
             .run(&AtomicBool::new(false), &NoopObserver)
@@ -781,4 +783,26 @@ fn camera_net_learns_at_its_own_rate_and_depth_net_at_the_base_rate() {
         parameter_values(&switched.depth),
         "DepthNet took the second step too"
     );
+}
+
+#[test]
+fn max_steps_is_the_runs_length_even_beyond_its_epochs() {
+    // `--max-steps 3000` on a small training set trains 3000 steps, epoch after epoch, where
+    // the paper's 150 epochs would have ended it earlier; without it, the epochs count.
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let mut c = tiny_config(&world, 0);
+    c.train.epochs = 2;
+    let per_epoch = {
+        let t =
+            Trainer::<B>::new(c.clone(), &tmp.path().join("probe"), dev(), false).expect("trainer");
+        t.steps_per_epoch()
+    };
+    c.train.max_steps = Some(per_epoch * 2 + 5);
+    let t = Trainer::<B>::new(c.clone(), &tmp.path().join("long"), dev(), false).expect("trainer");
+    assert_eq!(t.total_steps(), per_epoch * 2 + 5);
+    c.train.max_steps = None;
+    let t = Trainer::<B>::new(c, &tmp.path().join("epochs"), dev(), false).expect("trainer");
+    assert_eq!(t.total_steps(), per_epoch * 2);
 }

@@ -8,13 +8,16 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+mod legacy;
+
+pub use crate::losses::{Automask, DscEpsilon, LossConfig, SmoothnessOn};
+
 use crate::{
     data::{
         augment::AugmentConfig,
         datasets::{DatasetKind, OpenOptions},
     },
     error::{CbwError, Result},
-    losses::{CbwLoss, LossOptions, LossWeights, Preset, SmoothnessOn},
     models::{Backbone, PoseInit, PoseNetKind},
 };
 
@@ -155,155 +158,14 @@ impl Default for ModelConfig {
     }
 }
 
-/// Loss settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct LossConfig {
-    /// The paper's ablation row.
-    pub preset: Preset,
-    /// Explicit weights (all 14); when absent, the preset's. The resolved config always has them.
-    pub weights: Option<LossWeights>,
-    /// Beyond the paper: monodepth2's auto-masking of pixels the unwarped reference explains
-    /// ([`LossOptions::automask`]).
-    pub automask: bool,
-    /// Beyond the paper, with `automask`: the auto-masked pixels are left out of the depth
-    /// structure consistency too ([`LossOptions::automask_dsc`]).
-    pub automask_dsc: bool,
-    /// With `automask`: the training step from which the auto-mask applies (0: from the
-    /// start). Before it the loss runs without the auto-mask (nor `automask_dsc`), so CameraNet
-    /// and the depth scale first learn from every pixel.
-    pub automask_from: usize,
-    /// With `automask`: the training step at which the auto-mask stops applying (`None`:
-    /// never). From it on the loss runs without the auto-mask again, so far, barely moving
-    /// scenery, which the auto-mask keeps out, gets its photometric signal back for the rest
-    /// of the run (typically the low-learning-rate phase after `train.lr_decay_at`).
-    pub automask_until: Option<usize>,
-    /// With `automask_until`: from that step the auto-mask is not lifted whole, only from the
-    /// pixels whose depth is beyond this quantile of their image's depths (the far, barely
-    /// moving scenery; [`LossOptions::automask_far_quantile`]); the rest, the objects that
-    /// move with the camera among them, stays masked (0: the whole mask is lifted).
-    pub automask_release_quantile: f64,
-    /// With `automask`: pixels whose rigid flow is below this many pixels are never
-    /// auto-masked (0: off; [`LossOptions::automask_min_flow`]).
-    pub automask_min_flow: f64,
-    /// With `automask`: a pixel is masked only where its warped error exceeds `(1 + margin)`
-    /// times the identity error (0: monodepth2's test; [`LossOptions::automask_margin`]).
-    pub automask_margin: f64,
-    /// Beyond the paper: monodepth2's per-pixel minimum over the references
-    /// ([`LossOptions::min_reprojection`]).
-    pub min_reprojection: bool,
-    /// What the depth smoothness is computed on: `depth` (the paper) or `disparity`
-    /// (monodepth2).
-    pub smoothness_on: SmoothnessOn,
-    /// The depth structure difference's ε in units of each image's mean depth
-    /// ([`LossOptions::relative_dsc_epsilon`]) instead of the paper's absolute units.
-    pub relative_dsc_epsilon: bool,
-    /// Beyond the paper: the depth structure difference's ε in units of the two compared
-    /// depths' own mean ([`LossOptions::local_dsc_epsilon`]); exclusive with
-    /// `relative_dsc_epsilon`.
-    pub local_dsc_epsilon: bool,
-    /// Beyond the paper: divide every depth of a snippet by the target's mean depth before the
-    /// loss ([`LossOptions::normalize_depth`]).
-    pub normalize_depth: bool,
-    /// Beyond the paper: weight of the scale gauge on the mean log depth (0: off;
-    /// [`LossOptions::scale_gauge`]).
-    pub scale_gauge: f64,
-    /// Beyond the paper: the fraction of each image's pixels with the largest photometric error
-    /// the photometric terms leave out (0: none; [`LossOptions::photo_outlier_fraction`]).
-    pub photo_outlier_fraction: f64,
-}
-
-impl Default for LossConfig {
-    fn default() -> Self {
-        let options = LossOptions::default();
-        Self {
-            preset: Preset::Full,
-            weights: None,
-            automask: options.automask,
-            automask_dsc: options.automask_dsc,
-            automask_min_flow: options.automask_min_flow,
-            automask_margin: options.automask_margin,
-            automask_from: 0,
-            automask_until: None,
-            automask_release_quantile: 0.0,
-            min_reprojection: options.min_reprojection,
-            smoothness_on: options.smoothness_on,
-            relative_dsc_epsilon: options.relative_dsc_epsilon,
-            local_dsc_epsilon: options.local_dsc_epsilon,
-            normalize_depth: options.normalize_depth,
-            scale_gauge: options.scale_gauge,
-            photo_outlier_fraction: options.photo_outlier_fraction,
-        }
-    }
-}
-
-impl LossConfig {
-    /// The weights in force.
-    pub fn resolved_weights(&self) -> LossWeights {
-        self.weights.unwrap_or_else(|| self.preset.weights())
-    }
-
-    /// The options in force.
-    pub fn options(&self) -> LossOptions {
-        LossOptions {
-            automask: self.automask,
-            automask_dsc: self.automask_dsc,
-            automask_min_flow: self.automask_min_flow,
-            automask_margin: self.automask_margin,
-            // The far quantile applies only from `automask_until` on (`build_released`).
-            automask_far_quantile: 0.0,
-            min_reprojection: self.min_reprojection,
-            smoothness_on: self.smoothness_on,
-            relative_dsc_epsilon: self.relative_dsc_epsilon,
-            local_dsc_epsilon: self.local_dsc_epsilon,
-            normalize_depth: self.normalize_depth,
-            scale_gauge: self.scale_gauge,
-            photo_outlier_fraction: self.photo_outlier_fraction,
-        }
-    }
-
-    /// The loss these settings describe.
-    pub fn build(&self) -> CbwLoss {
-        CbwLoss::with_options(self.resolved_weights(), self.options())
-    }
-
-    /// The loss in force before `automask_from` and from `automask_until` on: these settings
-    /// without the auto-mask. `None` when the auto-mask applies throughout (or is off).
-    pub fn build_unmasked(&self) -> Option<CbwLoss> {
-        (self.automask && (self.automask_from > 0 || self.automask_until.is_some())).then(|| {
-            let options = LossOptions {
-                automask: false,
-                automask_dsc: false,
-                automask_min_flow: 0.0,
-                automask_margin: 0.0,
-                ..self.options()
-            };
-            CbwLoss::with_options(self.resolved_weights(), options)
-        })
-    }
-
-    /// The loss from `automask_until` on when `automask_release_quantile` > 0: the auto-mask
-    /// kept, but no longer on the pixels beyond that quantile of their image's depths.
-    /// `None` otherwise (from `automask_until` on the loss is then [`Self::build_unmasked`]'s).
-    pub fn build_released(&self) -> Option<CbwLoss> {
-        (self.automask && self.automask_until.is_some() && self.automask_release_quantile > 0.0)
-            .then(|| {
-                let options = LossOptions {
-                    automask_far_quantile: self.automask_release_quantile,
-                    ..self.options()
-                };
-                CbwLoss::with_options(self.resolved_weights(), options)
-            })
-    }
-}
-
 /// Optimisation settings (SPEC §7).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// Epochs (the paper: 150).
+    /// Epochs (the paper: 150), when `max_steps` is unset.
     pub epochs: usize,
-    /// Stop after this many optimisation steps in total, if set.
+    /// The run's length in optimisation steps, if set (then `epochs` does not count: the data
+    /// order goes on epoch after epoch until the last step).
     pub max_steps: Option<usize>,
     /// Snippets per batch (the paper: 2).
     pub batch_size: usize,
@@ -437,6 +299,26 @@ pub struct Config {
     pub train: TrainConfig,
 }
 
+/// Merges the TOML table `from` into `into`, key by key: a table merges with the table below
+/// it (so a layer that sets `loss.automask.from` keeps the other `[loss]` keys); any other value
+/// replaces the one below.
+pub(crate) fn merge_toml(into: &mut toml::Value, from: toml::Table) {
+    let Some(table) = into.as_table_mut() else {
+        *into = toml::Value::Table(from);
+        return;
+    };
+    for (k, v) in from {
+        match (table.get_mut(&k), v) {
+            (Some(existing @ toml::Value::Table(_)), toml::Value::Table(t)) => {
+                merge_toml(existing, t)
+            }
+            (_, v) => {
+                table.insert(k, v);
+            }
+        }
+    }
+}
+
 /// File name of the resolved configuration inside a run directory.
 pub const RESOLVED_CONFIG_FILE: &str = "config.toml";
 
@@ -451,13 +333,25 @@ impl Config {
         })
     }
 
-    /// Parses TOML text on top of the defaults.
+    /// Parses TOML text on top of the defaults. The flat `[loss]` keys of earlier versions
+    /// (`automask = true`, `automask_from = 100`, `relative_dsc_epsilon = true`, ...) are read
+    /// as today's `[loss.automask]` and `loss.dsc_epsilon` ([`legacy`]).
     pub fn from_toml_str(text: &str) -> std::result::Result<Config, String> {
-        toml::from_str(text).map_err(|e| e.to_string())
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+        if !legacy::has_old_keys(&table) {
+            // Parsed from the text, so that an error gives its line.
+            return toml::from_str(text).map_err(|e| e.to_string());
+        }
+        legacy::upgrade(&mut table, false)?;
+        toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| e.to_string())
     }
 
     /// This configuration with one setting changed by its dotted key, as `--set KEY=VALUE`
-    /// writes it: `train.learning_rate=5e-5`, `loss.automask=true`, `data.val_split=val.txt`.
+    /// writes it: `train.learning_rate=5e-5`, `loss.automask.from=100`, `data.val_split=val.txt`.
+    /// A key of `[loss.automask]` turns the auto-mask on (with the table's other defaults);
+    /// `loss.automask=true` / `false` turns it on / off.
     /// `loss.preset=NAME` drops explicit weights (the preset's apply); `loss.weights.NAME=W`
     /// changes one weight and keeps the preset's others.
     /// The value is read as a TOML value (number, boolean, string, array) and, when it is not
@@ -500,26 +394,40 @@ impl Config {
                 _ => {}
             }
         }
-        let mut node = &mut root;
-        for (i, part) in parts.iter().enumerate() {
-            let table = node.as_table_mut().ok_or_else(|| {
-                invalid(format!(
-                    "--set `{assignment}`: `{}` is a value, not a section",
-                    parts[..i].join(".")
-                ))
-            })?;
-            if i + 1 == parts.len() {
-                table.insert(part.to_string(), value.clone());
-                break;
+        // A value on the way is not a section.
+        let mut node = &root;
+        for (i, part) in parts[..parts.len() - 1].iter().enumerate() {
+            match node.get(part) {
+                Some(v @ toml::Value::Table(_)) => node = v,
+                Some(_) => {
+                    return Err(invalid(format!(
+                        "--set `{assignment}`: `{}` is a value, not a section",
+                        parts[..=i].join(".")
+                    )))
+                }
+                None => break,
             }
-            // Optional sections (e.g. `loss.weights`) are absent until set.
-            node = table
-                .entry(part.to_string())
-                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
         }
+        // The assignment as a layer: the innermost table first.
+        let mut layer = toml::Table::new();
+        layer.insert(parts[parts.len() - 1].to_string(), value);
+        for part in parts[..parts.len() - 1].iter().rev() {
+            let mut outer = toml::Table::new();
+            outer.insert(part.to_string(), toml::Value::Table(layer));
+            layer = outer;
+        }
+        legacy::upgrade(&mut layer, true)
+            .map_err(|e| invalid(format!("--set `{assignment}`: {e}")))?;
+        merge_toml(&mut root, layer);
         let text =
             toml::to_string(&root).map_err(|e| invalid(format!("--set `{assignment}`: {e}")))?;
         Self::from_toml_str(&text).map_err(|e| invalid(format!("--set `{assignment}`: {e}")))
+    }
+
+    /// Reads `layer` (a recipe, a `--config` file, one `--set`) for merging: the keys of
+    /// earlier versions in today's shape ([`legacy`]).
+    pub(crate) fn upgrade_layer(layer: &mut toml::Table) -> std::result::Result<(), String> {
+        legacy::upgrade(layer, true)
     }
 
     /// The TOML text of this configuration.
@@ -536,92 +444,7 @@ impl Config {
         if self.loss.weights.is_none() {
             self.loss.weights = Some(self.loss.preset.weights());
         }
-        self.loss.resolved_weights().validate().map_err(invalid)?;
-        if self.loss.automask_dsc && !self.loss.automask {
-            return Err(invalid(String::from(
-                "loss.automask_dsc is set without loss.automask: it masks the depth structure \
-                 consistency with the auto-mask, so it needs the auto-mask on",
-            )));
-        }
-        if self.loss.automask_from > 0 && !self.loss.automask {
-            return Err(invalid(format!(
-                "loss.automask_from = {} is set without loss.automask: it says from which step \
-                 the auto-mask applies, so it needs the auto-mask on",
-                self.loss.automask_from
-            )));
-        }
-        if let Some(until) = self.loss.automask_until {
-            if !self.loss.automask {
-                return Err(invalid(format!(
-                    "loss.automask_until = {until} is set without loss.automask: it says at \
-                     which step the auto-mask stops applying, so it needs the auto-mask on"
-                )));
-            }
-            if until <= self.loss.automask_from {
-                return Err(invalid(format!(
-                    "loss.automask_until = {until} is not after loss.automask_from = {}: the \
-                     auto-mask would never apply",
-                    self.loss.automask_from
-                )));
-            }
-        }
-        let q = self.loss.automask_release_quantile;
-        if !(q.is_finite() && (0.0..1.0).contains(&q)) {
-            return Err(invalid(format!(
-                "loss.automask_release_quantile = {q}: must be a depth quantile in (0, 1), \
-                 e.g. 0.5 for the image's median depth (0: off)"
-            )));
-        }
-        if q > 0.0 && self.loss.automask_until.is_none() {
-            return Err(invalid(format!(
-                "loss.automask_release_quantile = {q} is set without loss.automask_until: it \
-                 says which pixels the auto-mask is lifted from at that step, so it needs one"
-            )));
-        }
-        let min_flow = self.loss.automask_min_flow;
-        if !(min_flow.is_finite() && min_flow >= 0.0) {
-            return Err(invalid(format!(
-                "loss.automask_min_flow = {min_flow}: must be a finite number of pixels >= 0 \
-                 (0: off)"
-            )));
-        }
-        if min_flow > 0.0 && !self.loss.automask {
-            return Err(invalid(format!(
-                "loss.automask_min_flow = {min_flow} is set without loss.automask: it gates \
-                 the auto-mask, so it needs the auto-mask on"
-            )));
-        }
-        let margin = self.loss.automask_margin;
-        if !(margin.is_finite() && margin >= 0.0) {
-            return Err(invalid(format!(
-                "loss.automask_margin = {margin}: must be a finite relative margin >= 0 \
-                 (0: monodepth2's keep test)"
-            )));
-        }
-        if margin > 0.0 && !self.loss.automask {
-            return Err(invalid(format!(
-                "loss.automask_margin = {margin} is set without loss.automask: it widens \
-                 the auto-mask's keep test, so it needs the auto-mask on"
-            )));
-        }
-        if self.loss.relative_dsc_epsilon && self.loss.local_dsc_epsilon {
-            return Err(invalid(String::from(
-                "loss.relative_dsc_epsilon and loss.local_dsc_epsilon are both set: \
-                 choose one unit for the depth structure difference's ε",
-            )));
-        }
-        let gauge = self.loss.scale_gauge;
-        if !(gauge.is_finite() && gauge >= 0.0) {
-            return Err(invalid(format!(
-                "loss.scale_gauge = {gauge}: must be a finite weight >= 0 (0: off)"
-            )));
-        }
-        let outliers = self.loss.photo_outlier_fraction;
-        if !(0.0..0.5).contains(&outliers) {
-            return Err(invalid(format!(
-                "loss.photo_outlier_fraction = {outliers}: must be in [0, 0.5) (0: off)"
-            )));
-        }
+        self.loss.validate().map_err(invalid)?;
         let d = &self.data;
         crate::models::depth_net::check_input_size(d.height, d.width).map_err(|e| {
             invalid(format!(
