@@ -101,6 +101,26 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
         "full",
     ]);
     assert!(!bad.status.success() && stderr(&bad).contains("--resume"));
+    // --max-steps extends a finished run: one more step, appended to its log, and its
+    // config.toml says the new length; fewer steps than it has done are refused.
+    let r = run.to_str().unwrap();
+    let more = cbw(&["train", "--resume", "--run-dir", r, "--max-steps", "3"]);
+    assert!(more.status.success(), "{}", stderr(&more));
+    let log = std::fs::read_to_string(run.join("metrics.jsonl")).expect("metrics log");
+    let steps: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("\"kind\":\"train\""))
+        .collect();
+    assert_eq!(steps.len(), 3, "{log}");
+    assert!(steps[2].contains("\"step\":2,"), "{}", steps[2]);
+    let saved = cbwloss::config::Config::from_run_dir(&run).expect("config");
+    assert_eq!(saved.train.max_steps, Some(3));
+    let fewer = cbw(&["train", "--resume", "--run-dir", r, "--max-steps", "1"]);
+    assert!(
+        !fewer.status.success() && stderr(&fewer).contains("3 steps already"),
+        "{}",
+        stderr(&fewer)
+    );
     // Evaluation reads the run's config and newest checkpoint.
     let json = tmp.path().join("depth.json");
     let out = cbw(&[

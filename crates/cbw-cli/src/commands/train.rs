@@ -23,7 +23,7 @@ use crate::progress;
 /// them all). The resolved configuration is written to RUN_DIR/config.toml before the first
 /// step; checkpoints go to RUN_DIR/checkpoints/ and per-step metrics to RUN_DIR/metrics.jsonl.
 /// Ctrl-C writes a checkpoint and exits; `--resume` continues exactly where the run stopped.
-#[derive(clap::Args)]
+#[derive(clap::Args, Clone)]
 pub struct TrainArgs {
     /// `data.path`: the dataset root (see --dataset for the layouts; `cbw data check`
     /// validates one).
@@ -67,7 +67,8 @@ pub struct TrainArgs {
     /// The run directory (default: runs/PRESET).
     #[arg(long)]
     run_dir: Option<PathBuf>,
-    /// Continue the run in --run-dir from its newest checkpoint, with its saved configuration.
+    /// Continue the run in --run-dir from its newest checkpoint, with its saved configuration
+    /// (with --max-steps N: a finished or stopped run trains on to N steps in all).
     #[arg(long)]
     resume: bool,
     /// Where to train.
@@ -149,10 +150,19 @@ pub fn run(args: TrainArgs) -> Result<()> {
             .run_dir
             .clone()
             .context("--resume needs --run-dir (the run to continue)")?;
-        if args.has_overrides() {
-            bail!("--resume continues a run with its saved configuration ({}); drop the other settings", run_dir.join("config.toml").display());
+        let mut others = args.clone();
+        others.settings.max_steps = None;
+        if others.has_overrides() {
+            bail!(
+                "--resume continues a run with its saved configuration ({}); drop the other                  settings (only --max-steps may change: it extends the run)",
+                run_dir.join("config.toml").display()
+            );
         }
-        (Config::from_run_dir(&run_dir)?, run_dir)
+        let mut config = Config::from_run_dir(&run_dir)?;
+        if let Some(n) = args.settings.max_steps {
+            config.train.max_steps = Some(n);
+        }
+        (config, run_dir)
     } else {
         let config = args.build_config()?;
         let run_dir = args

@@ -118,10 +118,59 @@ pub fn optimizer<B: AutodiffBackend>(config: &Config) -> Optim<B> {
     }
 }
 
+/// Steps a run of these settings does with `steps_per_epoch` batches an epoch:
+/// `train.max_steps` when set, else `train.epochs` epochs.
+fn run_length(train: &crate::config::TrainConfig, steps_per_epoch: usize) -> usize {
+    train
+        .max_steps
+        .unwrap_or_else(|| train.epochs.saturating_mul(steps_per_epoch))
+}
+
+/// Whether a run saved with `saved` and now at `step` may go on as `wanted`: only its length
+/// may change, to no fewer steps than it has done, and not so that its learning-rate decay
+/// moves across the steps already done (a schedule that no fresh run of either length has).
+fn check_extension(
+    saved: &Config,
+    wanted: &Config,
+    step: usize,
+    steps_per_epoch: usize,
+) -> std::result::Result<(), String> {
+    let mut same_length = wanted.clone();
+    same_length.train.max_steps = saved.train.max_steps;
+    same_length.train.epochs = saved.train.epochs;
+    if &same_length != saved {
+        return Err("a resumed run keeps its saved configuration; only its length                     (train.max_steps, --max-steps) may change"
+            .into());
+    }
+    let (old, new) = (
+        run_length(&saved.train, steps_per_epoch),
+        run_length(&wanted.train, steps_per_epoch),
+    );
+    if new < step {
+        return Err(format!(
+            "the run has done {step} steps already; --max-steps {new} would end it before              that (its length was {old})"
+        ));
+    }
+    let t = &saved.train;
+    for s in 0..step {
+        if t.learning_rate_at(s, old) != t.learning_rate_at(s, new) {
+            return Err(format!(
+                "train.lr_decay_at = {} of {old} steps decayed the learning rate from step {};                  of {new} steps it would decay it from step {}, after the steps already done                  at the decayed rate. Start a new run of {new} steps instead",
+                t.lr_decay_at.unwrap_or(0.0),
+                (0..old).find(|&s| t.learning_rate_at(s, old) < t.learning_rate).unwrap_or(s),
+                (0..new).find(|&s| t.learning_rate_at(s, new) < t.learning_rate).unwrap_or(new),
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl<B: AutodiffBackend> Trainer<B> {
     /// Prepares a run. A new run checks the data first, then creates `run_dir` and writes the
     /// resolved configuration into it (before step 0); a resumed run reads the configuration
-    /// and the newest checkpoint from `run_dir`.
+    /// and the newest checkpoint from `run_dir`; a resumed run whose `config` asks for another
+    /// length than its saved one (`train.max_steps`, nothing else) is extended to it, when the
+    /// steps already done fit the new schedule, and its `config.toml` says the new length.
     pub fn new(config: Config, run_dir: &Path, device: Device<B>, resume: bool) -> Result<Self> {
         let config = config.resolve()?;
         precheck_data(&config)?;
@@ -173,6 +222,22 @@ impl<B: AutodiffBackend> Trainer<B> {
                     path: ckpt.join("state.json"),
                     message,
                 })?;
+            let saved = Config::from_run_dir(run_dir)?.resolve()?;
+            if saved != config {
+                check_extension(&saved, &config, s.step, steps_per_epoch).map_err(|message| {
+                    CbwError::Config {
+                        path: Some(config_path.clone()),
+                        message,
+                    }
+                })?;
+                tracing::info!(
+                    "extending the run from {} to {} steps (at step {})",
+                    run_length(&saved.train, steps_per_epoch),
+                    run_length(&config.train, steps_per_epoch),
+                    s.step
+                );
+                crate::io::write_atomic(&config_path, config.to_toml().as_bytes())?;
+            }
             model = m;
             optim = o;
             state = s;
@@ -260,12 +325,7 @@ impl<B: AutodiffBackend> Trainer<B> {
 
     /// Steps the whole run does: `train.max_steps` when set, else `train.epochs` epochs.
     pub fn total_steps(&self) -> usize {
-        self.config.train.max_steps.unwrap_or_else(|| {
-            self.config
-                .train
-                .epochs
-                .saturating_mul(self.steps_per_epoch())
-        })
+        run_length(&self.config.train, self.steps_per_epoch())
     }
 
     fn epoch_order(&self, epoch: usize) -> Vec<usize> {

@@ -806,3 +806,39 @@ fn max_steps_is_the_runs_length_even_beyond_its_epochs() {
     let t = Trainer::<B>::new(c, &tmp.path().join("epochs"), dev(), false).expect("trainer");
     assert_eq!(t.total_steps(), per_epoch * 2);
 }
+
+#[test]
+fn a_resumed_run_extends_only_its_length_and_only_where_its_decay_stays_put() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let run = tmp.path().join("run");
+    let mut c = tiny_config(&world, 3);
+    c.train.lr_decay_at = Some(0.5); // of 3 steps: the decayed rate from step 2
+    Trainer::<B>::new(c.clone(), &run, dev(), false)
+        .expect("trainer")
+        .run(&AtomicBool::new(false), &NoopObserver)
+        .expect("trains");
+    let resume = |max_steps: usize, lr: f64| {
+        let mut c = cbwloss::config::Config::from_run_dir(&run).expect("saved");
+        c.train.max_steps = Some(max_steps);
+        c.train.learning_rate = lr;
+        Trainer::<B>::new(c, &run, dev(), true).map(|t| t.total_steps())
+    };
+    let lr = c.train.learning_rate;
+    // Of 8 steps the decay would start at step 4: steps 2 and 3 ran at a rate it would not have.
+    let e = resume(8, lr).expect_err("moves the decay").to_string();
+    assert!(e.contains("lr_decay_at"), "{e}");
+    let e = resume(4, lr * 2.0).expect_err("another key").to_string();
+    assert!(e.contains("only its length"), "{e}");
+    // Of 4 steps the decay starts at step 2, as it did.
+    assert_eq!(resume(4, lr).expect("extends"), 4);
+    assert_eq!(
+        cbwloss::config::Config::from_run_dir(&run)
+            .expect("saved")
+            .train
+            .max_steps,
+        Some(4),
+        "config.toml says the new length"
+    );
+}
