@@ -1,5 +1,8 @@
 //! Checkpoints of the field's PyTorch projects in, cbw's DepthNet out.
 //!
+//! About 600 lines as one idea: the name mapping between cbw's DepthNet and torchvision's /
+//! monodepth2's, used both ways.
+//!
 //! cbw's DepthNet is monodepth2's depth network (a torchvision ResNet-18/50 encoder and the
 //! U-Net decoder of reflection-padded 3x3 convs with ELU, sigmoid disparity heads), so its
 //! weights move between the two by name alone: [`monodepth2`] reads monodepth2's

@@ -1,6 +1,8 @@
 //! Checkpoints: model + optimizer + training position, written atomically and durably, with a
 //! manifest that lets every load verify what it reads.
 //!
+//! About 600 lines as one idea: the write, the verified load and the retention of one format.
+//!
 //! Layout inside a run directory:
 //! ```text
 //! checkpoints/step-00000123/{model.mpk, optimizer.mpk, state.json, config.toml, manifest.json}
