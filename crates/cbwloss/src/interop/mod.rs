@@ -1,7 +1,7 @@
 //! Checkpoints of the field's PyTorch projects in, cbw's DepthNet out.
 //!
-//! About 600 lines as one idea: the name mapping between cbw's DepthNet and torchvision's /
-//! monodepth2's, used both ways.
+//! About 600 lines as one idea: reading a foreign checkpoint file by tensor name (`.pth`,
+//! `.safetensors`) and loading DepthNet from it, shared by both importers.
 //!
 //! cbw's DepthNet is monodepth2's depth network (a torchvision ResNet-18/50 encoder and the
 //! U-Net decoder of reflection-padded 3x3 convs with ELU, sigmoid disparity heads), so its
