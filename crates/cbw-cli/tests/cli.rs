@@ -338,6 +338,21 @@ fn demo_writes_a_scored_report_and_pictures() {
     let first = cbw(&args);
     assert!(first.status.success(), "demo failed: {}", stderr(&first));
     let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    // The verdict opens the report and closes the terminal output.
+    let verdict = md.lines().nth(2).unwrap_or_default();
+    assert!(
+        verdict.starts_with("**Verdict:** depth ") && verdict.contains("mean odometry"),
+        "{md}"
+    );
+    let printed = String::from_utf8_lossy(&first.stdout);
+    assert!(
+        printed
+            .trim_end()
+            .lines()
+            .last()
+            .is_some_and(|l| l.starts_with("Verdict: ")),
+        "{printed}"
+    );
     for needle in [
         "AbsRel",
         "per-pixel mean of training depths",

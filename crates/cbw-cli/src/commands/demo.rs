@@ -116,6 +116,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
     };
     println!("{}", report.markdown());
     tracing::info!("report: {}", args.out.join("report.md").display());
+    // The verdict again, last, where the terminal shows it.
+    println!("\n{}", report.verdict().replace("**", ""));
     Ok(())
 }
 

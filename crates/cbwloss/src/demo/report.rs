@@ -125,13 +125,105 @@ pub(super) fn metric_row(name: &str, m: Option<DepthMetrics>) -> String {
     }
 }
 
+/// How `ours` compares with a baseline's `theirs` on an error (lower is better): "beats"
+/// or "loses to", with both values and the relative difference, e.g. `AbsRel 0.2090 against
+/// 0.2211, 5.5 % lower`.
+fn against(name: &str, ours: f64, theirs: f64, digits: usize) -> (bool, String) {
+    let rel = if theirs != 0.0 {
+        (ours - theirs) / theirs * 100.0
+    } else {
+        0.0
+    };
+    let how = if rel <= 0.0 { "lower" } else { "higher" };
+    (
+        ours < theirs,
+        format!(
+            "{name} {ours:.digits$} against {theirs:.digits$}, {:.1} % {how}",
+            rel.abs()
+        ),
+    )
+}
+
+/// The demo's verdict in one line: whether the model beats each trivial baseline and by how
+/// much (depth: AbsRel and RMSE against the per-pixel prior; pose: the 5-frame ATE against
+/// mean odometry), and what to run for a longer training (`longer`).
+pub fn verdict(
+    depth: Option<DepthMetrics>,
+    prior: Option<DepthMetrics>,
+    ate: &AteScores,
+    mean_odometry: &AteScores,
+    longer: &str,
+) -> String {
+    let depth_part = match (depth, prior) {
+        (Some(d), Some(p)) => {
+            let (abs_rel_wins, abs_rel) = against("AbsRel", d.abs_rel, p.abs_rel, 4);
+            let (rmse_wins, rmse) = against("RMSE", d.rmse, p.rmse, 3);
+            let word = match (abs_rel_wins, rmse_wins) {
+                (true, true) => "beats",
+                (false, false) => "loses to",
+                _ => "splits with",
+            };
+            format!("depth {word} the per-pixel prior ({abs_rel}; {rmse})")
+        }
+        _ => "depth was not scored (no test ground truth)".to_string(),
+    };
+    let pose_part = if ate.snippets > 0 && mean_odometry.snippets > 0 {
+        let (wins, ate_text) = against("ATE", ate.mean, mean_odometry.mean, 4);
+        format!(
+            "pose {} mean odometry ({ate_text})",
+            if wins { "beats" } else { "loses to" }
+        )
+    } else {
+        "pose was not scored (no test snippets)".to_string()
+    };
+    format!("**Verdict:** {depth_part}; {pose_part}. For a longer training: {longer}.")
+}
+
 impl DemoReport {
+    /// What to run for a longer training than this one: the long-run recipe after a shorter
+    /// run, else twice the steps, with the time at this run's speed.
+    pub fn longer_training(&self) -> String {
+        let per_step = self.seconds.training / self.steps.max(1) as f64;
+        let long_run = Config::default()
+            .with_recipe("long-run")
+            .ok()
+            .and_then(|c| c.train.max_steps)
+            .filter(|&n| n > self.steps);
+        if let Some(n) = long_run {
+            format!(
+                "`cbw demo --recipe long-run --out runs/demo-long` ({n} steps, about {:.0} min \
+                 at this run's speed)",
+                per_step * n as f64 / 60.0
+            )
+        } else {
+            let steps = 2 * self.steps;
+            format!(
+                "the same command with `--max-steps {steps}` and another `--out` (about {:.0} min \
+                 at this run's speed)",
+                per_step * steps as f64 / 60.0
+            )
+        }
+    }
+
+    /// The report's first line: [`verdict`] of this run.
+    pub fn verdict(&self) -> String {
+        verdict(
+            self.depth.all,
+            self.depth_prior.all,
+            &self.ate,
+            &self.ate_mean_odometry,
+            &self.longer_training(),
+        )
+    }
+
     /// The report as Markdown.
     pub fn markdown(&self) -> String {
         let c = &self.config;
         let s = &self.synth;
         let mut md = String::new();
         md.push_str("# cbw demo report\n\n");
+        md.push_str(&self.verdict());
+        md.push_str("\n\n");
         md.push_str(&format!(
             "World: {} train / {} val / {} test sequences of {} frames at {}x{} (seed {}). \
              Model: {} + {}, preset `{}`, {}-frame snippets, batch {}, {} steps, lr {}.\n\n",

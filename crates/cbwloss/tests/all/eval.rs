@@ -601,3 +601,80 @@ fn a_moving_object_at_twice_its_distance_is_hidden_by_subset_scaling_but_not_by_
         "at the image's scale it is 100 % off: {whole}"
     );
 }
+
+#[test]
+fn the_demos_verdict_says_which_baseline_the_model_beats_and_by_how_much() {
+    use cbwloss::{
+        demo::verdict,
+        eval::{split::AteScores, DepthMetrics},
+    };
+    let depth = |abs_rel, rmse| {
+        Some(DepthMetrics {
+            abs_rel,
+            rmse,
+            ..Default::default()
+        })
+    };
+    let ate = |mean| AteScores {
+        mean,
+        std: 0.0,
+        snippets: 10,
+    };
+    // Issue 42's demo: loses to the prior on both depth errors, and to mean odometry.
+    let v = verdict(
+        depth(0.2303, 6.747),
+        depth(0.2261, 5.617),
+        &ate(0.0438),
+        &ate(0.0141),
+        "`cbw demo --recipe long-run`",
+    );
+    assert!(
+        v.starts_with("**Verdict:** depth loses to the per-pixel prior"),
+        "{v}"
+    );
+    assert!(
+        v.contains("AbsRel 0.2303 against 0.2261, 1.9 % higher"),
+        "{v}"
+    );
+    assert!(v.contains("RMSE 6.747 against 5.617, 20.1 % higher"), "{v}");
+    assert!(
+        v.contains("pose loses to mean odometry (ATE 0.0438 against 0.0141"),
+        "{v}"
+    );
+    assert!(
+        v.ends_with("For a longer training: `cbw demo --recipe long-run`."),
+        "{v}"
+    );
+    // Issue 15's long run on its world: beats the prior on both, and mean odometry.
+    let v = verdict(
+        depth(0.1962, 5.0),
+        depth(0.2261, 5.617),
+        &ate(0.0120),
+        &ate(0.0141),
+        "x",
+    );
+    assert!(
+        v.contains("depth beats the per-pixel prior (AbsRel 0.1962 against 0.2261, 13.2 % lower"),
+        "{v}"
+    );
+    assert!(v.contains("pose beats mean odometry"), "{v}");
+    // One error better and one worse is neither.
+    let v = verdict(
+        depth(0.20, 6.0),
+        depth(0.2261, 5.617),
+        &ate(0.01),
+        &ate(0.02),
+        "x",
+    );
+    assert!(v.contains("depth splits with the per-pixel prior"), "{v}");
+    let none = AteScores {
+        mean: 0.0,
+        std: 0.0,
+        snippets: 0,
+    };
+    let v = verdict(None, None, &none, &none, "x");
+    assert!(
+        v.contains("depth was not scored") && v.contains("pose was not scored"),
+        "{v}"
+    );
+}
