@@ -135,12 +135,14 @@ fn against(name: &str, ours: f64, theirs: f64, digits: usize) -> (bool, String) 
         0.0
     };
     let how = if rel <= 0.0 { "lower" } else { "higher" };
+    let by = if theirs > 0.0 && ours >= 2.0 * theirs {
+        format!("{:.1} times as high", ours / theirs)
+    } else {
+        format!("{:.1} % {how}", rel.abs())
+    };
     (
         ours < theirs,
-        format!(
-            "{name} {ours:.digits$} against {theirs:.digits$}, {:.1} % {how}",
-            rel.abs()
-        ),
+        format!("{name} {ours:.digits$} against {theirs:.digits$}, {by}"),
     )
 }
 

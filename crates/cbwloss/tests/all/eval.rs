@@ -667,6 +667,19 @@ fn the_demos_verdict_says_which_baseline_the_model_beats_and_by_how_much() {
         "x",
     );
     assert!(v.contains("depth splits with the per-pixel prior"), "{v}");
+    assert!(v.contains("ATE 0.0100 against 0.0200, 50.0 % lower"), "{v}");
+    // Far off: a ratio, not thousands of per cent.
+    let v = verdict(
+        depth(0.44, 12.4),
+        depth(0.2261, 5.617),
+        &ate(0.7567),
+        &ate(0.0141),
+        "x",
+    );
+    assert!(
+        v.contains("ATE 0.7567 against 0.0141, 53.7 times as high"),
+        "{v}"
+    );
     let none = AteScores {
         mean: 0.0,
         std: 0.0,
