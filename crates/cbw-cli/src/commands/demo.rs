@@ -45,6 +45,11 @@ pub struct WorldAndBudget {
     /// on one world with `--world-seed 0 --seed 1`, `--seed 2`, ...
     #[arg(long)]
     pub world_seed: Option<u64>,
+    /// Which world: 1, the street of the published numbers; 2, the driving world
+    /// (stop-and-go speed, junctions, trees and poles, more traffic; not yet the measured
+    /// default). `dataset.json` records it; a world folder holds one.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=2))]
+    pub world_version: u32,
     /// Score the model on the test sequences every N steps (the learning curve in the report
     /// and pictures/learning_curve.png; about 5 s each; 0: only at the end).
     #[arg(long, default_value_t = 200)]
@@ -82,6 +87,7 @@ impl WorldAndBudget {
             height: config.data.height,
             width: config.data.width,
             seed: self.world_seed.unwrap_or(config.train.seed),
+            world_version: self.world_version,
         };
         Ok(DemoOptions {
             world_dir: self.world.clone(),

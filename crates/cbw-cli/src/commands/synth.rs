@@ -27,6 +27,10 @@ pub struct SynthArgs {
     /// Master seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Which world: 1, the street of the published numbers; 2, the driving world
+    /// (stop-and-go speed, junctions, trees and poles, more traffic).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=2))]
+    world_version: u32,
 }
 
 pub fn run(args: SynthArgs) -> Result<()> {
@@ -39,6 +43,7 @@ pub fn run(args: SynthArgs) -> Result<()> {
         height: args.size.0,
         width: args.size.1,
         seed: args.seed,
+        world_version: args.world_version,
     };
     let total = (cfg.train_sequences + cfg.val_sequences + cfg.test_sequences) * cfg.frames;
     let bar = progress::bar(total as u64, "rendering");

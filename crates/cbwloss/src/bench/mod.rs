@@ -176,6 +176,7 @@ pub fn synthetic_batch(config: &Config, seed: u64) -> HostBatch {
         let scene = Scene::generate(SceneParams {
             frames: l,
             seed: seed + i as u64,
+            world: Default::default(),
         });
         for (slot, buf) in frames.iter_mut().enumerate() {
             buf.extend(scene.render(slot, &k, h, w).planar_rgb());

@@ -66,6 +66,13 @@ pub enum Material {
         /// Texture seed.
         seed: u32,
     },
+    /// Leaves: a base colour under coarse, high-contrast noise (world 2's tree crowns).
+    Foliage {
+        /// Base colour.
+        base: [f64; 3],
+        /// Texture seed.
+        seed: u32,
+    },
 }
 
 /// An axis-aligned box that may move with a constant velocity per frame.
@@ -117,6 +124,43 @@ pub struct Scene {
     pub road_seed: u32,
 }
 
+/// Which world a sequence comes from (`dataset.json`'s `config.world_version`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum WorldVersion {
+    /// 1: the street of every number published up to issue 41: one straight street, a speed
+    /// that swings ±15-40 % around its mean, buildings in a row on both sides.
+    #[default]
+    Street,
+    /// 2: towards driving: stop-and-go speed (cruising, slow traffic, braking to a stop and
+    /// waiting, accelerating again), heading changes along the road rather than in time, a
+    /// still camera when the car stands; streets of different widths with gaps (junctions,
+    /// open lots), taller and more varied buildings, trees and poles at the kerb, textured
+    /// vehicles, more oncoming and parked traffic.
+    Driving,
+}
+
+impl WorldVersion {
+    /// The version by its number in `dataset.json` and `--world-version`.
+    pub fn from_number(n: u32) -> std::result::Result<Self, String> {
+        match n {
+            1 => Ok(Self::Street),
+            2 => Ok(Self::Driving),
+            _ => Err(format!(
+                "world version {n}: expected 1 (the street of the published numbers) or 2 (the \
+                 driving world)"
+            )),
+        }
+    }
+
+    /// Its number.
+    pub fn number(self) -> u32 {
+        match self {
+            Self::Street => 1,
+            Self::Driving => 2,
+        }
+    }
+}
+
 /// Parameters of one generated sequence.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SceneParams {
@@ -124,6 +168,118 @@ pub struct SceneParams {
     pub frames: usize,
     /// Random seed (the whole sequence is a pure function of it).
     pub seed: u64,
+    /// Which world.
+    #[serde(default)]
+    pub world: WorldVersion,
+}
+
+/// The camera path of a sequence and the numbers the traffic is placed by.
+struct CameraPath {
+    /// `T_w_cam` of every frame.
+    poses: Vec<Se3>,
+    /// Where the camera would be one frame after the last (the street runs 90 m beyond).
+    end: [f64; 3],
+    /// The speed the traffic is scaled by (metres per frame).
+    mean_speed: f64,
+    /// The largest speed as a multiple of `mean_speed`.
+    peak: f64,
+}
+
+/// World 1's camera path: forward with gentle turns in time, a speed swinging around its
+/// mean, small pitch and roll. The draws and their order are those of the published world.
+fn street_path(rng: &mut ChaCha8Rng, frames: usize, lane_x: f64) -> CameraPath {
+    let speed = rng.gen_range(0.5..1.0); // mean metres per frame (KITTI: ~1 m at 10 Hz)
+                                         // The speed varies (accelerating, braking), so that no constant motion fits a snippet.
+    let speed_amp = rng.gen_range(0.15..0.4);
+    let speed_period = rng.gen_range(20.0..45.0);
+    let yaw_amp = rng.gen_range(0.02..0.1);
+    let yaw_period = rng.gen_range(30.0..90.0);
+    let phase = rng.gen_range(0.0..std::f64::consts::TAU);
+    let speed_phase = rng.gen_range(0.0..std::f64::consts::TAU);
+    let mut pos = [lane_x, 0.0, 0.0];
+    let mut poses = Vec::with_capacity(frames);
+    for f in 0..frames {
+        let t = f as f64;
+        let v = speed
+            * (1.0 + speed_amp * (std::f64::consts::TAU * t / speed_period + speed_phase).sin());
+        let yaw = yaw_amp * (std::f64::consts::TAU * t / yaw_period + phase).sin();
+        let pitch = 0.01 * (0.37 * t + phase).sin();
+        let roll = 0.008 * (0.23 * t + 2.0 * phase).sin();
+        let r = Se3::from_vec([0.0, 0.0, 0.0, pitch, yaw, roll]).r;
+        poses.push(Se3 { r, t: pos });
+        pos[0] += v * yaw.sin();
+        pos[2] += v * yaw.cos();
+    }
+    CameraPath {
+        poses,
+        end: pos,
+        mean_speed: speed,
+        peak: 1.0 + speed_amp,
+    }
+}
+
+/// Most a driver speeds up in one frame (metres per frame per frame: 4 m/s² at 10 Hz).
+const MAX_ACCELERATION: f64 = 0.04;
+/// Most a driver slows down in one frame (6 m/s² at 10 Hz).
+const MAX_DECELERATION: f64 = 0.06;
+
+/// World 2's camera path: a driver's speed, following a target that changes every 15-50
+/// frames (a fifth of the segments a stop of 8-25 frames, never the first; a fifth slow
+/// traffic; the rest cruising around the sequence's cruise speed, with a slow swing) within a
+/// car's acceleration and braking; the heading changes with
+/// the distance driven (a standing car does not turn) and the camera shakes only as it moves.
+fn driving_path(rng: &mut ChaCha8Rng, frames: usize, lane_x: f64) -> CameraPath {
+    let cruise = rng.gen_range(0.6..1.4); // metres per frame: 6-14 m/s at 10 Hz
+    let yaw_wavelength = rng.gen_range(40.0..120.0); // metres
+                                                     // The heading swings so that the camera drifts at most about 0.8 m sideways in its lane
+                                                     // (a drift of A·L/π for a swing of A radians over L metres).
+    let yaw_amp = rng.gen_range(0.2..0.4) * std::f64::consts::TAU / yaw_wavelength;
+    let phase = rng.gen_range(0.0..std::f64::consts::TAU);
+    // Within a segment the driver does not hold the speed exactly: a slow swing of 4-12 %.
+    let wobble = rng.gen_range(0.04..0.12);
+    let wobble_period = rng.gen_range(20.0..45.0); // frames
+    let mut targets = Vec::with_capacity(frames + 50);
+    while targets.len() < frames {
+        // The sequence starts on the move; a stop (braking, waiting) is 8-25 frames.
+        let kind = if targets.is_empty() {
+            rng.gen_range(0.2..1.0)
+        } else {
+            rng.gen_range(0.0..1.0)
+        };
+        let (target, len) = if kind < 0.2 {
+            (0.0, rng.gen_range(8..25))
+        } else if kind < 0.4 {
+            (cruise * rng.gen_range(0.2..0.5), rng.gen_range(15..50))
+        } else {
+            (cruise * rng.gen_range(0.8..1.25), rng.gen_range(15..50))
+        };
+        targets.extend(std::iter::repeat_n(target, len));
+    }
+    let mut v: f64 = targets.first().copied().unwrap_or(cruise);
+    let (mut pos, mut driven, mut top) = ([lane_x, 0.0, 0.0], 0.0, 0.0f64);
+    let mut poses = Vec::with_capacity(frames);
+    for (f, &target) in targets.iter().enumerate().take(frames) {
+        let t = f as f64;
+        let yaw = yaw_amp * (std::f64::consts::TAU * driven / yaw_wavelength + phase).sin();
+        let shake = (v / cruise).min(1.0);
+        let pitch = 0.01 * shake * (0.37 * t + phase).sin();
+        let roll = 0.008 * shake * (0.23 * t + 2.0 * phase).sin();
+        let r = Se3::from_vec([0.0, 0.0, 0.0, pitch, yaw, roll]).r;
+        poses.push(Se3 { r, t: pos });
+        let target =
+            target * (1.0 + wobble * (std::f64::consts::TAU * t / wobble_period + phase).sin());
+        v = (v + (target - v).clamp(-MAX_DECELERATION, MAX_ACCELERATION)).max(0.0);
+        top = top.max(v);
+        driven += v;
+        pos[0] += v * yaw.sin();
+        pos[2] += v * yaw.cos();
+    }
+    CameraPath {
+        poses,
+        end: pos,
+        mean_speed: cruise,
+        peak: (top / cruise).max(1.0),
+    }
 }
 
 fn rand_color(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> [f64; 3] {
@@ -134,43 +290,34 @@ impl Scene {
     /// Generates a sequence deterministically from its seed.
     pub fn generate(p: SceneParams) -> Scene {
         let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
-        let speed = rng.gen_range(0.5..1.0); // mean metres per frame (KITTI: ~1 m at 10 Hz)
-                                             // The speed varies (accelerating, braking), so that no constant motion fits a snippet.
-        let speed_amp = rng.gen_range(0.15..0.4);
-        let speed_period = rng.gen_range(20.0..45.0);
-        let yaw_amp = rng.gen_range(0.02..0.1);
-        let yaw_period = rng.gen_range(30.0..90.0);
-        let phase = rng.gen_range(0.0..std::f64::consts::TAU);
-        let speed_phase = rng.gen_range(0.0..std::f64::consts::TAU);
         let lane_x = 1.75;
-
-        // Camera path: forward with gentle turns, small pitch and roll.
-        let mut pos = [lane_x, 0.0, 0.0];
-        let mut poses = Vec::with_capacity(p.frames);
-        for f in 0..p.frames {
-            let t = f as f64;
-            let v = speed
-                * (1.0
-                    + speed_amp * (std::f64::consts::TAU * t / speed_period + speed_phase).sin());
-            let yaw = yaw_amp * (std::f64::consts::TAU * t / yaw_period + phase).sin();
-            let pitch = 0.01 * (0.37 * t + phase).sin();
-            let roll = 0.008 * (0.23 * t + 2.0 * phase).sin();
-            let r = Se3::from_vec([0.0, 0.0, 0.0, pitch, yaw, roll]).r;
-            poses.push(Se3 { r, t: pos });
-            pos[0] += v * yaw.sin();
-            pos[2] += v * yaw.cos();
-        }
-        let z_end = pos[2] + 90.0;
-        let mean_speed = speed;
+        let driving = p.world == WorldVersion::Driving;
+        let path = if driving {
+            driving_path(&mut rng, p.frames, lane_x)
+        } else {
+            street_path(&mut rng, p.frames, lane_x)
+        };
+        let poses = path.poses;
+        let z_end = path.end[2] + 90.0;
+        let mean_speed = path.mean_speed;
 
         let mut boxes = Vec::new();
         // Buildings and walls on both sides.
         for side in [-1.0f64, 1.0] {
             let mut z = -15.0;
+            // World 2: each side of the street has its own width.
+            let street_setback = driving.then(|| rng.gen_range(5.5..11.0));
             while z < z_end {
                 let len = rng.gen_range(6.0..20.0);
-                let setback = rng.gen_range(6.5..10.0);
-                let height = rng.gen_range(3.0..14.0);
+                let setback = match street_setback {
+                    Some(base) => base + rng.gen_range(-1.0..1.5),
+                    None => rng.gen_range(6.5..10.0),
+                };
+                let height = if driving {
+                    rng.gen_range(3.0..22.0)
+                } else {
+                    rng.gen_range(3.0..14.0)
+                };
                 let depth = rng.gen_range(4.0..8.0);
                 let kind = rng.gen_range(0.0..1.0);
                 let material = if kind < 0.6 {
@@ -207,6 +354,56 @@ impl Scene {
                     material,
                 });
                 z += len + rng.gen_range(0.0..4.0);
+                // World 2: a junction or an open lot now and then.
+                if driving && rng.gen_bool(0.12) {
+                    z += rng.gen_range(12.0..30.0);
+                }
+            }
+        }
+        // World 2: trees and poles at the kerb.
+        if driving {
+            for side in [-1.0f64, 1.0] {
+                let mut z = rng.gen_range(0.0..10.0);
+                while z < z_end {
+                    let x = side * rng.gen_range(5.2..5.8);
+                    if rng.gen_bool(0.6) {
+                        let trunk = rng.gen_range(2.5..3.5);
+                        let crown = rng.gen_range(0.9..1.6);
+                        boxes.push(SceneBox {
+                            min: [x - 0.15, CAMERA_HEIGHT - trunk, z - 0.15],
+                            max: [x + 0.15, CAMERA_HEIGHT, z + 0.15],
+                            velocity: [0.0; 3],
+                            follows_camera: false,
+                            material: Material::Plain {
+                                color: [0.3, 0.22, 0.14],
+                            },
+                        });
+                        boxes.push(SceneBox {
+                            min: [x - crown, CAMERA_HEIGHT - trunk - 2.0 * crown, z - crown],
+                            max: [x + crown, CAMERA_HEIGHT - trunk + 0.2, z + crown],
+                            velocity: [0.0; 3],
+                            follows_camera: false,
+                            material: Material::Foliage {
+                                base: [
+                                    rng.gen_range(0.12..0.25),
+                                    rng.gen_range(0.3..0.5),
+                                    rng.gen_range(0.08..0.18),
+                                ],
+                                seed: rng.gen(),
+                            },
+                        });
+                    } else {
+                        let g = rng.gen_range(0.35..0.6);
+                        boxes.push(SceneBox {
+                            min: [x - 0.1, CAMERA_HEIGHT - 6.0, z - 0.1],
+                            max: [x + 0.1, CAMERA_HEIGHT, z + 0.1],
+                            velocity: [0.0; 3],
+                            follows_camera: false,
+                            material: Material::Plain { color: [g, g, g] },
+                        });
+                    }
+                    z += rng.gen_range(12.0..35.0);
+                }
             }
         }
 
@@ -217,7 +414,8 @@ impl Scene {
                 rng.gen_range(1.3..1.8),
             );
             let (sx, sz) = if along_x { (l, w) } else { (w, l) };
-            let material = if rng.gen_bool(0.5) {
+            // World 2's vehicles are all textured.
+            let material = if !driving && rng.gen_bool(0.5) {
                 Material::Plain {
                     color: rand_color(rng, 0.1, 0.95),
                 }
@@ -244,7 +442,8 @@ impl Scene {
             boxes.push(lead);
         }
         // Oncoming traffic in the other lane.
-        for _ in 0..2 {
+        let oncoming = if driving { rng.gen_range(1..=4) } else { 2 };
+        for _ in 0..oncoming {
             let z = rng.gen_range(20.0..(z_end - 30.0).max(25.0));
             let v = rng.gen_range(0.5..1.2);
             boxes.push(vehicle(&mut rng, -lane_x, z, false, [0.0, 0.0, -v]));
@@ -256,11 +455,12 @@ impl Scene {
         let fc = rng.gen_range(0..p.frames.max(1));
         let ratio = rng.gen_range(0.3..0.7);
         let vx = ratio * mean_speed * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
-        let zc = poses[fc].t[2] + 4.5 / ratio * (1.0 + speed_amp) + rng.gen_range(3.0..10.0);
+        let zc = poses[fc].t[2] + 4.5 / ratio * path.peak + rng.gen_range(3.0..10.0);
         let x_start = poses[fc].t[0] - vx * fc as f64;
         boxes.push(vehicle(&mut rng, x_start, zc, true, [vx, 0.0, 0.0]));
         // Parked (static) vehicles at the kerb.
-        for _ in 0..3 {
+        let parked = if driving { rng.gen_range(2..=6) } else { 3 };
+        for _ in 0..parked {
             let z = rng.gen_range(5.0..(z_end - 20.0).max(10.0));
             let x = if rng.gen_bool(0.5) { 4.6 } else { -4.6 };
             boxes.push(vehicle(&mut rng, x, z, false, [0.0; 3]));
@@ -534,6 +734,10 @@ fn shade(m: &Material, u: f64, v: f64, height: f64, axis: usize) -> [f64; 3] {
             } else {
                 body.map(|c| c * (0.85 + 0.3 * fbm(u, v, 0.5, seed)))
             }
+        }
+        Material::Foliage { base, seed } => {
+            let n = 0.5 + 1.0 * fbm(u, v, 0.3, seed);
+            base.map(|c| (c * n).min(1.0))
         }
     };
     c.map(|x| x * shade)

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use super::{
     image_io,
     sequence::{write_cam_txt, write_kitti_poses},
-    synthetic::{kitti_like_intrinsics, Scene, SceneParams},
+    synthetic::{kitti_like_intrinsics, Scene, SceneParams, WorldVersion},
 };
 use crate::error::{CbwError, Result};
 
@@ -33,6 +33,15 @@ pub struct SynthConfig {
     pub width: usize,
     /// Master seed.
     pub seed: u64,
+    /// Which world ([`crate::data::synthetic::WorldVersion`]): 1, the street of the numbers
+    /// published so far (absent from older `dataset.json` files, which read as 1), or 2, the
+    /// driving world (stop-and-go speed, junction gaps, trees and poles).
+    #[serde(default = "first_world")]
+    pub world_version: u32,
+}
+
+fn first_world() -> u32 {
+    1
 }
 
 impl Default for SynthConfig {
@@ -45,6 +54,7 @@ impl Default for SynthConfig {
             height: 96,
             width: 320,
             seed: 0,
+            world_version: 1,
         }
     }
 }
@@ -99,6 +109,7 @@ impl SynthConfig {
                 "need at least one training sequence".into(),
             ));
         }
+        WorldVersion::from_number(self.world_version).map_err(CbwError::Invalid)?;
         Ok(())
     }
 
@@ -191,6 +202,7 @@ pub fn generate(
             let scene = Scene::generate(SceneParams {
                 frames: cfg.frames,
                 seed: sequence_seed(cfg.seed, salt, i),
+                world: WorldVersion::from_number(cfg.world_version).map_err(CbwError::Invalid)?,
             });
             write_cam_txt(&dir.join("cam.txt"), &k)?;
             write_kitti_poses(&dir.join("poses.txt"), &scene.camera_to_world)?;

@@ -110,6 +110,7 @@ pub fn tiny_world(dir: &std::path::Path, frames: usize) -> SynthConfig {
         height: 64,
         width: 128,
         seed: 5,
+        world_version: 1,
     };
     generate(dir, &cfg, &|_, _| {}).expect("world generates");
     cfg

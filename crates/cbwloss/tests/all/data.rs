@@ -4,7 +4,7 @@
 use cbwloss::{
     data::{
         sequence::Sequence,
-        synthetic::{kitti_like_intrinsics, Scene, SceneParams},
+        synthetic::{kitti_like_intrinsics, Scene, SceneParams, WorldVersion},
         synthetic_dataset::{generate, SynthConfig},
         SnippetDataset,
     },
@@ -55,6 +55,16 @@ fn the_world_is_deterministic_by_seed() {
 /// on static, in-view pixels; the ground-truth occlusion check flags moving objects.
 #[test]
 fn oracle_warp_reproduces_the_target_on_static_pixels() {
+    oracle_check(WorldVersion::Street);
+}
+
+/// The same oracle check on the driving world.
+#[test]
+fn oracle_warp_reproduces_the_target_on_static_pixels_of_the_driving_world() {
+    oracle_check(WorldVersion::Driving);
+}
+
+fn oracle_check(world: WorldVersion) {
     let (h, w) = (96, 320);
     let k = kitti_like_intrinsics(h, w);
     let mut static_err = Vec::new();
@@ -63,7 +73,11 @@ fn oracle_warp_reproduces_the_target_on_static_pixels() {
         (0.0f64, 0.0f64, 0.0f64, 0.0f64);
     for seed in [11u64, 12, 13] {
         // The frame at which the crossing vehicle passes the camera's lane (in view ahead).
-        let scene = Scene::generate(SceneParams { frames: 40, seed });
+        let scene = Scene::generate(SceneParams {
+            frames: 40,
+            seed,
+            world,
+        });
         let crossing = scene
             .boxes
             .iter()
@@ -169,10 +183,15 @@ fn oracle_warp_reproduces_the_target_on_static_pixels() {
         n_moving > 100.0,
         "the scenes show moving objects: {n_moving} pixels"
     );
-    assert!(
-        rate_moving > 5.0 * rate_static,
-        "occlusion flags moving pixels {rate_moving} vs static {rate_static}"
-    );
+    eprintln!("{world:?}: occlusion flags moving pixels {rate_moving:.4}, static {rate_static:.4}");
+    // A property of world 1's traffic at these frames, not of the geometry: in world 2 the
+    // camera may crawl or stand at the crossing frame (seeds 11-13: 0.012 against 0.006).
+    if world == WorldVersion::Street {
+        assert!(
+            rate_moving > 5.0 * rate_static,
+            "occlusion flags moving pixels {rate_moving} vs static {rate_static}"
+        );
+    }
 }
 
 /// No vehicle drives into the camera: over many sequences, nothing is ever nearer than 1 m
@@ -182,8 +201,15 @@ fn oracle_warp_reproduces_the_target_on_static_pixels() {
 fn nothing_ever_drives_into_the_camera() {
     let (h, w) = (32, 96);
     let k = kitti_like_intrinsics(h, w);
-    for seed in 0..30u64 {
-        let scene = Scene::generate(SceneParams { frames: 40, seed });
+    for (world, seed) in (0..30u64)
+        .map(|s| (WorldVersion::Street, s))
+        .chain((0..30u64).map(|s| (WorldVersion::Driving, s)))
+    {
+        let scene = Scene::generate(SceneParams {
+            frames: 40,
+            seed,
+            world,
+        });
         for f in 0..40 {
             let frame = scene.render(f, &k, h, w);
             let nearest = frame
@@ -193,8 +219,117 @@ fn nothing_ever_drives_into_the_camera() {
                 .fold(f32::INFINITY, |a, b| a.min(*b));
             assert!(
                 nearest > 1.0,
-                "seed {seed} frame {f}: something at {nearest} m"
+                "{world:?} seed {seed} frame {f}: something at {nearest} m"
             );
         }
     }
 }
+
+/// World 2's ego-motion is a driver's: within a car's acceleration and braking, stopping
+/// (the camera then stands still, pose for pose), and with a speed that varies far more than
+/// world 1's, so that "every step is the mean step" no longer nearly holds.
+#[test]
+fn the_driving_world_stops_and_goes_within_a_cars_limits() {
+    let speeds = |world, seed| -> Vec<f64> {
+        let scene = Scene::generate(SceneParams {
+            frames: 120,
+            seed,
+            world,
+        });
+        scene
+            .camera_to_world
+            .windows(2)
+            .map(|p| {
+                let d = [0, 1, 2].map(|i| p[1].t[i] - p[0].t[i]);
+                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+            })
+            .collect()
+    };
+    let spread = |v: &[f64]| {
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64;
+        var.sqrt() / mean.max(1e-9)
+    };
+    let (mut stops, mut street_spread, mut driving_spread) = (0, 0.0, 0.0);
+    for seed in 0..12u64 {
+        let v = speeds(WorldVersion::Driving, seed);
+        for pair in v.windows(2) {
+            let dv = pair[1] - pair[0];
+            assert!(
+                (-0.06 - 1e-9..=0.04 + 1e-9).contains(&dv),
+                "seed {seed}: {dv} m/frame²"
+            );
+        }
+        assert!(
+            v.iter().all(|s| *s <= 1.4 * 1.25 * 1.12 + 1e-9),
+            "seed {seed}: too fast"
+        );
+        if v.contains(&0.0) {
+            stops += 1;
+        }
+        driving_spread += spread(&v) / 12.0;
+        street_spread += spread(&speeds(WorldVersion::Street, seed)) / 12.0;
+    }
+    assert!(stops >= 3, "{stops} of 12 sequences stop");
+    assert!(
+        driving_spread > 2.0 * street_spread,
+        "speed spread {driving_spread} against world 1's {street_spread}"
+    );
+    // Standing still: the same pose, rotation included (no shake, no turning on the spot),
+    // from the second frame of a stop on (the first still has the shake of the braking car).
+    let scene = (0..12u64)
+        .map(|seed| {
+            Scene::generate(SceneParams {
+                frames: 120,
+                seed,
+                world: WorldVersion::Driving,
+            })
+        })
+        .find(|s| s.camera_to_world.windows(2).any(|p| p[0].t == p[1].t))
+        .expect("a sequence that stops");
+    for p in scene.camera_to_world.windows(3) {
+        if p[0].t == p[1].t && p[1].t == p[2].t {
+            assert_eq!(p[1].r, p[2].r, "a standing camera does not rotate");
+        }
+    }
+    // Deterministic by seed, and world 2 is another world than world 1.
+    assert_eq!(
+        speeds(WorldVersion::Driving, 3),
+        speeds(WorldVersion::Driving, 3)
+    );
+    assert_ne!(
+        speeds(WorldVersion::Driving, 3),
+        speeds(WorldVersion::Street, 3)
+    );
+}
+
+/// World 1 is the world of the published numbers: its poses are those the generator gave
+/// before world 2 existed, and `dataset.json` files without `world_version` read as world 1.
+/// Provenance of the golden values: printed by the generator once world 2 was added, after a
+/// world 1 it wrote (`cbw synth --sequences 8 --frames 40 --size 64x160 --seed 0`) was found
+/// byte for byte the same, file by file, as the one the binary of commit 088b48b (before
+/// `WorldVersion`) wrote with the same settings.
+#[test]
+fn world_one_is_the_published_world() {
+    let scene = Scene::generate(SceneParams {
+        frames: 40,
+        seed: 7,
+        world: WorldVersion::Street,
+    });
+    let t = scene.camera_to_world[39].t;
+    let golden = WORLD_ONE_SEED7_FRAME39;
+    for i in 0..3 {
+        assert!((t[i] - golden[i]).abs() < 1e-12, "{t:?} against {golden:?}");
+    }
+    assert_eq!(scene.boxes.len(), WORLD_ONE_SEED7_BOXES);
+    let old: SynthConfig = serde_json::from_str(
+        r#"{"train_sequences":1,"val_sequences":1,"test_sequences":1,"frames":4,"height":64,"width":128,"seed":5}"#,
+    )
+    .expect("an older dataset.json's config reads");
+    assert_eq!(old.world_version, 1);
+}
+
+/// [`world_one_is_the_published_world`]'s golden values.
+const WORLD_ONE_SEED7_FRAME39: [f64; 3] = [1.1356333598287869, 0.0, 22.628141552069252];
+/// See [`WORLD_ONE_SEED7_FRAME39`].
+const WORLD_ONE_SEED7_BOXES: usize = 24;

@@ -359,6 +359,7 @@ fn augmented_snippets_still_warp_onto_their_target_with_the_updated_intrinsics()
     let scene = Scene::generate(SceneParams {
         frames: 3,
         seed: 21,
+        world: Default::default(),
     });
     let (tgt, refr) = (scene.render(1, &k, h, w), scene.render(2, &k, h, w));
     let tgt_to_ref = scene.camera_to_world[2]
