@@ -12,6 +12,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::{Intrinsics, Se3};
 
+mod path;
+mod texture;
+
+use path::{driving_path, street_path};
+pub use texture::Material;
+use texture::{road, shade, sky};
+
 /// Anti-aliasing: rays per pixel along each axis (a box filter over the pixel's footprint).
 pub const SUPERSAMPLING: usize = 3;
 
@@ -33,46 +40,6 @@ pub fn kitti_like_intrinsics(h: usize, w: usize) -> Intrinsics {
         0.5 * (w as f64 - 1.0),
         0.5 * (h as f64 - 1.0),
     )
-}
-
-/// How a surface is coloured.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub enum Material {
-    /// A building facade: base colour, a grid of windows, fine noise.
-    Facade {
-        /// Wall colour (linear RGB in [0, 1]).
-        base: [f64; 3],
-        /// Window colour.
-        window: [f64; 3],
-        /// Texture seed.
-        seed: u32,
-    },
-    /// A uniformly coloured (textureless) surface: white walls, plain vehicles.
-    Plain {
-        /// The colour.
-        color: [f64; 3],
-    },
-    /// A noisy, brick-like wall.
-    Brick {
-        /// Base colour.
-        base: [f64; 3],
-        /// Texture seed.
-        seed: u32,
-    },
-    /// A vehicle body with a darker window band.
-    Vehicle {
-        /// Body colour.
-        body: [f64; 3],
-        /// Texture seed.
-        seed: u32,
-    },
-    /// Leaves: a base colour under coarse, high-contrast noise (world 2's tree crowns).
-    Foliage {
-        /// Base colour.
-        base: [f64; 3],
-        /// Texture seed.
-        seed: u32,
-    },
 }
 
 /// An axis-aligned box that may move with a constant velocity per frame.
@@ -171,115 +138,6 @@ pub struct SceneParams {
     /// Which world.
     #[serde(default)]
     pub world: WorldVersion,
-}
-
-/// The camera path of a sequence and the numbers the traffic is placed by.
-struct CameraPath {
-    /// `T_w_cam` of every frame.
-    poses: Vec<Se3>,
-    /// Where the camera would be one frame after the last (the street runs 90 m beyond).
-    end: [f64; 3],
-    /// The speed the traffic is scaled by (metres per frame).
-    mean_speed: f64,
-    /// The largest speed as a multiple of `mean_speed`.
-    peak: f64,
-}
-
-/// World 1's camera path: forward with gentle turns in time, a speed swinging around its
-/// mean, small pitch and roll. The draws and their order are those of the published world.
-fn street_path(rng: &mut ChaCha8Rng, frames: usize, lane_x: f64) -> CameraPath {
-    let speed = rng.gen_range(0.5..1.0); // mean metres per frame (KITTI: ~1 m at 10 Hz)
-                                         // The speed varies (accelerating, braking), so that no constant motion fits a snippet.
-    let speed_amp = rng.gen_range(0.15..0.4);
-    let speed_period = rng.gen_range(20.0..45.0);
-    let yaw_amp = rng.gen_range(0.02..0.1);
-    let yaw_period = rng.gen_range(30.0..90.0);
-    let phase = rng.gen_range(0.0..std::f64::consts::TAU);
-    let speed_phase = rng.gen_range(0.0..std::f64::consts::TAU);
-    let mut pos = [lane_x, 0.0, 0.0];
-    let mut poses = Vec::with_capacity(frames);
-    for f in 0..frames {
-        let t = f as f64;
-        let v = speed
-            * (1.0 + speed_amp * (std::f64::consts::TAU * t / speed_period + speed_phase).sin());
-        let yaw = yaw_amp * (std::f64::consts::TAU * t / yaw_period + phase).sin();
-        let pitch = 0.01 * (0.37 * t + phase).sin();
-        let roll = 0.008 * (0.23 * t + 2.0 * phase).sin();
-        let r = Se3::from_vec([0.0, 0.0, 0.0, pitch, yaw, roll]).r;
-        poses.push(Se3 { r, t: pos });
-        pos[0] += v * yaw.sin();
-        pos[2] += v * yaw.cos();
-    }
-    CameraPath {
-        poses,
-        end: pos,
-        mean_speed: speed,
-        peak: 1.0 + speed_amp,
-    }
-}
-
-/// Most a driver speeds up in one frame (metres per frame per frame: 4 m/s² at 10 Hz).
-const MAX_ACCELERATION: f64 = 0.04;
-/// Most a driver slows down in one frame (6 m/s² at 10 Hz).
-const MAX_DECELERATION: f64 = 0.06;
-
-/// World 2's camera path: a driver's speed, following a target that changes every 15-50
-/// frames (a fifth of the segments a stop of 8-25 frames, never the first; a fifth slow
-/// traffic; the rest cruising around the sequence's cruise speed, with a slow swing) within a
-/// car's acceleration and braking; the heading changes with
-/// the distance driven (a standing car does not turn) and the camera shakes only as it moves.
-fn driving_path(rng: &mut ChaCha8Rng, frames: usize, lane_x: f64) -> CameraPath {
-    let cruise = rng.gen_range(0.6..1.4); // metres per frame: 6-14 m/s at 10 Hz
-    let yaw_wavelength = rng.gen_range(40.0..120.0); // metres
-                                                     // The heading swings so that the camera drifts at most about 0.8 m sideways in its lane
-                                                     // (a drift of A·L/π for a swing of A radians over L metres).
-    let yaw_amp = rng.gen_range(0.2..0.4) * std::f64::consts::TAU / yaw_wavelength;
-    let phase = rng.gen_range(0.0..std::f64::consts::TAU);
-    // Within a segment the driver does not hold the speed exactly: a slow swing of 4-12 %.
-    let wobble = rng.gen_range(0.04..0.12);
-    let wobble_period = rng.gen_range(20.0..45.0); // frames
-    let mut targets = Vec::with_capacity(frames + 50);
-    while targets.len() < frames {
-        // The sequence starts on the move; a stop (braking, waiting) is 8-25 frames.
-        let kind = if targets.is_empty() {
-            rng.gen_range(0.2..1.0)
-        } else {
-            rng.gen_range(0.0..1.0)
-        };
-        let (target, len) = if kind < 0.2 {
-            (0.0, rng.gen_range(8..25))
-        } else if kind < 0.4 {
-            (cruise * rng.gen_range(0.2..0.5), rng.gen_range(15..50))
-        } else {
-            (cruise * rng.gen_range(0.8..1.25), rng.gen_range(15..50))
-        };
-        targets.extend(std::iter::repeat_n(target, len));
-    }
-    let mut v: f64 = targets.first().copied().unwrap_or(cruise);
-    let (mut pos, mut driven, mut top) = ([lane_x, 0.0, 0.0], 0.0, 0.0f64);
-    let mut poses = Vec::with_capacity(frames);
-    for (f, &target) in targets.iter().enumerate().take(frames) {
-        let t = f as f64;
-        let yaw = yaw_amp * (std::f64::consts::TAU * driven / yaw_wavelength + phase).sin();
-        let shake = (v / cruise).min(1.0);
-        let pitch = 0.01 * shake * (0.37 * t + phase).sin();
-        let roll = 0.008 * shake * (0.23 * t + 2.0 * phase).sin();
-        let r = Se3::from_vec([0.0, 0.0, 0.0, pitch, yaw, roll]).r;
-        poses.push(Se3 { r, t: pos });
-        let target =
-            target * (1.0 + wobble * (std::f64::consts::TAU * t / wobble_period + phase).sin());
-        v = (v + (target - v).clamp(-MAX_DECELERATION, MAX_ACCELERATION)).max(0.0);
-        top = top.max(v);
-        driven += v;
-        pos[0] += v * yaw.sin();
-        pos[2] += v * yaw.cos();
-    }
-    CameraPath {
-        poses,
-        end: pos,
-        mean_speed: cruise,
-        peak: (top / cruise).max(1.0),
-    }
 }
 
 fn rand_color(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> [f64; 3] {
@@ -617,130 +475,6 @@ fn ray_box(o: [f64; 3], d: [f64; 3], lo: &[f64; 3], hi: &[f64; 3]) -> Option<(f6
         }
     }
     (t_near > 0.0).then_some((t_near, axis))
-}
-
-fn hash(x: i64, y: i64, seed: u32) -> f64 {
-    let mut h = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-        ^ (seed as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
-    h ^= h >> 33;
-    h = h.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
-    h ^= h >> 33;
-    (h >> 11) as f64 / (1u64 << 53) as f64
-}
-
-/// Smooth value noise in [0, 1) with cells of `scale` metres.
-fn noise(u: f64, v: f64, scale: f64, seed: u32) -> f64 {
-    let (x, y) = (u / scale, v / scale);
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (x - x0, y - y0);
-    let s = |t: f64| t * t * (3.0 - 2.0 * t);
-    let (sx, sy) = (s(fx), s(fy));
-    let (ix, iy) = (x0 as i64, y0 as i64);
-    let a = hash(ix, iy, seed);
-    let b = hash(ix + 1, iy, seed);
-    let c = hash(ix, iy + 1, seed);
-    let d = hash(ix + 1, iy + 1, seed);
-    a + (b - a) * sx + (c - a) * sy + (a - b - c + d) * sx * sy
-}
-
-fn fbm(u: f64, v: f64, scale: f64, seed: u32) -> f64 {
-    0.6 * noise(u, v, scale, seed) + 0.4 * noise(u, v, scale * 0.37, seed ^ 0x5bd1)
-}
-
-fn sky(d: [f64; 3]) -> [f64; 3] {
-    let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-    let up = (-d[1] / n).clamp(0.0, 1.0);
-    [0.62 - 0.25 * up, 0.74 - 0.2 * up, 0.92 - 0.05 * up]
-}
-
-fn road(x: f64, z: f64, seed: u32) -> [f64; 3] {
-    let ax = x.abs();
-    if ax > 5.5 {
-        // Sidewalk: light tiles.
-        let tile = ((x / 0.6).floor() as i64 + (z / 0.6).floor() as i64).rem_euclid(2) as f64;
-        let g = 0.55 + 0.05 * tile + 0.12 * fbm(x, z, 0.25, seed ^ 7);
-        return [g, g * 0.98, g * 0.95];
-    }
-    // Asphalt: sharp-edged patches at three scales (0.45, 1.3 and 3.7 m cells, each a random
-    // grey) over a fine grain. Smooth noise alone gave the photometric loss almost no gradient
-    // on the road at demo sizes; sharp edges are visible at every distance somewhere in the
-    // image, and they anti-alias through the supersampling.
-    let cell = |size: f64, salt: u32| {
-        hash(
-            (x / size).floor() as i64,
-            (z / size).floor() as i64,
-            seed ^ salt,
-        )
-    };
-    let g = 0.12
-        + 0.16 * cell(0.45, 0x11d3)
-        + 0.12 * cell(1.3, 0x2c1b)
-        + 0.08 * cell(3.7, 0x91e7)
-        + 0.05 * fbm(x, z, 0.3, seed);
-    let centre_dash = ax < 0.08 && z.rem_euclid(6.0) < 3.0;
-    let edge = (ax - 3.6).abs() < 0.08;
-    if centre_dash || edge {
-        return [0.85, 0.85, 0.8];
-    }
-    [g, g, g * 1.03]
-}
-
-const BRICK_W: f64 = 0.8;
-const BRICK_H: f64 = 0.4;
-const BRICK_JOINT: f64 = 0.08;
-
-fn shade(m: &Material, u: f64, v: f64, height: f64, axis: usize) -> [f64; 3] {
-    let shade = match axis {
-        0 => 0.92,
-        1 => 1.0,
-        _ => 0.8,
-    };
-    let c = match *m {
-        Material::Plain { color } => color,
-        Material::Facade { base, window, seed } => {
-            let n = 0.85 + 0.3 * fbm(u, v, 0.4, seed);
-            let in_window = u.rem_euclid(2.5) > 0.7
-                && u.rem_euclid(2.5) < 1.9
-                && v.rem_euclid(3.0) > 0.8
-                && v.rem_euclid(3.0) < 2.2
-                && v < height - 0.5;
-            if in_window {
-                window.map(|c| {
-                    c * (0.8 + 0.4 * hash(u.div_euclid(2.5) as i64, v.div_euclid(3.0) as i64, seed))
-                })
-            } else {
-                base.map(|c| c * n)
-            }
-        }
-        Material::Brick { base, seed } => {
-            // Bricks large enough (0.8 x 0.4 m, 8 cm joints) not to alias at the demo's
-            // resolutions: sub-pixel patterns cannot be reproduced by any warp.
-            let row = v.div_euclid(BRICK_H) as i64;
-            let shift = if row % 2 == 0 { 0.0 } else { BRICK_W / 2.0 };
-            let mortar = v.rem_euclid(BRICK_H) < BRICK_JOINT
-                || (u + shift).rem_euclid(BRICK_W) < BRICK_JOINT;
-            if mortar {
-                [0.7, 0.68, 0.65]
-            } else {
-                let n = 0.8 + 0.4 * hash(((u + shift) / BRICK_W).floor() as i64, row, seed);
-                base.map(|c| c * n)
-            }
-        }
-        Material::Vehicle { body, seed } => {
-            let band = v > height * 0.1 && v < height * 0.4;
-            if band {
-                [0.08, 0.09, 0.1]
-            } else {
-                body.map(|c| c * (0.85 + 0.3 * fbm(u, v, 0.5, seed)))
-            }
-        }
-        Material::Foliage { base, seed } => {
-            let n = 0.5 + 1.0 * fbm(u, v, 0.3, seed);
-            base.map(|c| (c * n).min(1.0))
-        }
-    };
-    c.map(|x| x * shade)
 }
 
 /// A rendered frame (row-major).
