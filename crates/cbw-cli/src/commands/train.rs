@@ -154,7 +154,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
         others.settings.max_steps = None;
         if others.has_overrides() {
             bail!(
-                "--resume continues a run with its saved configuration ({}); drop the other                  settings (only --max-steps may change: it extends the run)",
+                "--resume continues a run with its saved configuration ({}); drop the other \
+                 settings (only --max-steps may change: it extends the run)",
                 run_dir.join("config.toml").display()
             );
         }

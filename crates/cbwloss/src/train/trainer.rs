@@ -139,8 +139,11 @@ fn check_extension(
     same_length.train.max_steps = saved.train.max_steps;
     same_length.train.epochs = saved.train.epochs;
     if &same_length != saved {
-        return Err("a resumed run keeps its saved configuration; only its length                     (train.max_steps, --max-steps) may change"
-            .into());
+        return Err(
+            "a resumed run keeps its saved configuration; only its length \
+                    (train.max_steps, --max-steps) may change"
+                .into(),
+        );
     }
     let (old, new) = (
         run_length(&saved.train, steps_per_epoch),
@@ -148,17 +151,24 @@ fn check_extension(
     );
     if new < step {
         return Err(format!(
-            "the run has done {step} steps already; --max-steps {new} would end it before              that (its length was {old})"
+            "the run has done {step} steps already; --max-steps {new} would end it before \
+             that (its length was {old})"
         ));
     }
     let t = &saved.train;
     for s in 0..step {
         if t.learning_rate_at(s, old) != t.learning_rate_at(s, new) {
             return Err(format!(
-                "train.lr_decay_at = {} of {old} steps decayed the learning rate from step {};                  of {new} steps it would decay it from step {}, after the steps already done                  at the decayed rate. Start a new run of {new} steps instead",
+                "train.lr_decay_at = {} of {old} steps decayed the learning rate from step {}; \
+                 of {new} steps it would decay it from step {}, after the steps already done \
+                 at the decayed rate. Start a new run of {new} steps instead",
                 t.lr_decay_at.unwrap_or(0.0),
-                (0..old).find(|&s| t.learning_rate_at(s, old) < t.learning_rate).unwrap_or(s),
-                (0..new).find(|&s| t.learning_rate_at(s, new) < t.learning_rate).unwrap_or(new),
+                (0..old)
+                    .find(|&s| t.learning_rate_at(s, old) < t.learning_rate)
+                    .unwrap_or(s),
+                (0..new)
+                    .find(|&s| t.learning_rate_at(s, new) < t.learning_rate)
+                    .unwrap_or(new),
             ));
         }
     }
