@@ -4,7 +4,10 @@
 use cbwloss::{
     data::{
         sequence::Sequence,
-        synthetic::{kitti_like_intrinsics, Scene, SceneParams, WorldVersion},
+        synthetic::{
+            kitti_like_intrinsics, Light, Material, Scene, SceneBox, SceneParams, WorldVersion,
+            CAMERA_HEIGHT, MAX_ACCELERATION, MAX_DECELERATION, TURN_SHARE,
+        },
         synthetic_dataset::{generate, SynthConfig},
         SnippetDataset,
     },
@@ -253,10 +256,12 @@ fn the_driving_world_stops_and_goes_within_a_cars_limits() {
     let (mut stops, mut street_spread, mut driving_spread) = (0, 0.0, 0.0);
     for seed in 0..12u64 {
         let v = speeds(WorldVersion::Driving, seed);
+        // Speeds from positions: the sideways swing in the lane makes the path up to 0.2 %
+        // longer than the distance the speed drives.
         for pair in v.windows(2) {
             let dv = pair[1] - pair[0];
             assert!(
-                (-0.06 - 1e-9..=0.04 + 1e-9).contains(&dv),
+                (-MAX_DECELERATION - 2e-3..=MAX_ACCELERATION + 2e-3).contains(&dv),
                 "seed {seed}: {dv} m/frame²"
             );
         }
@@ -301,6 +306,104 @@ fn the_driving_world_stops_and_goes_within_a_cars_limits() {
         speeds(WorldVersion::Driving, 3),
         speeds(WorldVersion::Street, 3)
     );
+}
+
+/// World 2 turns into a cross street at a T-junction in about [`TURN_SHARE`] of its
+/// sequences: a quarter circle at a driver's turning speed (at most 5° a frame), ending in the
+/// cross street's right-hand lane, heading along it.
+#[test]
+fn the_driving_world_turns_at_junctions() {
+    let (mut turns, mut completed) = (0, 0);
+    for seed in 0..30u64 {
+        let scene = Scene::generate(SceneParams {
+            frames: 80,
+            seed,
+            world: WorldVersion::Driving,
+        });
+        let poses = &scene.camera_to_world;
+        // The heading: where the camera's z axis points, in the ground plane.
+        let yaw = |i: usize| poses[i].r[0][2].atan2(poses[i].r[2][2]);
+        for i in 1..poses.len() {
+            let step = (yaw(i) - yaw(i - 1)).abs().to_degrees();
+            assert!(step < 5.0, "seed {seed} frame {i}: {step}° in one frame");
+        }
+        let last = poses.len() - 1;
+        let Some(zc) = scene.cross_street else {
+            assert!(yaw(last).abs() < 0.1, "seed {seed}: no cross street, yet it turned");
+            continue;
+        };
+        turns += 1;
+        if yaw(last).abs() > 1.55 {
+            completed += 1;
+            // Out of the turn: in the lane on the right of the cross street's centre line.
+            let dir = yaw(last).signum();
+            let lane = zc - dir * 1.75;
+            assert!(
+                (poses[last].t[2] - lane).abs() < 0.05,
+                "seed {seed}: at z {} after the turn, the lane is at {lane}",
+                poses[last].t[2]
+            );
+        }
+    }
+    assert!(completed >= 3, "{completed} of {turns} turns end in the cross street");
+    let share = turns as f64 / 30.0;
+    assert!(
+        (TURN_SHARE - 0.2..=TURN_SHARE + 0.2).contains(&share),
+        "{turns} of 30 sequences turn"
+    );
+    eprintln!("{turns} of 30 sequences turn, {completed} out of the turn by frame 80");
+}
+
+/// World 2's sun casts shadows: the road under a roof is lit by the sky alone. The same view
+/// rendered with and without a roof 4 m over the road between 10 and 14 m ahead, the sun
+/// straight overhead: under it the road is `ambient / (ambient + sun)` as bright, and the
+/// road nearer than the roof's shadow is untouched.
+#[test]
+fn the_sun_casts_shadows() {
+    let (h, w) = (96, 320);
+    let k = kitti_like_intrinsics(h, w);
+    let (ambient, sun) = (0.4, 0.6);
+    let open = Scene {
+        boxes: Vec::new(),
+        camera_to_world: vec![cbwloss::geometry::Se3::identity()],
+        road_seed: 3,
+        cross_street: None,
+        light: Some(Light {
+            to_sun: [0.0, -1.0, 0.0],
+            sun,
+            ambient,
+            tint: [1.0; 3],
+        }),
+    };
+    let mut roofed = open.clone();
+    roofed.boxes.push(SceneBox {
+        min: [-30.0, CAMERA_HEIGHT - 4.2, 10.0],
+        max: [30.0, CAMERA_HEIGHT - 4.0, 14.0],
+        velocity: [0.0; 3],
+        follows_camera: false,
+        material: Material::Plain { color: [0.5; 3] },
+    });
+    let (a, b) = (open.render(0, &k, h, w), roofed.render(0, &k, h, w));
+    let mean_ratio = |near: f64, far: f64| {
+        let (mut lit, mut shaded) = (0.0, 0.0);
+        for i in 0..h * w {
+            let d = f64::from(a.depth[i]);
+            if d > near && d < far && a.depth[i] == b.depth[i] {
+                lit += (0..3).map(|c| f64::from(a.rgb[3 * i + c])).sum::<f64>();
+                shaded += (0..3).map(|c| f64::from(b.rgb[3 * i + c])).sum::<f64>();
+            }
+        }
+        assert!(lit > 0.0, "road pixels between {near} and {far} m");
+        shaded / lit
+    };
+    let under = mean_ratio(10.5, 13.5);
+    let expected = ambient / (ambient + sun);
+    assert!(
+        (under - expected).abs() < 0.02,
+        "under the roof the road is {under} as bright, expected {expected}"
+    );
+    let before = mean_ratio(5.0, 9.5);
+    assert!((before - 1.0).abs() < 1e-9, "before the shadow: {before}");
 }
 
 /// World 1 is the world of the published numbers: its poses are those the generator gave

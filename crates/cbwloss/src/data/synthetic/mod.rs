@@ -5,19 +5,19 @@
 //! `y = CAMERA_HEIGHT`; buildings and walls line it; vehicles are boxes that move between frames
 //! (at the camera's own velocity, oncoming, crossing) or stand parked.
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{Intrinsics, Se3};
 
-mod path;
+mod driving;
+mod parts;
+mod street;
 mod texture;
 
-use path::{driving_path, street_path};
+pub use driving::{CLEARANCE, MAX_ACCELERATION, MAX_DECELERATION, TURN_SHARE};
 pub use texture::Material;
-use texture::{road, shade, sky};
+use texture::{albedo, road, road_with_cross_street, shade, sky};
 
 /// Anti-aliasing: rays per pixel along each axis (a box filter over the pixel's footprint).
 pub const SUPERSAMPLING: usize = 3;
@@ -89,6 +89,28 @@ pub struct Scene {
     pub camera_to_world: Vec<Se3>,
     /// Texture seed of the road.
     pub road_seed: u32,
+    /// World 2: the z of the centre line of a cross street along x that the main street ends
+    /// at (a T-junction the camera turns into); `None`: one street along z.
+    #[serde(default)]
+    pub cross_street: Option<f64>,
+    /// World 2: the sequence's sun; `None` (world 1): fixed shading per face direction.
+    #[serde(default)]
+    pub light: Option<Light>,
+}
+
+/// A sequence's lighting (world 2): Lambertian surfaces under a sun at infinity, which casts
+/// shadows, and an ambient sky light. Static surfaces look the same from every view, as the
+/// photometric loss assumes; shadows of moving vehicles move with them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Light {
+    /// Unit vector towards the sun, world axes (y down: its y is negative).
+    pub to_sun: [f64; 3],
+    /// Strength of the sunlight on a surface facing the sun.
+    pub sun: f64,
+    /// Strength of the sky's light, everywhere, shadows included.
+    pub ambient: f64,
+    /// Per-channel gain: the light's colour cast times the exposure.
+    pub tint: [f64; 3],
 }
 
 /// Which world a sequence comes from (`dataset.json`'s `config.world_version`).
@@ -140,193 +162,12 @@ pub struct SceneParams {
     pub world: WorldVersion,
 }
 
-fn rand_color(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> [f64; 3] {
-    [0, 1, 2].map(|_| rng.gen_range(lo..hi))
-}
-
 impl Scene {
     /// Generates a sequence deterministically from its seed.
     pub fn generate(p: SceneParams) -> Scene {
-        let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
-        let lane_x = 1.75;
-        let driving = p.world == WorldVersion::Driving;
-        let path = if driving {
-            driving_path(&mut rng, p.frames, lane_x)
-        } else {
-            street_path(&mut rng, p.frames, lane_x)
-        };
-        let poses = path.poses;
-        let z_end = path.end[2] + 90.0;
-        let mean_speed = path.mean_speed;
-
-        let mut boxes = Vec::new();
-        // Buildings and walls on both sides.
-        for side in [-1.0f64, 1.0] {
-            let mut z = -15.0;
-            // World 2: each side of the street has its own width.
-            let street_setback = driving.then(|| rng.gen_range(5.5..11.0));
-            while z < z_end {
-                let len = rng.gen_range(6.0..20.0);
-                let setback = match street_setback {
-                    Some(base) => base + rng.gen_range(-1.0..1.5),
-                    None => rng.gen_range(6.5..10.0),
-                };
-                let height = if driving {
-                    rng.gen_range(3.0..22.0)
-                } else {
-                    rng.gen_range(3.0..14.0)
-                };
-                let depth = rng.gen_range(4.0..8.0);
-                let kind = rng.gen_range(0.0..1.0);
-                let material = if kind < 0.6 {
-                    Material::Facade {
-                        base: rand_color(&mut rng, 0.3, 0.8),
-                        window: rand_color(&mut rng, 0.05, 0.3),
-                        seed: rng.gen(),
-                    }
-                } else if kind < 0.8 {
-                    let g = rng.gen_range(0.75..0.95);
-                    Material::Plain {
-                        color: [g, g, g * 0.98],
-                    }
-                } else {
-                    Material::Brick {
-                        base: [
-                            rng.gen_range(0.45..0.7),
-                            rng.gen_range(0.2..0.35),
-                            rng.gen_range(0.15..0.25),
-                        ],
-                        seed: rng.gen(),
-                    }
-                };
-                let (x0, x1) = if side > 0.0 {
-                    (setback, setback + depth)
-                } else {
-                    (-setback - depth, -setback)
-                };
-                boxes.push(SceneBox {
-                    min: [x0, CAMERA_HEIGHT - height, z],
-                    max: [x1, CAMERA_HEIGHT, z + len],
-                    velocity: [0.0; 3],
-                    follows_camera: false,
-                    material,
-                });
-                z += len + rng.gen_range(0.0..4.0);
-                // World 2: a junction or an open lot now and then.
-                if driving && rng.gen_bool(0.12) {
-                    z += rng.gen_range(12.0..30.0);
-                }
-            }
-        }
-        // World 2: trees and poles at the kerb.
-        if driving {
-            for side in [-1.0f64, 1.0] {
-                let mut z = rng.gen_range(0.0..10.0);
-                while z < z_end {
-                    let x = side * rng.gen_range(5.2..5.8);
-                    if rng.gen_bool(0.6) {
-                        let trunk = rng.gen_range(2.5..3.5);
-                        let crown = rng.gen_range(0.9..1.6);
-                        boxes.push(SceneBox {
-                            min: [x - 0.15, CAMERA_HEIGHT - trunk, z - 0.15],
-                            max: [x + 0.15, CAMERA_HEIGHT, z + 0.15],
-                            velocity: [0.0; 3],
-                            follows_camera: false,
-                            material: Material::Plain {
-                                color: [0.3, 0.22, 0.14],
-                            },
-                        });
-                        boxes.push(SceneBox {
-                            min: [x - crown, CAMERA_HEIGHT - trunk - 2.0 * crown, z - crown],
-                            max: [x + crown, CAMERA_HEIGHT - trunk + 0.2, z + crown],
-                            velocity: [0.0; 3],
-                            follows_camera: false,
-                            material: Material::Foliage {
-                                base: [
-                                    rng.gen_range(0.12..0.25),
-                                    rng.gen_range(0.3..0.5),
-                                    rng.gen_range(0.08..0.18),
-                                ],
-                                seed: rng.gen(),
-                            },
-                        });
-                    } else {
-                        let g = rng.gen_range(0.35..0.6);
-                        boxes.push(SceneBox {
-                            min: [x - 0.1, CAMERA_HEIGHT - 6.0, z - 0.1],
-                            max: [x + 0.1, CAMERA_HEIGHT, z + 0.1],
-                            velocity: [0.0; 3],
-                            follows_camera: false,
-                            material: Material::Plain { color: [g, g, g] },
-                        });
-                    }
-                    z += rng.gen_range(12.0..35.0);
-                }
-            }
-        }
-
-        let vehicle = |rng: &mut ChaCha8Rng, x: f64, z: f64, along_x: bool, velocity: [f64; 3]| {
-            let (w, l, h) = (
-                rng.gen_range(1.6..2.0),
-                rng.gen_range(3.8..4.8),
-                rng.gen_range(1.3..1.8),
-            );
-            let (sx, sz) = if along_x { (l, w) } else { (w, l) };
-            // World 2's vehicles are all textured.
-            let material = if !driving && rng.gen_bool(0.5) {
-                Material::Plain {
-                    color: rand_color(rng, 0.1, 0.95),
-                }
-            } else {
-                Material::Vehicle {
-                    body: rand_color(rng, 0.1, 0.9),
-                    seed: rng.gen(),
-                }
-            };
-            SceneBox {
-                min: [x - sx / 2.0, CAMERA_HEIGHT - h, z - sz / 2.0],
-                max: [x + sx / 2.0, CAMERA_HEIGHT, z + sz / 2.0],
-                velocity,
-                follows_camera: false,
-                material,
-            }
-        };
-        // In about half of the sequences, a vehicle ahead at the camera's own velocity (the
-        // case that defeats monodepth2's auto-mask).
-        let ahead = rng.gen_range(9.0..16.0);
-        let mut lead = vehicle(&mut rng, lane_x, ahead, false, [0.0; 3]);
-        lead.follows_camera = true;
-        if rng.gen_bool(LEAD_VEHICLE_SHARE) {
-            boxes.push(lead);
-        }
-        // Oncoming traffic in the other lane.
-        let oncoming = if driving { rng.gen_range(1..=4) } else { 2 };
-        for _ in 0..oncoming {
-            let z = rng.gen_range(20.0..(z_end - 30.0).max(25.0));
-            let v = rng.gen_range(0.5..1.2);
-            boxes.push(vehicle(&mut rng, -lane_x, z, false, [0.0, 0.0, -v]));
-        }
-        // A crossing vehicle: its centre passes the camera's lane at frame `fc`, far enough
-        // ahead that it has left the lane (4.5 m sideways) before the camera arrives, so the
-        // two never meet (a vehicle driving through the camera filled whole frames with a
-        // wall at 1 m).
-        let fc = rng.gen_range(0..p.frames.max(1));
-        let ratio = rng.gen_range(0.3..0.7);
-        let vx = ratio * mean_speed * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
-        let zc = poses[fc].t[2] + 4.5 / ratio * path.peak + rng.gen_range(3.0..10.0);
-        let x_start = poses[fc].t[0] - vx * fc as f64;
-        boxes.push(vehicle(&mut rng, x_start, zc, true, [vx, 0.0, 0.0]));
-        // Parked (static) vehicles at the kerb.
-        let parked = if driving { rng.gen_range(2..=6) } else { 3 };
-        for _ in 0..parked {
-            let z = rng.gen_range(5.0..(z_end - 20.0).max(10.0));
-            let x = if rng.gen_bool(0.5) { 4.6 } else { -4.6 };
-            boxes.push(vehicle(&mut rng, x, z, false, [0.0; 3]));
-        }
-        Scene {
-            boxes,
-            camera_to_world: poses,
-            road_seed: rng.gen(),
+        match p.world {
+            WorldVersion::Street => street::generate(p),
+            WorldVersion::Driving => driving::generate(p),
         }
     }
 
@@ -405,17 +246,24 @@ impl Scene {
             color: sky(d),
             moving: false,
         };
+        // The point hit and its outward normal, for the lighting of world 2.
+        let mut surface = None;
         let mut t_best = f64::INFINITY;
         if d[1] > 1e-9 {
             let t = (CAMERA_HEIGHT - o[1]) / d[1];
             if t > 0.0 {
                 t_best = t;
                 let p = [o[0] + t * d[0], o[2] + t * d[2]];
+                let color = match self.cross_street {
+                    None => road(p[0], p[1], self.road_seed),
+                    Some(zc) => road_with_cross_street(p[0], p[1], self.road_seed, zc),
+                };
                 best = Hit {
                     depth: t,
-                    color: road(p[0], p[1], self.road_seed),
+                    color,
                     moving: false,
                 };
+                surface = Some(([p[0], CAMERA_HEIGHT, p[1]], [0.0, -1.0, 0.0]));
             }
         }
         for (lo, hi, b) in boxes {
@@ -431,15 +279,57 @@ impl Scene {
                         _ => (rel[0], rel[1]),
                     };
                     let height = hi[1] - lo[1];
+                    let color = if self.light.is_some() {
+                        albedo(&b.material, u, v, height)
+                    } else {
+                        shade(&b.material, u, v, height, axis)
+                    };
                     best = Hit {
                         depth: t,
-                        color: shade(&b.material, u, v, height, axis),
+                        color,
                         moving: b.is_moving(),
                     };
+                    let mut n = [0.0; 3];
+                    n[axis] = -d[axis].signum();
+                    surface = Some((p, n));
                 }
             }
         }
+        if let Some(light) = &self.light {
+            best.color = match surface {
+                Some((p, n)) => light.illuminate(best.color, p, n, boxes),
+                None => [0, 1, 2].map(|i| best.color[i] * light.tint[i]),
+            };
+        }
         best
+    }
+}
+
+impl Light {
+    /// The colour of a surface of colour `albedo` at `p` with outward normal `n`: ambient
+    /// light everywhere, sunlight where the surface faces the sun and no box is in the way.
+    fn illuminate(
+        &self,
+        albedo: [f64; 3],
+        p: [f64; 3],
+        n: [f64; 3],
+        boxes: &[([f64; 3], [f64; 3], &SceneBox)],
+    ) -> [f64; 3] {
+        let facing: f64 = (0..3).map(|i| n[i] * self.to_sun[i]).sum();
+        let direct = if facing > 0.0 {
+            let from = [0, 1, 2].map(|i| p[i] + 1e-4 * n[i]);
+            let shadowed = boxes
+                .iter()
+                .any(|(lo, hi, _)| ray_box(from, self.to_sun, lo, hi).is_some());
+            if shadowed {
+                0.0
+            } else {
+                self.sun * facing
+            }
+        } else {
+            0.0
+        };
+        [0, 1, 2].map(|i| albedo[i] * (self.ambient + direct) * self.tint[i])
     }
 }
 

@@ -40,6 +40,13 @@ pub enum Material {
         /// Texture seed.
         seed: u32,
     },
+    /// A pedestrian (world 2): a face at the top, clothes over the upper half, legs below.
+    Person {
+        /// The upper garment's colour.
+        top: [f64; 3],
+        /// The trousers' colour.
+        legs: [f64; 3],
+    },
 }
 
 pub(super) fn hash(x: i64, y: i64, seed: u32) -> f64 {
@@ -77,18 +84,11 @@ pub(super) fn sky(d: [f64; 3]) -> [f64; 3] {
     [0.62 - 0.25 * up, 0.74 - 0.2 * up, 0.92 - 0.05 * up]
 }
 
-pub(super) fn road(x: f64, z: f64, seed: u32) -> [f64; 3] {
-    let ax = x.abs();
-    if ax > 5.5 {
-        // Sidewalk: light tiles.
-        let tile = ((x / 0.6).floor() as i64 + (z / 0.6).floor() as i64).rem_euclid(2) as f64;
-        let g = 0.55 + 0.05 * tile + 0.12 * fbm(x, z, 0.25, seed ^ 7);
-        return [g, g * 0.98, g * 0.95];
-    }
-    // Asphalt: sharp-edged patches at three scales (0.45, 1.3 and 3.7 m cells, each a random
-    // grey) over a fine grain. Smooth noise alone gave the photometric loss almost no gradient
-    // on the road at demo sizes; sharp edges are visible at every distance somewhere in the
-    // image, and they anti-alias through the supersampling.
+/// Asphalt's grey at `(x, z)`: sharp-edged patches at three scales (0.45, 1.3 and 3.7 m
+/// cells, each a random grey) over a fine grain. Smooth noise alone gave the photometric loss
+/// almost no gradient on the road at demo sizes; sharp edges are visible at every distance
+/// somewhere in the image, and they anti-alias through the supersampling.
+fn asphalt(x: f64, z: f64, seed: u32) -> f64 {
     let cell = |size: f64, salt: u32| {
         hash(
             (x / size).floor() as i64,
@@ -96,11 +96,30 @@ pub(super) fn road(x: f64, z: f64, seed: u32) -> [f64; 3] {
             seed ^ salt,
         )
     };
-    let g = 0.12
-        + 0.16 * cell(0.45, 0x11d3)
+    0.12 + 0.16 * cell(0.45, 0x11d3)
         + 0.12 * cell(1.3, 0x2c1b)
         + 0.08 * cell(3.7, 0x91e7)
-        + 0.05 * fbm(x, z, 0.3, seed);
+        + 0.05 * fbm(x, z, 0.3, seed)
+}
+
+/// Half the width of a street between its kerbs, metres.
+const KERB: f64 = 5.5;
+
+fn pavement(x: f64, z: f64, seed: u32) -> [f64; 3] {
+    // Light tiles.
+    let tile = ((x / 0.6).floor() as i64 + (z / 0.6).floor() as i64).rem_euclid(2) as f64;
+    let g = 0.55 + 0.05 * tile + 0.12 * fbm(x, z, 0.25, seed ^ 7);
+    [g, g * 0.98, g * 0.95]
+}
+
+/// The ground at `(x, z)` of a street along z centred on x = 0: pavement beyond the kerbs,
+/// asphalt with a dashed centre line and edge lines between them.
+pub(super) fn road(x: f64, z: f64, seed: u32) -> [f64; 3] {
+    let ax = x.abs();
+    if ax > KERB {
+        return pavement(x, z, seed);
+    }
+    let g = asphalt(x, z, seed);
     let centre_dash = ax < 0.08 && z.rem_euclid(6.0) < 3.0;
     let edge = (ax - 3.6).abs() < 0.08;
     if centre_dash || edge {
@@ -109,17 +128,43 @@ pub(super) fn road(x: f64, z: f64, seed: u32) -> [f64; 3] {
     [g, g, g * 1.03]
 }
 
+/// The ground of world 2's T-junction: the main street (along z) ends at a cross street
+/// along x centred on `z = cross_z`; the junction's square is asphalt without lines, and
+/// everything beyond the cross street's far kerb is pavement.
+pub(super) fn road_with_cross_street(x: f64, z: f64, seed: u32, cross_z: f64) -> [f64; 3] {
+    let across = z - cross_z;
+    if across.abs() <= KERB {
+        if x.abs() <= KERB && across < 0.0 {
+            // The mouth of the main street: asphalt, no lines.
+            let g = asphalt(x, z, seed);
+            return [g, g, g * 1.03];
+        }
+        return road(across, x, seed);
+    }
+    if across > KERB {
+        return pavement(x, z, seed);
+    }
+    road(x, z, seed)
+}
+
 const BRICK_W: f64 = 0.8;
 const BRICK_H: f64 = 0.4;
 const BRICK_JOINT: f64 = 0.08;
 
+/// World 1's shading: the surface's colour times a fixed factor per face direction.
 pub(super) fn shade(m: &Material, u: f64, v: f64, height: f64, axis: usize) -> [f64; 3] {
     let shade = match axis {
         0 => 0.92,
         1 => 1.0,
         _ => 0.8,
     };
-    let c = match *m {
+    albedo(m, u, v, height).map(|x| x * shade)
+}
+
+/// The colour of material `m` at texture coordinates `(u, v)` (metres from the box's corner;
+/// `v` down from its top) on a box `height` tall.
+pub(super) fn albedo(m: &Material, u: f64, v: f64, height: f64) -> [f64; 3] {
+    match *m {
         Material::Plain { color } => color,
         Material::Facade { base, window, seed } => {
             let n = 0.85 + 0.3 * fbm(u, v, 0.4, seed);
@@ -162,6 +207,14 @@ pub(super) fn shade(m: &Material, u: f64, v: f64, height: f64, axis: usize) -> [
             let n = 0.5 + 1.0 * fbm(u, v, 0.3, seed);
             base.map(|c| (c * n).min(1.0))
         }
-    };
-    c.map(|x| x * shade)
+        Material::Person { top, legs } => {
+            if v < 0.13 * height {
+                [0.78, 0.6, 0.5]
+            } else if v < 0.5 * height {
+                top
+            } else {
+                legs
+            }
+        }
+    }
 }
