@@ -46,8 +46,9 @@ pub struct WorldAndBudget {
     #[arg(long)]
     pub world_seed: Option<u64>,
     /// Which world: 1, the street of the published numbers; 2, the driving world
-    /// (stop-and-go speed, junctions, trees and poles, more traffic; not yet the measured
-    /// default). `dataset.json` records it; a world folder holds one.
+    /// (stop-and-go speed, turns at T-junctions, a sun per sequence with shadows, trees,
+    /// poles, pedestrians, more traffic; not yet the measured default). `dataset.json`
+    /// records it; a world folder holds one.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=2))]
     pub world_version: u32,
     /// Score the model on the test sequences every N steps (the learning curve in the report

@@ -28,7 +28,8 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Which world: 1, the street of the published numbers; 2, the driving world
-    /// (stop-and-go speed, junctions, trees and poles, more traffic).
+    /// (stop-and-go speed, turns at T-junctions, a sun per sequence with shadows, trees,
+    /// poles, pedestrians, more traffic).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=2))]
     world_version: u32,
 }

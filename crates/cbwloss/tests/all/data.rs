@@ -329,7 +329,10 @@ fn the_driving_world_turns_at_junctions() {
         }
         let last = poses.len() - 1;
         let Some(zc) = scene.cross_street else {
-            assert!(yaw(last).abs() < 0.1, "seed {seed}: no cross street, yet it turned");
+            assert!(
+                yaw(last).abs() < 0.1,
+                "seed {seed}: no cross street, yet it turned"
+            );
             continue;
         };
         turns += 1;
@@ -345,7 +348,10 @@ fn the_driving_world_turns_at_junctions() {
             );
         }
     }
-    assert!(completed >= 3, "{completed} of {turns} turns end in the cross street");
+    assert!(
+        completed >= 3,
+        "{completed} of {turns} turns end in the cross street"
+    );
     let share = turns as f64 / 30.0;
     assert!(
         (TURN_SHARE - 0.2..=TURN_SHARE + 0.2).contains(&share),

@@ -387,8 +387,22 @@ pub(super) fn generate(p: SceneParams) -> Scene {
     let cross_z = turn.map(|t| t.cross_z());
     // The main street runs to the cross street, or 90 m beyond the last frame.
     let main_end = cross_z.map_or(path.end[1], |zc| zc - set_near);
-    building_row(&mut rng, &mut boxes, Street::Main, -1.0, (-15.0, main_end), set_left);
-    building_row(&mut rng, &mut boxes, Street::Main, 1.0, (-15.0, main_end), set_right);
+    building_row(
+        &mut rng,
+        &mut boxes,
+        Street::Main,
+        -1.0,
+        (-15.0, main_end),
+        set_left,
+    );
+    building_row(
+        &mut rng,
+        &mut boxes,
+        Street::Main,
+        1.0,
+        (-15.0, main_end),
+        set_right,
+    );
     if let (Some(t), Some(zc)) = (turn, cross_z) {
         // The cross street: its far side across the whole junction, its near side on both
         // sides of the main street.

@@ -121,10 +121,11 @@ pub enum WorldVersion {
     #[default]
     Street,
     /// 2: towards driving: stop-and-go speed (cruising, slow traffic, braking to a stop and
-    /// waiting, accelerating again), heading changes along the road rather than in time, a
-    /// still camera when the car stands; streets of different widths with gaps (junctions,
-    /// open lots), taller and more varied buildings, trees and poles at the kerb, textured
-    /// vehicles, more oncoming and parked traffic.
+    /// waiting, accelerating again), a sideways swing in the lane, a turn into a cross street
+    /// at a T-junction in 40 % of the sequences, a still camera when the car stands; streets of
+    /// different widths with gaps, taller and more varied buildings, trees and poles at the
+    /// kerb, pedestrians, textured vehicles, more oncoming and parked traffic, traffic on the
+    /// cross street; a sun per sequence (or an overcast sky) that casts shadows.
     Driving,
 }
 

@@ -54,7 +54,13 @@ pub(super) fn generate(p: SceneParams) -> Scene {
     for _ in 0..2 {
         let z = rng.gen_range(20.0..(z_end - 30.0).max(25.0));
         let v = rng.gen_range(0.5..1.2);
-        boxes.push(vehicle(&mut rng, (-lane_x, z), false, [0.0, 0.0, -v], false));
+        boxes.push(vehicle(
+            &mut rng,
+            (-lane_x, z),
+            false,
+            [0.0, 0.0, -v],
+            false,
+        ));
     }
     // A crossing vehicle: its centre passes the camera's lane at frame `fc`, far enough ahead
     // that it has left the lane (4.5 m sideways) before the camera arrives, so the two never
@@ -64,7 +70,13 @@ pub(super) fn generate(p: SceneParams) -> Scene {
     let vx = ratio * mean_speed * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
     let zc = poses[fc].t[2] + 4.5 / ratio * path.peak + rng.gen_range(3.0..10.0);
     let x_start = poses[fc].t[0] - vx * fc as f64;
-    boxes.push(vehicle(&mut rng, (x_start, zc), true, [vx, 0.0, 0.0], false));
+    boxes.push(vehicle(
+        &mut rng,
+        (x_start, zc),
+        true,
+        [vx, 0.0, 0.0],
+        false,
+    ));
     // Parked (static) vehicles at the kerb.
     for _ in 0..3 {
         let z = rng.gen_range(5.0..(z_end - 20.0).max(10.0));
