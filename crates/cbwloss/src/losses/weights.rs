@@ -99,12 +99,30 @@ impl LossWeights {
             || self.smooth_feat_ref > 0.0
     }
 
-    /// True when any weight is negative or not finite.
+    /// An error when any weight is negative or not finite, or when no term warps a frame
+    /// (then CameraNet gets no gradient, and with every weight 0 nothing trains at all).
     pub fn validate(&self) -> Result<(), String> {
         for (name, v) in Self::COLUMNS.iter().zip(self.to_row()) {
             if !v.is_finite() || v < 0.0 {
                 return Err(format!("loss weight {name} = {v} must be finite and >= 0"));
             }
+        }
+        let warping = [
+            self.photo_tgt,
+            self.photo_ref,
+            self.dsc_tgt,
+            self.dsc_ref,
+            self.feat_tgt,
+            self.feat_ref,
+        ];
+        if warping.iter().all(|w| *w == 0.0) {
+            return Err(
+                "loss.weights: photo_tgt, photo_ref, dsc_tgt, dsc_ref, feat_tgt and \
+                 feat_ref are all 0, so no term warps a frame: CameraNet would get no gradient \
+                 (and with every weight 0 nothing trains). Give at least one of them a weight \
+                 > 0, e.g. photo_tgt = 1"
+                    .into(),
+            );
         }
         Ok(())
     }

@@ -2,7 +2,7 @@
 
 use cbwloss::{
     config::{Automask, Config, DscEpsilon, LossConfig},
-    losses::{AutomaskPhase, Preset},
+    losses::{AutomaskPhase, LossWeights, Preset},
 };
 
 #[test]
@@ -61,6 +61,18 @@ fn bad_values_are_rejected() {
         assert!(e.contains("loss.photo_outlier_fraction"), "{e}");
     }
     c.loss.photo_outlier_fraction = 0.0;
+    // Weights that leave nothing to train (all fourteen 0 made burn's autodiff panic:
+    // "Node should have a step registered"); smoothness alone trains no pose.
+    let only_smoothness = LossWeights {
+        smooth_depth_tgt: 0.01,
+        ..LossWeights::from_row([0.0; 14])
+    };
+    for weights in [LossWeights::from_row([0.0; 14]), only_smoothness] {
+        let mut c = c.clone();
+        c.loss.weights = Some(weights);
+        let e = c.resolve().expect_err("nothing warps").to_string();
+        assert!(e.contains("loss.weights") && e.contains("photo_tgt"), "{e}");
+    }
     // The auto-mask's settings live in its table, so none can be set without it.
     let with_mask = |a: Automask| {
         let mut c = c.clone();
