@@ -251,6 +251,36 @@ fn bad_inputs_fail_clearly_before_anything_is_written() {
         &run,
     );
 
+    // Settings that leave nothing to train name their key: no step, no epoch, no term that
+    // warps a frame (all fourteen weights 0 panicked in burn's autodiff, exit 101).
+    expect_failure_naming(
+        &train(&world, &run, &["--max-steps", "0"]),
+        "train.max_steps",
+        &run,
+    );
+    let cfg = tmp.path().join("no-epochs.toml");
+    std::fs::write(&cfg, "[train]\nepochs = 0\nmax_steps = 2\n").expect("write");
+    expect_failure_naming(
+        &train(&world, &run, &["--config", cfg.to_str().unwrap()]),
+        "train.epochs",
+        &run,
+    );
+    let zeros: String = cbwloss::losses::LossWeights::KEYS
+        .iter()
+        .map(|k| format!("{k} = 0.0\n"))
+        .collect();
+    let cfg = tmp.path().join("zero-weights.toml");
+    std::fs::write(&cfg, format!("[loss.weights]\n{zeros}")).expect("write");
+    let out = train(&world, &run, &["--config", cfg.to_str().unwrap()]);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "a clean refusal: {}",
+        stderr(&out)
+    );
+    expect_failure_naming(&out, "loss.weights", &run);
+    assert!(!run.exists(), "no run directory is left behind");
+
     // A corrupt frame names the file.
     let seq = world.join("train/seq_000");
     std::fs::write(seq.join("image/000002.png"), b"not a png").expect("write");
@@ -836,6 +866,47 @@ fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
         "{header}"
     );
     assert_eq!(bytes.len() - end, 64 * 128 * 15);
+    // A stride of 0 keeps no pixel: refused by the parser (exit 2), nothing written.
+    let none = tmp.join("none.ply");
+    let o = cbw(&[
+        "infer",
+        "cloud",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        frame.to_str().unwrap(),
+        "--intrinsics",
+        world.join("test/seq_000/cam.txt").to_str().unwrap(),
+        "--out",
+        none.to_str().unwrap(),
+        "--stride",
+        "0",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--stride"), "{}", stderr(&o));
+    assert!(!none.exists());
+    // A scale that puts every depth beyond the 16-bit PNG's 256 m is refused, naming the
+    // input and the way out, rather than writing an all-zero map.
+    let far = tmp.join("far");
+    let o = cbw(&[
+        "infer",
+        "depth",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        frame.to_str().unwrap(),
+        "--out",
+        far.to_str().unwrap(),
+        "--outputs",
+        "depth16",
+        "--scale",
+        "1e30",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains("000000.png") && e.contains("--outputs npy"),
+        "{e}"
+    );
+    assert!(!far.join("000000_depth16.png").exists());
     // Odometry for a frame folder, in both formats, which parse and agree.
     let traj = tmp.join("traj");
     let o = cbw(&[

@@ -110,8 +110,8 @@ struct CloudArgs {
     #[arg(long)]
     out: PathBuf,
     /// Keep every N-th pixel in each direction.
-    #[arg(long, default_value_t = 1)]
-    stride: usize,
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    stride: u64,
     /// Multiply depths by this factor.
     #[arg(long, default_value_t = 1.0)]
     scale: f32,
@@ -148,6 +148,35 @@ fn expand_inputs(inputs: &[PathBuf], scratch: &Path, fps: Option<f64>) -> Result
         }
     }
     Ok(out)
+}
+
+/// Refuses a 16-bit depth PNG that could hold none of an image's depths (it stores metres x
+/// 256 up to 255.996 m; beyond that a pixel reads as "no depth"); warns when some do not fit.
+fn depth16_fits(input: &Path, depth: &[f32], scale: f32) -> Result<()> {
+    let over = depth
+        .iter()
+        .filter(|d| !(d.is_finite() && **d <= image_io::MAX_PNG_DEPTH))
+        .count();
+    if over == depth.len() {
+        let nearest = depth.iter().copied().fold(f32::INFINITY, f32::min);
+        bail!(
+            "{}: none of its depths fits a 16-bit depth PNG (metres x 256, up to {:.3} m; the \
+             nearest is {nearest:.3e} m with --scale {scale}): write `--outputs npy`, or lower \
+             --scale",
+            input.display(),
+            image_io::MAX_PNG_DEPTH
+        );
+    }
+    if over > 0 {
+        tracing::warn!(
+            "{}: {over} of {} depths are beyond the 16-bit PNG's {:.3} m and are written as 0 \
+             (no depth); `--outputs npy` keeps them",
+            input.display(),
+            depth.len(),
+            image_io::MAX_PNG_DEPTH
+        );
+    }
+    Ok(())
 }
 
 fn depth(a: DepthArgs) -> Result<()> {
@@ -202,12 +231,15 @@ fn depth(a: DepthArgs) -> Result<()> {
                 match o {
                     DepthOutput::Png => Picture::from_depth(img.height, img.width, &d)
                         .save(&a.out.join(format!("{stem}.png")))?,
-                    DepthOutput::Depth16 => image_io::write_depth16(
-                        &a.out.join(format!("{stem}_depth16.png")),
-                        img.height,
-                        img.width,
-                        &d,
-                    )?,
+                    DepthOutput::Depth16 => {
+                        depth16_fits(f, &d, a.scale)?;
+                        image_io::write_depth16(
+                            &a.out.join(format!("{stem}_depth16.png")),
+                            img.height,
+                            img.width,
+                            &d,
+                        )?
+                    }
                     DepthOutput::Npy => NpyArray {
                         shape: vec![img.height, img.width],
                         data: d.clone(),
@@ -305,7 +337,7 @@ fn cloud(a: CloudArgs) -> Result<()> {
         a.scale,
         &device,
     )?;
-    let (points, colours) = point_cloud(&img, &d, &k, a.stride);
+    let (points, colours) = point_cloud(&img, &d, &k, a.stride as usize);
     write_ply(&a.out, &points, &colours)?;
     tracing::info!("{} points -> {}", points.len(), a.out.display());
     Ok(())

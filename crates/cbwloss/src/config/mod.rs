@@ -584,8 +584,19 @@ impl Config {
                     .into(),
             ));
         }
-        if t.epochs == 0 && t.max_steps.is_none() {
-            return Err(invalid("train.epochs must be at least 1".into()));
+        if t.epochs == 0 {
+            return Err(invalid(
+                "train.epochs must be at least 1 (train.max_steps, when set, ends the run \
+                 first)"
+                    .into(),
+            ));
+        }
+        if t.max_steps == Some(0) {
+            return Err(invalid(
+                "train.max_steps = 0: nothing would train (leave it out to train for \
+                 train.epochs)"
+                    .into(),
+            ));
         }
         if t.checkpoint_every == 0 || t.keep_checkpoints == 0 {
             return Err(invalid(

@@ -79,6 +79,24 @@ impl LossWeights {
         ]
     }
 
+    /// The keys of `[loss.weights]` in the paper's column order.
+    pub const KEYS: [&'static str; 14] = [
+        "photo_tgt",
+        "photo_ref",
+        "occ_tgt",
+        "occ_ref",
+        "aw_tgt",
+        "aw_ref",
+        "dsc_tgt",
+        "dsc_ref",
+        "feat_tgt",
+        "feat_ref",
+        "smooth_depth_tgt",
+        "smooth_depth_ref",
+        "smooth_feat_tgt",
+        "smooth_feat_ref",
+    ];
+
     /// Column headers in the paper's order.
     pub const COLUMNS: [&'static str; 14] = [
         "p_t", "p_r", "occ_t", "occ_r", "aw_t", "aw_r", "dsc_t", "dsc_r", "feat_t", "feat_r",
@@ -102,9 +120,9 @@ impl LossWeights {
     /// An error when any weight is negative or not finite, or when no term warps a frame
     /// (then CameraNet gets no gradient, and with every weight 0 nothing trains at all).
     pub fn validate(&self) -> Result<(), String> {
-        for (name, v) in Self::COLUMNS.iter().zip(self.to_row()) {
+        for (key, v) in Self::KEYS.iter().zip(self.to_row()) {
             if !v.is_finite() || v < 0.0 {
-                return Err(format!("loss weight {name} = {v} must be finite and >= 0"));
+                return Err(format!("loss.weights.{key} = {v} must be finite and >= 0"));
             }
         }
         let warping = [

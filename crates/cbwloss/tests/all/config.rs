@@ -150,7 +150,7 @@ fn bad_values_are_rejected() {
     w.photo_tgt = -1.0;
     c.loss.weights = Some(w);
     let e = c.resolve().expect_err("negative weight").to_string();
-    assert!(e.contains("p_t"), "{e}");
+    assert!(e.contains("loss.weights.photo_tgt"), "{e}");
 }
 
 #[test]
@@ -507,4 +507,16 @@ fn a_preset_brings_its_weights_and_one_weight_can_be_set_on_top() {
         (w.photo_tgt, w.photo_ref, w.smooth_depth_tgt),
         (1.0, 0.0, 0.001)
     );
+}
+
+/// `LossWeights::KEYS`, which error messages name, are the keys `[loss.weights]` reads, in the
+/// paper's column order.
+#[test]
+fn the_weight_keys_are_the_keys_of_the_table() {
+    let row: [f64; 14] = std::array::from_fn(|i| i as f64);
+    let value = serde_json::to_value(LossWeights::from_row(row)).expect("serialises");
+    for (i, key) in LossWeights::KEYS.iter().enumerate() {
+        assert_eq!(value[*key], serde_json::json!(i as f64), "{key}");
+    }
+    assert_eq!(value.as_object().map(|o| o.len()), Some(14));
 }

@@ -552,7 +552,10 @@ struct Damage {
     what: &'static str,
     apply: fn(&Path),
     names: fn(&Path) -> PathBuf,
+    /// What `cbw data check` says of it.
     says: &'static str,
+    /// What the readers say of it (the same, but for a missing file: the system's words).
+    reader_says: &'static str,
     /// Whether opening for training finds it (point clouds are read for ground truth only).
     training_sees_it: bool,
 }
@@ -585,6 +588,7 @@ fn damages() -> Vec<Damage> {
             apply: |r| std::fs::write(r.join("ddad.json"), "{\"scene_splits\": [").expect("w"),
             names: |r| r.join("ddad.json"),
             says: "not a DGP dataset index",
+            reader_says: "not a DGP dataset index",
             training_sees_it: true,
         },
         Damage {
@@ -596,6 +600,7 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| r.join("ddad.json"),
             says: "000009/scene_gone.json, which is not on disk",
+            reader_says: "000009/scene_gone.json, which is not on disk",
             training_sees_it: true,
         },
         Damage {
@@ -609,6 +614,7 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| r.join("ddad.json"),
             says: "scene_splits key `train`",
+            reader_says: "scene_splits key `train`",
             training_sees_it: true,
         },
         Damage {
@@ -616,6 +622,7 @@ fn damages() -> Vec<Damage> {
             apply: |r| std::fs::write(scene_file(r, "000000"), "{\"samples\": 3}").expect("w"),
             names: |r| scene_file(r, "000000"),
             says: "not a DGP scene",
+            reader_says: "not a DGP scene",
             training_sees_it: true,
         },
         Damage {
@@ -627,6 +634,7 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| scene_file(r, "000000"),
             says: "sample 3 (2020-01-01T00:00:03.000000Z): missing datum deadbeef",
+            reader_says: "sample 3 (2020-01-01T00:00:03.000000Z): missing datum deadbeef",
             training_sees_it: true,
         },
         Damage {
@@ -639,6 +647,7 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| scene_file(r, "000000"),
             says: "no CAMERA_01 image datum (the sample has: CAMERA_05, LIDAR)",
+            reader_says: "no CAMERA_01 image datum (the sample has: CAMERA_05, LIDAR)",
             training_sees_it: true,
         },
         Damage {
@@ -651,6 +660,7 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| scene_file(r, "000000"),
             says: "does not start with X, Y, Z",
+            reader_says: "does not start with X, Y, Z",
             training_sees_it: true,
         },
         Damage {
@@ -658,6 +668,7 @@ fn damages() -> Vec<Damage> {
             apply: |r| std::fs::remove_file(calib_file(r, "000000")).expect("rm"),
             names: |r| calib_file(r, "000000"),
             says: "No such file",
+            reader_says: "No such file",
             training_sees_it: true,
         },
         Damage {
@@ -669,6 +680,7 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| calib_file(r, "000001"),
             says: "no calibration for CAMERA_01 (it has: LIDAR, CAMERA_02, CAMERA_05)",
+            reader_says: "no calibration for CAMERA_01 (it has: LIDAR, CAMERA_02, CAMERA_05)",
             training_sees_it: true,
         },
         Damage {
@@ -680,6 +692,7 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| calib_file(r, "000000"),
             says: "3 names, 3 intrinsics and 2 extrinsics",
+            reader_says: "3 names, 3 intrinsics and 2 extrinsics",
             training_sees_it: true,
         },
         Damage {
@@ -691,6 +704,7 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| calib_file(r, "000000"),
             says: "CAMERA_01: extrinsics rotation",
+            reader_says: "CAMERA_01: extrinsics rotation",
             training_sees_it: true,
         },
         Damage {
@@ -702,13 +716,15 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| calib_file(r, "000000"),
             says: "not a pinhole camera (k1 = 0.1)",
+            reader_says: "not a pinhole camera (k1 = 0.1)",
             training_sees_it: true,
         },
         Damage {
             what: "first image missing",
             apply: |r| std::fs::remove_file(image_of(r, "000000", 0)).expect("rm"),
             names: |r| image_of(r, "000000", 0),
-            says: "",
+            says: "missing image",
+            reader_says: "No such file",
             training_sees_it: true,
         },
         Damage {
@@ -716,6 +732,7 @@ fn damages() -> Vec<Damage> {
             apply: |r| std::fs::write(image_of(r, "000001", 3), b"not a png").expect("w"),
             names: |r| image_of(r, "000001", 3),
             says: "cannot read image",
+            reader_says: "cannot read image",
             // Training reads the first frame's header when opening, this one when loading.
             training_sees_it: false,
         },
@@ -724,6 +741,7 @@ fn damages() -> Vec<Damage> {
             apply: |r| std::fs::write(cloud_of(r, "000001", 2), b"PK nonsense").expect("w"),
             names: |r| cloud_of(r, "000001", 2),
             says: "not a .npz (zip) archive",
+            reader_says: "not a .npz (zip) archive",
             training_sees_it: false,
         },
         Damage {
@@ -737,6 +755,7 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| cloud_of(r, "000001", 1),
             says: "has shape [3, 2]; expected N x C with C >= 3",
+            reader_says: "has shape [3, 2]; expected N x C with C >= 3",
             training_sees_it: false,
         },
         Damage {
@@ -750,6 +769,7 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| cloud_of(r, "000001", 0),
             says: "no `data` array in the archive (it holds: points.npy)",
+            reader_says: "no `data` array in the archive (it holds: points.npy)",
             training_sees_it: false,
         },
         Damage {
@@ -762,13 +782,15 @@ fn damages() -> Vec<Damage> {
             },
             names: |r| cloud_of(r, "000001", 4),
             says: "expected little-endian float32",
+            reader_says: "expected little-endian float32",
             training_sees_it: false,
         },
         Damage {
             what: "point cloud missing",
             apply: |r| std::fs::remove_file(cloud_of(r, "000001", 3)).expect("rm"),
             names: |r| cloud_of(r, "000001", 3),
-            says: "",
+            says: "missing point cloud",
+            reader_says: "No such file",
             training_sees_it: false,
         },
     ]
@@ -830,10 +852,10 @@ fn every_malformed_file_gives_an_error_naming_it() {
             }
         };
         assert!(
-            err.contains(&name) && err.contains(d.says),
+            err.contains(&name) && err.contains(d.reader_says),
             "{}: `{err}` should name {name} and say `{}`",
             d.what,
-            d.says
+            d.reader_says
         );
     }
 }
