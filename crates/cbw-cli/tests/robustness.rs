@@ -279,7 +279,7 @@ fn tampered_or_mismatched_checkpoints_are_refused_naming_the_file() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = world(tmp.path());
     let image = world.join("train/seq_000/image/000002.png");
-    for file in ["model.mpk", "optimizer.mpk", "state.json"] {
+    for file in ["model.mpk", "optimizer.mpk", "state.json", "config.toml"] {
         let run = finished_run(tmp.path(), &world, &format!("tampered-{file}"));
         flip_bytes(&latest_dir(&run).join(file));
         let resumed = run_args(&resume_args(&run), None);
@@ -294,13 +294,76 @@ fn tampered_or_mismatched_checkpoints_are_refused_naming_the_file() {
             msg.contains(file) && msg.contains("checksum"),
             "{file}: {msg}"
         );
-        if file == "model.mpk" {
-            let o = infer_depth(&run, &image, &tmp.path().join("out"));
-            assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-            assert!(stderr(&o).contains("checksum"), "{}", stderr(&o));
-        }
+        // Inference verifies the whole checkpoint too, not only the weights it reads.
+        let out = tmp.path().join(format!("out-{file}"));
+        let o = infer_depth(&run, &image, &out);
+        assert_eq!(o.status.code(), Some(1), "{file}: {}", stderr(&o));
+        let msg = stderr(&o);
+        assert!(
+            msg.contains(file) && msg.contains("checksum"),
+            "{file}: {msg}"
+        );
         // The log was not touched by the refused resume.
         assert_eq!(losses(&run).len(), 2, "{file}");
+    }
+    // The weight average, which inference runs, is verified too.
+    let run = tmp.path().join("tampered-average");
+    let mut args = train_args(&world, &run, 2);
+    args.extend(["--set".into(), "train.weight_average=0.9".into()]);
+    let o = run_args(&args, None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    flip_bytes(&latest_dir(&run).join("average.mpk"));
+    let o = infer_depth(&run, &image, &tmp.path().join("out-avg"));
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let msg = stderr(&o);
+    assert!(
+        msg.contains("average.mpk") && msg.contains("checksum"),
+        "{msg}"
+    );
+    // Without its manifest a checkpoint cannot be verified: refused, naming the manifest;
+    // a file the manifest does not list is refused, naming it.
+    let run = finished_run(tmp.path(), &world, "no-manifest");
+    std::fs::remove_file(latest_dir(&run).join("manifest.json")).expect("rm");
+    for o in [
+        infer_depth(&run, &image, &tmp.path().join("out-nm")),
+        run_args(&resume_args(&run), None),
+    ] {
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        let msg = stderr(&o);
+        assert!(
+            msg.contains("manifest.json") && msg.contains("missing"),
+            "{msg}"
+        );
+    }
+    let run = finished_run(tmp.path(), &world, "unlisted");
+    std::fs::write(
+        latest_dir(&run).join("extra.mpk"),
+        b"weights from elsewhere",
+    )
+    .expect("w");
+    let o = infer_depth(&run, &image, &tmp.path().join("out-ul"));
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let msg = stderr(&o);
+    assert!(
+        msg.contains("extra.mpk") && msg.contains("not listed"),
+        "{msg}"
+    );
+    // `latest` may only name a checkpoint of its own run: a path to another run's checkpoint
+    // (which would load and verify) is refused, naming `latest`.
+    let other = finished_run(tmp.path(), &world, "other");
+    let run = finished_run(tmp.path(), &world, "pointing-away");
+    let away = format!("../../other/checkpoints/{}", {
+        let d = latest_dir(&other);
+        d.file_name().expect("name").to_string_lossy().into_owned()
+    });
+    std::fs::write(run.join("checkpoints/latest"), &away).expect("w");
+    for o in [
+        infer_depth(&run, &image, &tmp.path().join("out-away")),
+        run_args(&resume_args(&run), None),
+    ] {
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        let msg = stderr(&o);
+        assert!(msg.contains("latest") && msg.contains("only name"), "{msg}");
     }
     // The run's config says another CameraNet: refused before loading, naming tensors.
     let run = finished_run(tmp.path(), &world, "other-architecture");

@@ -18,9 +18,11 @@
 //! - The checkpoint `latest` names is never removed or rewritten in place: saving the same step
 //!   again keeps it; older ones are pruned only after `latest` moved past them.
 //! - `manifest.json` holds the SHA-256 and size of every file and the shape of every parameter:
-//!   a load verifies the checksums (a changed byte is an error naming the file) and compares the
+//!   a load verifies every file of the folder (a changed byte, a missing or an unlisted file
+//!   is an error naming the file; a folder without a manifest is refused) and compares the
 //!   shapes with the network it loads into (another architecture is an error naming the first
 //!   tensors that differ) before it touches the weights.
+//! - `latest` may only name a checkpoint folder of its own run (a plain folder name).
 
 use std::{
     collections::BTreeMap,
@@ -194,14 +196,32 @@ pub(crate) fn sync_dir(dir: &Path) -> Result<()> {
         .map_err(|e| CbwError::io(dir, e))
 }
 
-/// The name `latest` holds, if the file exists.
+/// The name `latest` holds, if the file exists. It may only name a checkpoint folder of this
+/// run: a plain folder name (`step-00000123`), never a path that leads elsewhere.
 fn latest_name(root: &Path) -> Result<Option<String>> {
     let path = root.join(LATEST);
-    match std::fs::read_to_string(&path) {
-        Ok(name) => Ok(Some(name.trim().to_string())),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-        Err(e) => Err(CbwError::io(&path, e)),
+    let name = match std::fs::read_to_string(&path) {
+        Ok(name) => name.trim().to_string(),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(CbwError::io(&path, e)),
+    };
+    let plain = !name.is_empty()
+        && name != "."
+        && name != ".."
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if !plain {
+        return Err(ckpt_err(
+            &path,
+            format!(
+                "names `{}`: it may only name a checkpoint folder of this run (a plain name such \
+                 as step-00000123), not a path to another place",
+                name.escape_debug()
+            ),
+        ));
     }
+    Ok(Some(name))
 }
 
 /// Test-only fault injection: with `CBW_FAULT=checkpoint:STAGE:STEP` in the environment the
@@ -275,14 +295,11 @@ pub fn load_average<B: Backend, M: Module<B>>(
     device: &Device<B>,
 ) -> Result<Option<M>> {
     let manifest = read_manifest(dir)?;
-    if !manifest
-        .as_ref()
-        .is_some_and(|m| m.files.contains_key(AVERAGE_FILE))
-    {
+    if !manifest.files.contains_key(AVERAGE_FILE) {
         return Ok(None);
     }
     let path = dir.join(AVERAGE_FILE);
-    let bytes = read_verified(dir, AVERAGE_FILE, manifest.as_ref())?;
+    let bytes = read_verified(dir, AVERAGE_FILE, &manifest)?;
     let record = Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| model.load_record(record)))
         .map(Some)
@@ -458,39 +475,63 @@ pub fn latest(run_dir: &Path) -> Result<Option<PathBuf>> {
     Ok(Some(dir))
 }
 
-/// The manifest of a checkpoint folder; `None` for a checkpoint written before manifests.
-pub fn read_manifest(dir: &Path) -> Result<Option<Manifest>> {
+/// The manifest of a checkpoint folder. Every checkpoint cbw writes has one; a folder without
+/// it cannot be verified, and is refused.
+pub fn read_manifest(dir: &Path) -> Result<Manifest> {
     let path = dir.join(MANIFEST_FILE);
     let text = match std::fs::read_to_string(&path) {
         Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(ckpt_err(
+                &path,
+                "missing: every checkpoint cbw writes lists the SHA-256 of its files there, \
+                 and without it nothing in the folder can be verified",
+            ))
+        }
         Err(e) => return Err(CbwError::io(&path, e)),
     };
-    serde_json::from_str(&text)
-        .map(Some)
-        .map_err(|e| ckpt_err(&path, format!("unreadable manifest: {e}")))
+    serde_json::from_str(&text).map_err(|e| ckpt_err(&path, format!("unreadable manifest: {e}")))
+}
+
+/// Verifies a checkpoint folder as a whole: every file the manifest lists is there with its
+/// size and SHA-256, and the folder holds no file the manifest does not list.
+pub fn verify_folder(dir: &Path, manifest: &Manifest) -> Result<()> {
+    for name in manifest.files.keys() {
+        read_verified(dir, name, manifest)?;
+    }
+    let entries = std::fs::read_dir(dir).map_err(|e| CbwError::io(dir, e))?;
+    for entry in entries {
+        let entry = entry.map_err(|e| CbwError::io(dir, e))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name != MANIFEST_FILE && !manifest.files.contains_key(&name) {
+            return Err(ckpt_err(
+                &entry.path(),
+                "is not listed in the checkpoint's manifest (a checkpoint holds only the \
+                 files cbw wrote into it)",
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Reads one file of a checkpoint and checks it against the manifest.
-fn read_verified(dir: &Path, file: &str, manifest: Option<&Manifest>) -> Result<Vec<u8>> {
+fn read_verified(dir: &Path, file: &str, manifest: &Manifest) -> Result<Vec<u8>> {
     let path = dir.join(file);
+    let entry = manifest
+        .files
+        .get(file)
+        .ok_or_else(|| ckpt_err(&path, "not listed in the checkpoint's manifest"))?;
     let bytes = std::fs::read(&path).map_err(|e| CbwError::io(&path, e))?;
-    if let Some(m) = manifest {
-        let entry = m
-            .files
-            .get(file)
-            .ok_or_else(|| ckpt_err(&path, "not listed in the checkpoint's manifest"))?;
-        if entry.bytes != bytes.len() as u64 || entry.sha256 != sha256_hex(&bytes) {
-            return Err(ckpt_err(
-                &path,
-                format!(
-                    "checksum mismatch: the file changed after the checkpoint was written \
-                     ({} bytes, manifest says {})",
-                    bytes.len(),
-                    entry.bytes
-                ),
-            ));
-        }
+    if entry.bytes != bytes.len() as u64 || entry.sha256 != sha256_hex(&bytes) {
+        return Err(ckpt_err(
+            &path,
+            format!(
+                "checksum mismatch: the file changed after the checkpoint was written \
+                 ({} bytes, manifest says {})",
+                bytes.len(),
+                entry.bytes
+            ),
+        ));
     }
     Ok(bytes)
 }
@@ -517,33 +558,29 @@ fn shape_differences(
 }
 
 /// Loads the model of a checkpoint folder into `model` (any backend), after verifying the
-/// file's checksum and the network's parameter shapes against the manifest.
+/// whole folder against its manifest ([`verify_folder`]) and the network's parameter shapes
+/// against the shapes it recorded.
 pub fn load_model<B: Backend, M: Module<B>>(dir: &Path, model: M, device: &Device<B>) -> Result<M> {
     let manifest = read_manifest(dir)?;
+    verify_folder(dir, &manifest)?;
     let path = dir.join(MODEL_FILE);
-    if let Some(m) = &manifest {
-        let diff = shape_differences(&m.parameters, &parameter_shapes(&model));
-        if !diff.is_empty() {
-            return Err(ckpt_err(
-                dir,
-                format!(
-                    "written for another architecture ({} tensors differ: {}{}); the run's \
-                     config.toml must match the network that trained it",
-                    diff.len(),
-                    diff[..diff.len().min(3)].join("; "),
-                    if diff.len() > 3 { "; ..." } else { "" }
-                ),
-            ));
-        }
-    } else {
-        tracing::warn!(
-            "{}: no manifest (a checkpoint from an older cbw): not verified",
-            dir.display()
-        );
+    let diff = shape_differences(&manifest.parameters, &parameter_shapes(&model));
+    if !diff.is_empty() {
+        return Err(ckpt_err(
+            dir,
+            format!(
+                "written for another architecture ({} tensors differ: {}{}); the run's \
+                 config.toml must match the network that trained it",
+                diff.len(),
+                diff[..diff.len().min(3)].join("; "),
+                if diff.len() > 3 { "; ..." } else { "" }
+            ),
+        ));
     }
-    let bytes = read_verified(dir, MODEL_FILE, manifest.as_ref())?;
+    let bytes = read_verified(dir, MODEL_FILE, &manifest)?;
     let record = Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
-    // burn panics when a record does not fit the module (only possible without a manifest).
+    // burn panics when a record does not fit the module (the shapes were checked; kept as a
+    // guard).
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| model.load_record(record)))
         .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))
 }
@@ -584,10 +621,7 @@ where
     O: Optimizer<M, B>,
 {
     let manifest = read_manifest(dir)?;
-    if manifest
-        .as_ref()
-        .is_some_and(|m| !m.files.contains_key(OPTIMIZER_FILE))
-    {
+    if !manifest.files.contains_key(OPTIMIZER_FILE) {
         return Err(ckpt_err(
             dir,
             "holds a model and no optimizer state (weights brought in by `cbw import`, not \
@@ -596,12 +630,12 @@ where
         ));
     }
     let state_path = dir.join(STATE_FILE);
-    let state_bytes = read_verified(dir, STATE_FILE, manifest.as_ref())?;
+    let state_bytes = read_verified(dir, STATE_FILE, &manifest)?;
     let state: TrainState =
         serde_json::from_slice(&state_bytes).map_err(|e| ckpt_err(&state_path, e))?;
     let model = load_model(dir, model, device)?;
     let path = dir.join(OPTIMIZER_FILE);
-    let bytes = read_verified(dir, OPTIMIZER_FILE, manifest.as_ref())?;
+    let bytes = read_verified(dir, OPTIMIZER_FILE, &manifest)?;
     let record = Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
     let optim =
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| optim.load_record(record)))
