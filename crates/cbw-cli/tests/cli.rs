@@ -265,6 +265,18 @@ fn bad_inputs_fail_clearly_before_anything_is_written() {
         "train.epochs",
         &run,
     );
+    // A size no machine has the memory for is refused before anything is allocated: beyond
+    // DepthNet's largest side (2^41 passed the multiple-of-32 check, then aborted allocating
+    // 3.4e15 bytes), or within it but larger than the machine's memory (16384x16384 with a
+    // batch of 2 would take about 2.7 TiB).
+    let out = train_sized(&world, &run, "2199023255552x160", &[]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    expect_failure_naming(&out, "at most 16384", &run);
+    let out = train_sized(&world, &run, "16384x16384", &[]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    expect_failure_naming(&out, "GiB of memory", &run);
+    expect_failure_naming(&out, "data.height x data.width = 16384x16384", &run);
+    assert!(!run.exists(), "no run directory is left behind");
     let zeros: String = cbwloss::losses::LossWeights::KEYS
         .iter()
         .map(|k| format!("{k} = 0.0\n"))

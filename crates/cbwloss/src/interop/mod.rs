@@ -566,7 +566,13 @@ pub(crate) fn imported_config(height: usize, width: usize, backbone: Backbone) -
     config.data.height = height;
     config.data.width = width;
     config.model.backbone = backbone;
-    config.resolve()
+    let config = config.resolve()?;
+    crate::memory::check_fits(
+        "inference",
+        &format!("the import's size {height}x{width}"),
+        crate::memory::inference_bytes(height, width),
+    )?;
+    Ok(config)
 }
 
 /// The `(height, width)` an import runs at: `size` when given, else the file's `height` and

@@ -27,9 +27,21 @@ pub fn disparity_to_depth<B: Backend>(sigmoid: Tensor<B, 4>) -> Tensor<B, 4> {
 /// features, which needs at least 2 pixels there.
 pub const MIN_INPUT_SIDE: usize = 64;
 
-/// Checks that DepthNet can run on `h x w` images (both multiples of 32, at least
+/// The largest input side DepthNet takes here: a bound on sizes from settings and files
+/// (larger is refused before anything is allocated; [`crate::memory`] checks what fits the
+/// machine).
+pub const MAX_INPUT_SIDE: usize = 16384;
+
+/// Checks that DepthNet can run on `h x w` images (both multiples of 32, at most
+/// [`MAX_INPUT_SIDE`], at least
 /// [`MIN_INPUT_SIDE`]); the error names the size and the nearest sizes that work.
 pub fn check_input_size(h: usize, w: usize) -> crate::Result<()> {
+    if h > MAX_INPUT_SIDE || w > MAX_INPUT_SIDE {
+        return Err(crate::CbwError::Invalid(format!(
+            "DepthNet cannot run on {h}x{w} images: each side may be at most {MAX_INPUT_SIDE} \
+             pixels (at that size inference alone takes about 70 GB of memory)"
+        )));
+    }
     let ok = |v: usize| v >= MIN_INPUT_SIDE && v.is_multiple_of(32);
     if ok(h) && ok(w) {
         return Ok(());

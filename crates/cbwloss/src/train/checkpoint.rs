@@ -593,6 +593,15 @@ pub fn load_run<B: Backend>(
     device: &Device<B>,
 ) -> Result<(crate::config::Config, crate::train::CbwModel<B>)> {
     let config = crate::config::Config::from_run_dir(run_dir)?;
+    let (h, w) = (config.data.height, config.data.width);
+    crate::memory::check_fits(
+        "inference",
+        &format!(
+            "data.height x data.width = {h}x{w} in {}",
+            run_dir.join(crate::config::RESOLVED_CONFIG_FILE).display()
+        ),
+        crate::memory::inference_bytes(h, w),
+    )?;
     let dir = latest(run_dir)?
         .ok_or_else(|| ckpt_err(run_dir, "the run directory has no checkpoint yet"))?;
     let model = load_model(&dir, crate::train::CbwModel::init(&config, device), device)?;

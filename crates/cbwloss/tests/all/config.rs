@@ -520,3 +520,26 @@ fn the_weight_keys_are_the_keys_of_the_table() {
     }
     assert_eq!(value.as_object().map(|o| o.len()), Some(14));
 }
+
+/// The memory estimates that refuse sizes the machine cannot hold stay within 15 % above the
+/// peaks they were fitted to (`cbwloss::memory`'s measurements, 2026-12-24) and never below
+/// them: an estimate must not refuse what fits, nor let through what does not.
+#[test]
+fn memory_estimates_bound_the_measured_peaks() {
+    use cbwloss::memory::{inference_bytes, training_bytes};
+    let mb = |b: u128| b as f64 / 1e6;
+    for (h, w, measured) in [(64, 160, 632.0), (128, 416, 830.0), (256, 832, 2475.0)] {
+        let e = mb(training_bytes(h, w, 2, 3));
+        assert!(
+            e >= measured && e <= 1.15 * measured,
+            "training {h}x{w}: {e} MB against {measured} measured"
+        );
+    }
+    for (h, w, measured) in [(512, 1664, 385.0), (1024, 3328, 1097.0)] {
+        let e = mb(inference_bytes(h, w));
+        assert!(
+            e >= measured && e <= 1.15 * measured,
+            "inference {h}x{w}: {e} MB against {measured} measured"
+        );
+    }
+}
