@@ -277,6 +277,23 @@ fn bad_inputs_fail_clearly_before_anything_is_written() {
     expect_failure_naming(&out, "GiB of memory", &run);
     expect_failure_naming(&out, "data.height x data.width = 16384x16384", &run);
     assert!(!run.exists(), "no run directory is left behind");
+    // An unreadable encoder file is refused naming it, before the run directory exists; in
+    // a directory that existed, the failed start leaves nothing (no `.lock`).
+    let bad = tmp.path().join("bad-encoder.pth");
+    std::fs::write(&bad, b"not a checkpoint").expect("write");
+    let weights = format!("model.encoder_weights={}", bad.display());
+    let out = train(&world, &run, &["--set", &weights]);
+    expect_failure_naming(&out, "bad-encoder.pth", &run);
+    assert!(!run.exists(), "no run directory is left behind");
+    std::fs::create_dir_all(&run).expect("mkdir");
+    let out = train(&world, &run, &["--set", &weights]);
+    expect_failure_naming(&out, "bad-encoder.pth", &run);
+    assert_eq!(
+        std::fs::read_dir(&run).expect("ls").count(),
+        0,
+        "left as it was"
+    );
+    std::fs::remove_dir(&run).expect("rmdir");
     let zeros: String = cbwloss::losses::LossWeights::KEYS
         .iter()
         .map(|k| format!("{k} = 0.0\n"))

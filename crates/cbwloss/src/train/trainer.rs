@@ -75,6 +75,18 @@ fn scale_diagnostics<B: Backend>(
 /// The optimiser of a training run.
 pub type Optim<B> = OptimizerAdaptor<FusedAdamW, CbwModel<B>, B>;
 
+/// What [`Trainer::new`] prepared before it took the run's lock.
+struct Start<B: AutodiffBackend> {
+    config: Config,
+    device: Device<B>,
+    resume: bool,
+    train: SnippetDataset,
+    val: Option<SnippetDataset>,
+    lidar: Option<LidarSplit>,
+    steps_per_epoch: usize,
+    model: CbwModel<B>,
+}
+
 /// A training run bound to its run directory.
 pub struct Trainer<B: AutodiffBackend> {
     pub(super) config: Config,
@@ -214,15 +226,58 @@ impl<B: AutodiffBackend> Trainer<B> {
             )?),
             None => None,
         };
-        // Nothing in the run directory is read or written before the lock is held.
-        let lock = super::lock::RunLock::acquire(run_dir)?;
-        checkpoint::remove_stale_temporaries(run_dir)?;
-        let config_path = run_dir.join(RESOLVED_CONFIG_FILE);
+        // The weights come first: a bad encoder file is refused before the run directory
+        // exists.
         let mut model = CbwModel::<B>::init_seeded(&config, &device, config.train.seed);
         if let Some(path) = &config.model.encoder_weights {
             model.depth =
                 crate::models::depth_net::load_encoder_weights(model.depth, path, &device)?;
         }
+        // Nothing in the run directory is read or written before the lock is held. A start
+        // that fails leaves the directory as it was: one this call created is removed.
+        let existed = run_dir.exists();
+        let lock_file = run_dir.join(super::lock::LOCK_FILE);
+        let had_lock = lock_file.exists();
+        let lock = super::lock::RunLock::acquire(run_dir)?;
+        let started = Self::start_locked(
+            Start {
+                config,
+                device,
+                resume,
+                train,
+                val,
+                lidar,
+                steps_per_epoch,
+                model,
+            },
+            run_dir,
+            lock,
+        );
+        if started.is_err() {
+            if !existed {
+                let _ = std::fs::remove_dir_all(run_dir);
+            } else if !had_lock {
+                let _ = std::fs::remove_file(&lock_file);
+            }
+        }
+        started
+    }
+
+    /// The rest of [`Trainer::new`], with the run's lock held.
+    fn start_locked(start: Start<B>, run_dir: &Path, lock: super::lock::RunLock) -> Result<Self> {
+        let Start {
+            config,
+            device,
+            resume,
+            train,
+            val,
+            lidar,
+            steps_per_epoch,
+            model,
+        } = start;
+        checkpoint::remove_stale_temporaries(run_dir)?;
+        let config_path = run_dir.join(RESOLVED_CONFIG_FILE);
+        let mut model = model;
         let mut optim = optimizer::<B>(&config);
         let mut state = TrainState::default();
         let mut resumed_average = None;
