@@ -15,6 +15,42 @@ fn temporary_sibling(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
 }
 
+/// The path a data file names, `name`, relative to the folder `dir` of the file that names it
+/// (a DDAD index naming its scenes, a scene naming its images): the one rule for paths read
+/// from data files. `Err` says why it is refused: an absolute path, or one whose `..` leads
+/// out of `dir` (no file may make cbw read outside the dataset). Checked on the names alone,
+/// before anything is opened.
+pub fn path_within(dir: &Path, name: &str) -> std::result::Result<PathBuf, String> {
+    use std::path::Component;
+    let rel = Path::new(name);
+    let mut depth = 0usize;
+    for c in rel.components() {
+        match c {
+            Component::Prefix(_) | Component::RootDir => {
+                return Err(format!(
+                    "`{name}` is an absolute path: a data file may only name files inside its \
+                     own folder, by paths relative to it"
+                ))
+            }
+            Component::CurDir => {}
+            Component::ParentDir => {
+                depth = depth.checked_sub(1).ok_or_else(|| {
+                    format!(
+                        "`{name}` leads out of {} (through `..`): a data file may only name \
+                         files inside its own folder",
+                        dir.display()
+                    )
+                })?;
+            }
+            Component::Normal(_) => depth += 1,
+        }
+    }
+    if depth == 0 {
+        return Err(format!("`{name}` names no file inside {}", dir.display()));
+    }
+    Ok(dir.join(rel))
+}
+
 /// Writes `bytes` to `path` through a temporary file in the same folder (fsync'ed) and a
 /// rename, so readers never see a partial file. On failure (a full disk: "No space left on
 /// device", naming `path`) the temporary is removed and nothing is left under `path`.

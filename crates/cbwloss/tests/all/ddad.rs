@@ -618,6 +618,54 @@ fn damages() -> Vec<Damage> {
             training_sees_it: true,
         },
         Damage {
+            what: "index names a scene by an absolute path",
+            apply: |r| {
+                edit_json(&r.join("ddad.json"), |v| {
+                    v["scene_splits"]["1"]["filenames"][0] = json!("/tmp/elsewhere/scene.json")
+                })
+            },
+            names: |r| r.join("ddad.json"),
+            says: "is an absolute path",
+            reader_says: "is an absolute path",
+            training_sees_it: true,
+        },
+        Damage {
+            what: "an image named by a path out of its scene's folder",
+            apply: |r| {
+                edit_json(&scene_file(r, "000000"), |v| {
+                    v["data"][1]["datum"]["image"]["filename"] = json!("../../outside/x.png")
+                })
+            },
+            names: |r| scene_file(r, "000000"),
+            says: "leads out of",
+            reader_says: "leads out of",
+            training_sees_it: true,
+        },
+        Damage {
+            what: "a point cloud named by an absolute path",
+            apply: |r| {
+                edit_json(&scene_file(r, "000001"), |v| {
+                    v["data"][0]["datum"]["point_cloud"]["filename"] = json!("/etc/hostname")
+                })
+            },
+            names: |r| scene_file(r, "000001"),
+            says: "is an absolute path",
+            reader_says: "is an absolute path",
+            training_sees_it: true,
+        },
+        Damage {
+            what: "a calibration key that is a path",
+            apply: |r| {
+                edit_json(&scene_file(r, "000000"), |v| {
+                    v["samples"][0]["calibration_key"] = json!("../../../x/calib")
+                })
+            },
+            names: |r| scene_file(r, "000000"),
+            says: "is not a plain name",
+            reader_says: "is not a plain name",
+            training_sees_it: true,
+        },
+        Damage {
             what: "scene is not JSON",
             apply: |r| std::fs::write(scene_file(r, "000000"), "{\"samples\": 3}").expect("w"),
             names: |r| scene_file(r, "000000"),

@@ -207,3 +207,31 @@ fn an_impossible_training_position_is_refused() {
     assert!(state(8, 2, 1).validate(3).is_err(), "2 x 3 + 1 != 8");
     assert!(state(usize::MAX, usize::MAX, 1).validate(3).is_err());
 }
+
+/// The one rule for paths read from data files: relative to the folder of the file that
+/// names them, never out of it, never absolute.
+#[test]
+fn paths_named_by_data_files_stay_in_their_folder() {
+    use cbwloss::io::path_within;
+    let dir = std::path::Path::new("data/scene");
+    for ok in [
+        "rgb/CAMERA_01/1.png",
+        "./a.png",
+        "a/../b.png",
+        "a/./b/../../c.png",
+    ] {
+        assert_eq!(path_within(dir, ok), Ok(dir.join(ok)), "{ok}");
+    }
+    for (bad, says) in [
+        ("/etc/passwd", "absolute"),
+        ("../x.png", "leads out of"),
+        ("a/../../x.png", "leads out of"),
+        ("rgb/../..", "leads out of"),
+        ("", "names no file"),
+        (".", "names no file"),
+        ("a/..", "names no file"),
+    ] {
+        let e = path_within(dir, bad).expect_err(bad);
+        assert!(e.contains(says), "{bad}: {e}");
+    }
+}

@@ -199,7 +199,15 @@ impl DatasetIndex {
                     ),
                 )
             })?;
-            splits.insert(id, files.filenames.iter().map(|f| base.join(f)).collect());
+            let scenes = files
+                .filenames
+                .iter()
+                .map(|f| {
+                    crate::io::path_within(base, f)
+                        .map_err(|m| parse_err(path, 0, format!("scene_splits `{key}`: {m}")))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            splits.insert(id, scenes);
         }
         Ok(Self {
             path: path.to_path_buf(),

@@ -140,7 +140,7 @@ impl Scene {
                     .then_some((img.height as usize, img.width as usize));
                 (
                     DatumFile::Image {
-                        path: dir.join(&img.filename),
+                        path: crate::io::path_within(&dir, &img.filename).map_err(err)?,
                         declared_size: declared,
                     },
                     PoseJson::ego_pose(&img.pose),
@@ -157,7 +157,7 @@ impl Scene {
                 }
                 (
                     DatumFile::PointCloud {
-                        path: dir.join(&pc.filename),
+                        path: crate::io::path_within(&dir, &pc.filename).map_err(err)?,
                     },
                     PoseJson::ego_pose(&pc.pose),
                 )
@@ -258,6 +258,17 @@ impl Scene {
                 })?;
                 if s.calibration_key.is_empty() {
                     return Err(format!("{at}: no calibration_key"));
+                }
+                let key = &s.calibration_key;
+                let plain = key
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_'));
+                if !plain {
+                    return Err(format!(
+                        "{at}: calibration_key `{}` is not a plain name (it names \
+                         calibration/KEY.json inside the scene's folder)",
+                        key.escape_debug()
+                    ));
                 }
                 Ok(CameraSample {
                     index: i,
