@@ -576,7 +576,10 @@ fn check_ddad(
     }
 }
 
-fn check_ddad_scene(
+/// The checks of one DDAD scene, shared by `cbw data check` and the readers of the ground
+/// truth (so no command accepts what another refuses): its samples, the calibrations, the
+/// images' sizes against the scene and the intrinsics' plausibility, the point clouds.
+pub(crate) fn check_ddad_scene(
     scene: &ddad::Scene,
     split: DdadSplit,
     camera: &str,

@@ -654,6 +654,19 @@ fn damages() -> Vec<Damage> {
             training_sees_it: true,
         },
         Damage {
+            what: "a datum pose with a translation and a zero rotation",
+            apply: |r| {
+                edit_json(&scene_file(r, "000000"), |v| {
+                    v["data"][1]["datum"]["image"]["pose"] =
+                        json!({"translation": {"x": 1.5, "y": 0.0, "z": 0.2}, "rotation": {}})
+                })
+            },
+            names: |r| scene_file(r, "000000"),
+            says: "is not a rotation (a zero or non-finite quaternion)",
+            reader_says: "is not a rotation (a zero or non-finite quaternion)",
+            training_sees_it: true,
+        },
+        Damage {
             what: "a calibration key that is a path",
             apply: |r| {
                 edit_json(&scene_file(r, "000000"), |v| {
@@ -756,6 +769,30 @@ fn damages() -> Vec<Damage> {
             training_sees_it: true,
         },
         Damage {
+            what: "an implausible focal length (export-gt used to accept it)",
+            apply: |r| {
+                edit_json(&calib_file(r, "000001"), |v| {
+                    v["intrinsics"][1]["fy"] = json!(1e29)
+                })
+            },
+            names: |r| calib_file(r, "000001"),
+            says: "implausible focal lengths",
+            reader_says: "implausible focal lengths",
+            training_sees_it: true,
+        },
+        Damage {
+            what: "an image of another size than the scene declares (export-gt used to accept it)",
+            apply: |r| {
+                edit_json(&scene_file(r, "000001"), |v| {
+                    v["data"][1]["datum"]["image"]["height"] = json!(99)
+                })
+            },
+            names: |r| image_of(r, "000001", 0),
+            says: "the scene declares",
+            reader_says: "the scene declares",
+            training_sees_it: false,
+        },
+        Damage {
             what: "a distorted camera",
             apply: |r| {
                 edit_json(&calib_file(r, "000000"), |v| {
@@ -838,7 +875,7 @@ fn damages() -> Vec<Damage> {
             apply: |r| std::fs::remove_file(cloud_of(r, "000001", 3)).expect("rm"),
             names: |r| cloud_of(r, "000001", 3),
             says: "missing point cloud",
-            reader_says: "No such file",
+            reader_says: "missing point cloud",
             training_sees_it: false,
         },
     ]

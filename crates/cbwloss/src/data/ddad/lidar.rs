@@ -135,6 +135,18 @@ pub fn ground_truth_samples(
     let mut out = Vec::new();
     for path in index.scenes(split) {
         let scene = open_listed_scene(index, split, path)?;
+        // What `cbw data check` refuses, the ground truth refuses (headers only: no decoding).
+        let mut report = crate::data::check::CheckReport::default();
+        crate::data::check::check_ddad_scene(&scene, split, camera, 1, false, &mut report, &|_| {});
+        if let Some(problem) = report.problems.first() {
+            return Err(CbwError::Dataset(format!(
+                "{problem}{}",
+                match report.problems.len() {
+                    1 => String::new(),
+                    n => format!(" (and {} more: `cbw data check` lists them)", n - 1),
+                }
+            )));
+        }
         let mut cache = CalibrationCache::default();
         for s in scene.camera_samples_checked(camera, LIDAR)? {
             let cloud = s.point_cloud.clone().ok_or_else(|| {

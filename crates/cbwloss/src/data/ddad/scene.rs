@@ -143,7 +143,7 @@ impl Scene {
                         path: crate::io::path_within(&dir, &img.filename).map_err(err)?,
                         declared_size: declared,
                     },
-                    PoseJson::ego_pose(&img.pose),
+                    PoseJson::ego_pose(&img.pose).map_err(err)?,
                 )
             } else if let Some(pc) = &d.datum.point_cloud {
                 if pc.filename.is_empty() {
@@ -159,7 +159,7 @@ impl Scene {
                     DatumFile::PointCloud {
                         path: crate::io::path_within(&dir, &pc.filename).map_err(err)?,
                     },
-                    PoseJson::ego_pose(&pc.pose),
+                    PoseJson::ego_pose(&pc.pose).map_err(err)?,
                 )
             } else {
                 (DatumFile::Other, None)

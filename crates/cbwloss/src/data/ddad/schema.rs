@@ -83,10 +83,27 @@ impl PoseJson {
         Se3::from_quaternion([q.qw, q.qx, q.qy, q.qz], [t.x, t.y, t.z])
     }
 
-    /// A datum's ego-pose: `None` when absent or empty (DGP reads an empty pose as "none
-    /// given": its `get_datum_pose` returns the identity for a zero quaternion).
-    pub(super) fn ego_pose(pose: &Option<PoseJson>) -> Option<Se3> {
-        pose.as_ref().and_then(PoseJson::to_se3)
+    /// A datum's ego-pose: `None` when absent or empty (proto3 JSON writes a default `Pose`
+    /// as `{}`, all zeros, and DGP reads it as "none given"). A pose with a translation but
+    /// a zero or non-finite rotation quaternion is an error: it is no pose, and reading it as
+    /// none would move the ground truth silently. A zero translation with a valid rotation is
+    /// a pose (proto3 leaves zero fields out, so `translation: {}` is (0, 0, 0)).
+    pub(super) fn ego_pose(pose: &Option<PoseJson>) -> std::result::Result<Option<Se3>, String> {
+        let Some(p) = pose else {
+            return Ok(None);
+        };
+        let (q, t) = (&p.rotation, &p.translation);
+        let zero_rotation = [q.qw, q.qx, q.qy, q.qz].iter().all(|v| *v == 0.0);
+        if zero_rotation && [t.x, t.y, t.z].iter().all(|v| *v == 0.0) {
+            return Ok(None);
+        }
+        p.to_se3().map(Some).ok_or_else(|| {
+            format!(
+                "pose rotation {{qw: {}, qx: {}, qy: {}, qz: {}}} is not a rotation (a zero or \
+                 non-finite quaternion), with translation ({}, {}, {})",
+                q.qw, q.qx, q.qy, q.qz, t.x, t.y, t.z
+            )
+        })
     }
 }
 
