@@ -19,6 +19,39 @@ use crate::{
     geometry::Se3,
 };
 
+/// The largest translation a trajectory file may hold, metres (a million kilometres: past any
+/// drive, and far below where squares of coordinates lose their precision).
+pub const MAX_TRANSLATION: f64 = 1e9;
+
+/// Checks that a pose read from a file is a pose: an orthonormal rotation with determinant 1
+/// (to 1e-3, as files print six or more digits) and a translation within
+/// [`MAX_TRANSLATION`].
+fn check_pose(p: &Se3) -> std::result::Result<(), String> {
+    let r = &p.r;
+    let mut off = 0.0f64;
+    for i in 0..3 {
+        for j in 0..3 {
+            let dot: f64 = (0..3).map(|k| r[i][k] * r[j][k]).sum();
+            off = off.max((dot - if i == j { 1.0 } else { 0.0 }).abs());
+        }
+    }
+    let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+        - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+        + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
+    if off > 1e-3 || det <= 0.0 {
+        return Err(format!(
+            "the rotation is not a rotation (R·Rᵀ is off the identity by {off:.3e}, det {det:.3e})"
+        ));
+    }
+    if p.t.iter().any(|v| v.abs() > MAX_TRANSLATION) {
+        return Err(format!(
+            "translation ({}, {}, {}) m is beyond {MAX_TRANSLATION:e} m",
+            p.t[0], p.t[1], p.t[2]
+        ));
+    }
+    Ok(())
+}
+
 /// A trajectory file format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -89,7 +122,9 @@ impl Trajectory {
                             nums.len()
                         ))
                     })?;
-                    poses.push(Se3::from_row_major_3x4(&v));
+                    let pose = Se3::from_row_major_3x4(&v);
+                    check_pose(&pose).map_err(parse_err)?;
+                    poses.push(pose);
                 }
                 TrajectoryFormat::Tum => {
                     if nums.len() != 8 {
@@ -103,11 +138,22 @@ impl Trajectory {
                     if norm.is_nan() || norm <= 1e-9 {
                         return Err(parse_err("the quaternion is zero".into()));
                     }
+                    if let Some(&last) = stamps.last() {
+                        if nums[0] <= last {
+                            return Err(parse_err(format!(
+                                "timestamp {} is not after the previous line's {last} (a TUM \
+                                 trajectory's timestamps increase)",
+                                nums[0]
+                            )));
+                        }
+                    }
                     stamps.push(nums[0]);
-                    poses.push(Se3 {
+                    let pose = Se3 {
                         r: quaternion_to_rotation(q.map(|v| v / norm)),
                         t: [nums[1], nums[2], nums[3]],
-                    });
+                    };
+                    check_pose(&pose).map_err(parse_err)?;
+                    poses.push(pose);
                 }
             }
         }
@@ -503,6 +549,16 @@ pub fn score_trajectory(gt: &[Se3], pred: &[Se3]) -> Result<TrajectoryScores> {
         )));
     }
     let gt_pos: Vec<[f64; 3]> = gt.iter().map(|p| p.t).collect();
+    let moves = gt_pos
+        .iter()
+        .any(|p| (0..3).any(|k| (p[k] - gt_pos[0][k]).abs() > 1e-9));
+    if !gt_pos.is_empty() && !moves {
+        return Err(CbwError::Invalid(
+            "the ground truth never moves (every position is the first): a scale-aligned \
+             error needs a path to align to"
+                .into(),
+        ));
+    }
     let pred_pos: Vec<[f64; 3]> = pred.iter().map(|p| p.t).collect();
     let sim = umeyama_sim3(&pred_pos, &gt_pos).ok_or_else(|| {
         CbwError::Invalid(

@@ -409,6 +409,39 @@ fn trajectories_round_trip_in_kitti_and_tum_and_bad_lines_name_the_line() {
     std::fs::write(&path, "1 0 0 x 0 1 0 0 0 0 1 0\n").unwrap();
     let err = Trajectory::read(&path, None).unwrap_err().to_string();
     assert!(err.contains("bad.txt:1") && err.contains("`x`"), "{err}");
+    // Lines that parse but hold no pose, and TUM files out of time order, name their line.
+    let id = "1 0 0 0 0 1 0 0 0 0 1 0\n";
+    for (text, line, says) in [
+        (
+            format!("{id}0 0 0 0 0 0 0 0 0 0 0 0\n"),
+            2,
+            "not a rotation",
+        ),
+        (format!("{id}1 0 0 1e300 0 1 0 0 0 0 1 0\n"), 2, "beyond"),
+        (
+            "0.0 0 0 0 0 0 0 1\n0.2 1 0 0 0 0 0 1\n0.1 2 0 0 0 0 0 1\n".into(),
+            3,
+            "not after",
+        ),
+        (
+            "0.0 0 0 0 0 0 0 1\n0.0 1 0 0 0 0 0 1\n".into(),
+            2,
+            "not after",
+        ),
+    ] {
+        std::fs::write(&path, &text).unwrap();
+        let err = Trajectory::read(&path, None).unwrap_err().to_string();
+        assert!(
+            err.contains(&format!("bad.txt:{line}")) && err.contains(says),
+            "{text}: {err}"
+        );
+    }
+    // A ground truth that never moves gives nothing to align to: refused, not ATE 0.
+    let still = vec![Se3::identity(); 5];
+    let err = cbwloss::eval::trajectory::score_trajectory(&still, &poses[..5])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("never moves"), "{err}");
 }
 
 /// A KITTI raw date folder whose velodyne frame maps to camera coordinates as
