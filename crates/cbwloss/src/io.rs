@@ -304,6 +304,7 @@ impl NpyHeader {
                 u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
                 12,
             ),
+            2 | 3 => return Err("truncated .npy header".into()),
             v => return Err(format!("unsupported .npy format version {v}")),
         };
         let header = start

@@ -370,6 +370,10 @@ fn npy_round_trips_and_rejects_bad_files() {
     std::fs::write(&path, &truncated).unwrap();
     let err = NpyArray::read(&path).unwrap_err().to_string();
     assert!(err.contains("needs 96 bytes"), "{err}");
+    // A version-2 file cut inside its 4-byte header length is truncated, not "unsupported".
+    std::fs::write(&path, b"\x93NUMPY\x02\x00\x10\x00").unwrap();
+    let err = NpyArray::read(&path).unwrap_err().to_string();
+    assert!(err.contains("a.npy") && err.contains("truncated"), "{err}");
 }
 
 #[test]
