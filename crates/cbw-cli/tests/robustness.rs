@@ -94,9 +94,13 @@ fn assert_same_losses(reference: &[(u64, f64)], got: &[(u64, f64)], what: &str) 
     let steps: Vec<u64> = got.iter().map(|p| p.0).collect();
     let want: Vec<u64> = reference.iter().map(|p| p.0).collect();
     assert_eq!(steps, want, "{what}: every step logged exactly once");
+    // Bit for bit (the metrics log writes each loss with all its digits).
     for ((s, a), (_, b)) in reference.iter().zip(got) {
-        let rel = ((a - b) / a).abs();
-        assert!(rel < 1e-5, "{what}: step {s}: uninterrupted {a} vs {b}");
+        assert_eq!(
+            a.to_bits(),
+            b.to_bits(),
+            "{what}: step {s}: uninterrupted {a} vs {b}"
+        );
     }
 }
 

@@ -1,6 +1,5 @@
-//! Resuming reproduces an uninterrupted run. In its own test binary (its own process): burn's
-//! CPU kernels split work across rayon threads adaptively, so float sums — and after a few Adam
-//! steps, losses — can differ in the last bits when other tests compete for the cores.
+//! Resuming reproduces an uninterrupted run, bit for bit. In its own test binary (its own
+//! process), so that no other test's threads share its rayon pool.
 
 #[path = "all/common.rs"]
 mod common;
@@ -55,9 +54,9 @@ fn resuming_gives_the_same_next_losses_as_an_uninterrupted_run() {
         .expect("runs");
     assert_eq!(rest.steps, 4);
     assert_eq!(rest.losses.len(), 2);
+    // Bit for bit, as the README promises ("continue after Ctrl-C, exactly").
     for (a, b) in full.losses[2..].iter().zip(&rest.losses) {
-        let rel = ((a - b) / a).abs() as f64;
-        assert!(rel < tol::RESUME_REL, "uninterrupted {a} vs resumed {b}");
+        assert_eq!(a.to_bits(), b.to_bits(), "uninterrupted {a} vs resumed {b}");
     }
     // The first two steps agree too (same seed, same data order).
     assert_eq!(&full.losses[..2], &first.losses[..]);

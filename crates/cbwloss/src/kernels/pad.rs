@@ -28,9 +28,27 @@ pub fn reflection_pad1<B: Backend>(x: Tensor<B, 4>) -> Tensor<B, 4> {
     }
 }
 
-/// [`reflection_pad1`] composed from burn's ops (the reference of the fused kernel).
+/// [`reflection_pad1`] composed from burn's ops (the reference of the fused kernel): burn's
+/// reflection padding for f32; for other float types the same padding from slices and
+/// concatenations, because burn 0.21's padding builds its buffer in f32 whatever the input's
+/// type (on Flex an f64 input panics: "dtype mismatch (expected F64, got F32)").
 pub fn reflection_pad1_reference<B: Backend>(x: Tensor<B, 4>) -> Tensor<B, 4> {
-    x.pad((1, 1, 1, 1), PadMode::Reflect)
+    if x.dtype() == DType::F32 {
+        return x.pad((1, 1, 1, 1), PadMode::Reflect);
+    }
+    let [_, _, h, w] = x.dims();
+    let rows = Tensor::cat(
+        vec![x.clone().narrow(2, 1, 1), x.clone(), x.narrow(2, h - 2, 1)],
+        2,
+    );
+    Tensor::cat(
+        vec![
+            rows.clone().narrow(3, 1, 1),
+            rows.clone(),
+            rows.narrow(3, w - 2, 1),
+        ],
+        3,
+    )
 }
 
 /// The fused op for [`super::run_unary`].

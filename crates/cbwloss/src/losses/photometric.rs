@@ -1,6 +1,6 @@
 //! Photometric error (paper eq. 5-8): `α·(1 - SSIM)/2 + (1 - α)·ERF`, averaged over channels.
 
-use burn::tensor::{backend::Backend, module::avg_pool2d, ops::PadMode, Tensor};
+use burn::tensor::{backend::Backend, module::avg_pool2d, Tensor};
 
 use super::erf;
 
@@ -13,7 +13,7 @@ pub use super::constants::{SSIM_C1, SSIM_C2, SSIM_WEIGHT};
 pub fn dssim<B: Backend>(a: Tensor<B, 4>, b: Tensor<B, 4>) -> Tensor<B, 4> {
     let pool = |x: Tensor<B, 4>| {
         avg_pool2d(
-            x.pad((1, 1, 1, 1), PadMode::Reflect),
+            crate::kernels::pad::reflection_pad1_reference(x),
             [3, 3],
             [1, 1],
             [0, 0],

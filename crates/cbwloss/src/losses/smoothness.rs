@@ -30,9 +30,10 @@ pub fn edge_aware_smoothness_reference<B: Backend>(
     let gx = dx(x.clone()).abs().mean_dim(1) * (-dx(img.clone()).abs().mean_dim(1)).exp();
     let gy = dy(x).abs().mean_dim(1) * (-dy(img).abs().mean_dim(1)).exp();
     let value = gx.clone().mean() + gy.clone().mean();
-    let device = gx.device();
-    let map = Tensor::cat(vec![gx, Tensor::zeros([b, 1, h, 1], &device)], 3)
-        + Tensor::cat(vec![gy, Tensor::zeros([b, 1, 1, w], &device)], 2);
+    // The padding in the maps' own float type (f64 inputs stay f64).
+    let like = (&gx.device(), gx.dtype());
+    let map = Tensor::cat(vec![gx, Tensor::zeros([b, 1, h, 1], like)], 3)
+        + Tensor::cat(vec![gy, Tensor::zeros([b, 1, 1, w], like)], 2);
     (value, map)
 }
 

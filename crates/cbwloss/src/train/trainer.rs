@@ -195,15 +195,6 @@ impl<B: AutodiffBackend> Trainer<B> {
     /// steps already done fit the new schedule, and its `config.toml` says the new length.
     pub fn new(config: Config, run_dir: &Path, device: Device<B>, resume: bool) -> Result<Self> {
         let config = config.resolve()?;
-        let (d, t) = (&config.data, &config.train);
-        crate::memory::check_fits(
-            "training",
-            &format!(
-                "data.height x data.width = {}x{}, train.batch_size = {}, data.snippet_length = {}",
-                d.height, d.width, t.batch_size, d.snippet_length
-            ),
-            crate::memory::training_bytes(d.height, d.width, t.batch_size, d.snippet_length),
-        )?;
         precheck_data(&config)?;
         let (train, val) = open_splits(&config)?;
         if config.train.batch_size > train.len() {
@@ -216,6 +207,15 @@ impl<B: AutodiffBackend> Trainer<B> {
                 ),
             });
         }
+        let (d, t) = (&config.data, &config.train);
+        crate::memory::check_fits(
+            "training",
+            &format!(
+                "data.height x data.width = {}x{}, train.batch_size = {}, data.snippet_length = {}",
+                d.height, d.width, t.batch_size, d.snippet_length
+            ),
+            crate::memory::training_bytes(d.height, d.width, t.batch_size, d.snippet_length),
+        )?;
         let steps_per_epoch = (train.len() / config.train.batch_size).max(1);
         let lidar = match &config.data.val_split {
             Some(split) => Some(LidarSplit::load(

@@ -26,8 +26,6 @@ pub mod tol {
     pub const GRADIENT_F64: f64 = 1e-6;
     /// Rotation/pose algebra in f32.
     pub const POSE_F32: f64 = 1e-5;
-    /// Resumed vs uninterrupted training loss (relative).
-    pub const RESUME_REL: f64 = 1e-4;
     /// The paper's parameter counts are printed with two decimals of millions.
     pub const PARAMS_MILLIONS: f64 = 0.005;
     /// Convolution outputs and gradients in f32 vs direct f64 loops (relative to the largest).

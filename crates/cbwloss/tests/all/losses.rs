@@ -771,3 +771,73 @@ fn with_an_outlier_fraction_the_photometric_term_drops_the_worst_pixels() {
     );
     assert!(trimmed < all, "{trimmed} vs {all}");
 }
+
+/// Central differences of `f(a, b) = Σ weight · term(a, b)` in f64 against autodiff's
+/// gradients w.r.t. both inputs (`[1, c, h, w]` each).
+fn check_term_gradients(
+    name: &str,
+    (c, h, w): (usize, usize, usize),
+    term: impl Fn(burn::tensor::Tensor<B, 4>, burn::tensor::Tensor<B, 4>) -> burn::tensor::Tensor<B, 1>,
+) {
+    let n = c * h * w;
+    // Values apart (|a - b| > 0.05), so that no |·| sits at its kink.
+    let a_v = pseudo_random(n, 21);
+    let b_v: Vec<f64> = pseudo_random(n, 22)
+        .iter()
+        .zip(&a_v)
+        .map(|(v, a)| if (v - a).abs() < 0.05 { v + 0.1 } else { *v })
+        .collect();
+    let f = |a: &[f64], b: &[f64]| -> f64 {
+        to_vec(term(
+            tensor_f64(a.to_vec(), [1, c, h, w]),
+            tensor_f64(b.to_vec(), [1, c, h, w]),
+        ))[0]
+    };
+    let a_t = tensor_f64(a_v.clone(), [1, c, h, w]).require_grad();
+    let b_t = tensor_f64(b_v.clone(), [1, c, h, w]).require_grad();
+    let grads = term(a_t.clone(), b_t.clone()).backward();
+    let ga = to_vec(a_t.grad(&grads).expect("gradient of a"));
+    let gb = to_vec(b_t.grad(&grads).expect("gradient of b"));
+    let eps = 1e-6;
+    for i in 0..n {
+        for (which, g) in [("a", &ga), ("b", &gb)] {
+            let (mut ap, mut am, mut bp, mut bm) =
+                (a_v.clone(), a_v.clone(), b_v.clone(), b_v.clone());
+            if which == "a" {
+                ap[i] += eps;
+                am[i] -= eps;
+            } else {
+                bp[i] += eps;
+                bm[i] -= eps;
+            }
+            let fd = (f(&ap, &bp) - f(&am, &bm)) / (2.0 * eps);
+            assert!(
+                (fd - g[i]).abs() < tol::GRADIENT_F64,
+                "{name}: d/d{which}[{i}]: fd {fd} vs autodiff {}",
+                g[i]
+            );
+        }
+    }
+}
+
+/// The composed reference paths of the photometric, feature and smoothness terms (which the
+/// fused kernels are checked against in `kernels.rs`) have the gradients of their own
+/// values: f64 central differences against autodiff.
+#[test]
+fn loss_term_references_match_finite_differences_in_f64() {
+    use cbwloss::losses::{
+        feature_perception::feature_error_reference, photometric::photometric_error_reference,
+    };
+    let weights = |n: usize| tensor_f64(pseudo_random(n, 23), [n]);
+    check_term_gradients("feature", (4, 3, 5), |a, b| {
+        (feature_error_reference(a, b).reshape([15]) * weights(15)).sum()
+    });
+    check_term_gradients("smoothness", (1, 5, 6), |x, img| {
+        // The image is 3-channel; the second input's one channel is spread over three.
+        let img = burn::tensor::Tensor::cat(vec![img.clone(), img.clone() * 0.5, img], 1);
+        edge_aware_smoothness_reference(x, img).0
+    });
+    check_term_gradients("photometric", (3, 5, 6), |a, b| {
+        (photometric_error_reference(a, b).reshape([30]) * weights(30)).sum()
+    });
+}

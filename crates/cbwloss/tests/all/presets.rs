@@ -46,16 +46,17 @@ fn presets_equal_the_spec_table_exactly() {
     assert_eq!(&header[1..], &LossWeights::COLUMNS.map(String::from)[..]);
 }
 
+/// The committed copy of SPEC §6's table (which the test above checks the presets against)
+/// is still SPEC §6's. The spec lives outside the repository (`../shared/SPEC.md`), so this
+/// runs on request, where it is checked out: `cargo test --release -- --ignored
+/// the_copy_matches`. Without the spec it fails: a check that cannot see what it compares is
+/// not a pass.
 #[test]
-fn the_copy_matches_the_shared_spec_when_present() {
+#[ignore = "needs ../shared/SPEC.md (outside the repository): run with --ignored where it is"]
+fn the_copy_matches_the_shared_spec() {
     let spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/SPEC.md");
-    let Ok(text) = std::fs::read_to_string(&spec) else {
-        eprintln!(
-            "{} not present; the committed copy was checked alone",
-            spec.display()
-        );
-        return;
-    };
+    let text = std::fs::read_to_string(&spec)
+        .unwrap_or_else(|e| panic!("{}: {e} (this check needs the spec)", spec.display()));
     let start = text.find("## 6. ").expect("SPEC has section 6");
     let end = text[start..]
         .find("## 7. ")
