@@ -252,8 +252,41 @@ fn npz_err(path: &Path, message: String) -> CbwError {
 
 fn open_npz(path: &Path) -> Result<zip::ZipArchive<std::io::BufReader<std::fs::File>>> {
     let file = std::fs::File::open(path).map_err(|e| CbwError::io(path, e))?;
-    zip::ZipArchive::new(std::io::BufReader::new(file))
-        .map_err(|e| npz_err(path, format!("not a .npz (zip) archive: {e}")))
+    let archive = zip::ZipArchive::new(std::io::BufReader::new(file))
+        .map_err(|e| npz_err(path, format!("not a .npz (zip) archive: {e}")))?;
+    // The zip reader keeps one entry per name, so two arrays of one name would be read as
+    // one of them: the count in the end-of-central-directory record says how many there are.
+    if let Some(entries) = zip_entry_count(path) {
+        if entries != archive.len() {
+            return Err(npz_err(
+                path,
+                format!(
+                    "the archive holds {entries} entries under {} names: a name appears twice, \
+                     and which of its arrays is meant cannot be told",
+                    archive.len()
+                ),
+            ));
+        }
+    }
+    Ok(archive)
+}
+
+/// The total entry count of a zip file's end-of-central-directory record; `None` when it
+/// cannot be found or the archive is ZIP64 (whose count lives elsewhere).
+fn zip_entry_count(path: &Path) -> Option<usize> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).ok()?;
+    let len = f.metadata().ok()?.len();
+    // The record is 22 bytes plus a comment of at most 65535.
+    let tail = len.min(22 + 65535);
+    f.seek(SeekFrom::Start(len - tail)).ok()?;
+    let mut buf = Vec::with_capacity(tail as usize);
+    f.take(tail).read_to_end(&mut buf).ok()?;
+    let at = (0..buf.len().checked_sub(21)?)
+        .rev()
+        .find(|&i| buf[i..i + 4] == [0x50, 0x4b, 0x05, 0x06])?;
+    let total = u16::from_le_bytes([buf[at + 10], buf[at + 11]]);
+    (total != 0xFFFF).then_some(total as usize)
 }
 
 fn npz_member<'a>(

@@ -830,6 +830,31 @@ fn damages() -> Vec<Damage> {
             training_sees_it: false,
         },
         Damage {
+            what: "point cloud archive with two `data` arrays",
+            apply: |r| {
+                // The zip writer refuses a name twice: write two names of one length, then
+                // rename the second (in its local header and the central directory).
+                let path = cloud_of(r, "000001", 2);
+                let a = npy_f64(&[4, 4], &[1.0; 16]);
+                let b = npy_f64(&[4, 4], &[2.0; 16]);
+                write_npz(&path, &[("data.npy", a), ("data.npx", b)], false);
+                let mut bytes = std::fs::read(&path).expect("read");
+                let mut renamed = 0;
+                for i in 0..bytes.len() - 8 {
+                    if &bytes[i..i + 8] == b"data.npx" {
+                        bytes[i + 7] = b'y';
+                        renamed += 1;
+                    }
+                }
+                assert_eq!(renamed, 2, "local header and central directory");
+                std::fs::write(&path, bytes).expect("write");
+            },
+            names: |r| cloud_of(r, "000001", 2),
+            says: "a name appears twice",
+            reader_says: "a name appears twice",
+            training_sees_it: false,
+        },
+        Damage {
             what: "point cloud of the wrong shape",
             apply: |r| {
                 write_npz(

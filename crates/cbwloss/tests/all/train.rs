@@ -792,7 +792,7 @@ fn max_steps_is_the_runs_length_even_beyond_its_epochs() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = tmp.path().join("world");
     tiny_world(&world, 6);
-    let mut c = tiny_config(&world, 0);
+    let mut c = tiny_config(&world, 1);
     c.train.epochs = 2;
     let per_epoch = {
         let t =
