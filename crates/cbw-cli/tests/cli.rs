@@ -867,17 +867,23 @@ fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
     // A point cloud from a world frame and its intrinsics.
     let ply = tmp.join("cloud.ply");
     let frame = world.join("test/seq_000/image/000000.png");
-    let o = cbw(&[
-        "infer",
-        "cloud",
-        "--checkpoint",
-        run.to_str().unwrap(),
-        frame.to_str().unwrap(),
-        "--intrinsics",
-        world.join("test/seq_000/cam.txt").to_str().unwrap(),
-        "--out",
-        ply.to_str().unwrap(),
-    ]);
+    let cam = world.join("test/seq_000/cam.txt");
+    let cloud = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "infer",
+            "cloud",
+            "--checkpoint",
+            run.to_str().unwrap(),
+            frame.to_str().unwrap(),
+            "--intrinsics",
+            cam.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        cbw(&args)
+    };
+    let o = cloud(&ply, &[]);
     assert!(o.status.success(), "infer cloud failed: {}", stderr(&o));
     let bytes = std::fs::read(&ply).unwrap();
     let end = bytes
@@ -897,19 +903,7 @@ fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
     assert_eq!(bytes.len() - end, 64 * 128 * 15);
     // A stride of 0 keeps no pixel: refused by the parser (exit 2), nothing written.
     let none = tmp.join("none.ply");
-    let o = cbw(&[
-        "infer",
-        "cloud",
-        "--checkpoint",
-        run.to_str().unwrap(),
-        frame.to_str().unwrap(),
-        "--intrinsics",
-        world.join("test/seq_000/cam.txt").to_str().unwrap(),
-        "--out",
-        none.to_str().unwrap(),
-        "--stride",
-        "0",
-    ]);
+    let o = cloud(&none, &["--stride", "0"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("--stride"), "{}", stderr(&o));
     assert!(!none.exists());

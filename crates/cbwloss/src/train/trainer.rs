@@ -75,18 +75,6 @@ fn scale_diagnostics<B: Backend>(
 /// The optimiser of a training run.
 pub type Optim<B> = OptimizerAdaptor<FusedAdamW, CbwModel<B>, B>;
 
-/// What [`Trainer::new`] prepared before it took the run's lock.
-struct Start<B: AutodiffBackend> {
-    config: Config,
-    device: Device<B>,
-    resume: bool,
-    train: SnippetDataset,
-    val: Option<SnippetDataset>,
-    lidar: Option<LidarSplit>,
-    steps_per_epoch: usize,
-    model: CbwModel<B>,
-}
-
 /// A training run bound to its run directory.
 pub struct Trainer<B: AutodiffBackend> {
     pub(super) config: Config,
@@ -239,20 +227,95 @@ impl<B: AutodiffBackend> Trainer<B> {
         let lock_file = run_dir.join(super::lock::LOCK_FILE);
         let had_lock = lock_file.exists();
         let lock = super::lock::RunLock::acquire(run_dir)?;
-        let started = Self::start_locked(
-            Start {
+        // The rest, with the lock held (the closure owns it: a failed start drops it).
+        let start = move || -> Result<Self> {
+            checkpoint::remove_stale_temporaries(run_dir)?;
+            let config_path = run_dir.join(RESOLVED_CONFIG_FILE);
+            let mut optim = optimizer::<B>(&config);
+            let mut state = TrainState::default();
+            let mut resumed_average = None;
+            let newest = checkpoint::latest(run_dir)?;
+            if resume {
+                let ckpt = newest.ok_or_else(|| CbwError::Checkpoint {
+                    path: run_dir.to_path_buf(),
+                    message:
+                        "--resume: the run has no checkpoint yet (it stopped before its first \
+                              one); run the same command without --resume to start it over"
+                            .into(),
+                })?;
+                let (m, o, s) = checkpoint::load(&ckpt, model, optim, &device)?;
+                resumed_average = checkpoint::load_average(&ckpt, m.valid(), &device)?;
+                s.validate(steps_per_epoch)
+                    .map_err(|message| CbwError::Checkpoint {
+                        path: ckpt.join("state.json"),
+                        message,
+                    })?;
+                let saved = Config::from_run_dir(run_dir)?.resolve()?;
+                if saved != config {
+                    check_extension(&saved, &config, s.step, steps_per_epoch).map_err(
+                        |message| CbwError::Config {
+                            path: Some(config_path.clone()),
+                            message,
+                        },
+                    )?;
+                    tracing::info!(
+                        "extending the run from {} to {} steps (at step {})",
+                        run_length(&saved.train, steps_per_epoch),
+                        run_length(&config.train, steps_per_epoch),
+                        s.step
+                    );
+                    crate::io::write_atomic(&config_path, config.to_toml().as_bytes())?;
+                }
+                model = m;
+                optim = o;
+                state = s;
+            } else {
+                if config_path.exists() {
+                    if let Some(ckpt) = newest {
+                        return Err(CbwError::Config {
+                            path: Some(config_path),
+                            message: format!(
+                                "the run directory already holds a run (newest checkpoint {}); pass \
+                                 --resume to continue it, or choose another --run-dir",
+                                ckpt.display()
+                            ),
+                        });
+                    }
+                    tracing::info!(
+                        "{} holds a run that stopped before its first checkpoint; starting it over",
+                        run_dir.display()
+                    );
+                    let log = run_dir.join(super::metrics_log::METRICS_FILE);
+                    if log.exists() {
+                        std::fs::remove_file(&log).map_err(|e| CbwError::io(&log, e))?;
+                    }
+                }
+                crate::io::write_atomic(&config_path, config.to_toml().as_bytes())?;
+            }
+            let loss = config.loss.build();
+            let decay = config.train.weight_average;
+            // A run resumed from a checkpoint without an average (one that started without it)
+            // starts its average at the resumed weights.
+            let average = (decay > 0.0).then(|| match resumed_average {
+                Some(avg) => WeightAverage::resume(avg, decay),
+                None => WeightAverage::start(&model, decay),
+            });
+            Ok(Self {
                 config,
+                run_dir: run_dir.to_path_buf(),
                 device,
-                resume,
                 train,
                 val,
+                model: Some(model),
+                average,
+                optim,
+                state,
+                loss,
                 lidar,
-                steps_per_epoch,
-                model,
-            },
-            run_dir,
-            lock,
-        );
+                _lock: lock,
+            })
+        };
+        let started = start();
         if started.is_err() {
             if !existed {
                 let _ = std::fs::remove_dir_all(run_dir);
@@ -261,105 +324,6 @@ impl<B: AutodiffBackend> Trainer<B> {
             }
         }
         started
-    }
-
-    /// The rest of [`Trainer::new`], with the run's lock held.
-    fn start_locked(start: Start<B>, run_dir: &Path, lock: super::lock::RunLock) -> Result<Self> {
-        let Start {
-            config,
-            device,
-            resume,
-            train,
-            val,
-            lidar,
-            steps_per_epoch,
-            model,
-        } = start;
-        checkpoint::remove_stale_temporaries(run_dir)?;
-        let config_path = run_dir.join(RESOLVED_CONFIG_FILE);
-        let mut model = model;
-        let mut optim = optimizer::<B>(&config);
-        let mut state = TrainState::default();
-        let mut resumed_average = None;
-        let newest = checkpoint::latest(run_dir)?;
-        if resume {
-            let ckpt = newest.ok_or_else(|| CbwError::Checkpoint {
-                path: run_dir.to_path_buf(),
-                message: "--resume: the run has no checkpoint yet (it stopped before its first \
-                          one); run the same command without --resume to start it over"
-                    .into(),
-            })?;
-            let (m, o, s) = checkpoint::load(&ckpt, model, optim, &device)?;
-            resumed_average = checkpoint::load_average(&ckpt, m.valid(), &device)?;
-            s.validate(steps_per_epoch)
-                .map_err(|message| CbwError::Checkpoint {
-                    path: ckpt.join("state.json"),
-                    message,
-                })?;
-            let saved = Config::from_run_dir(run_dir)?.resolve()?;
-            if saved != config {
-                check_extension(&saved, &config, s.step, steps_per_epoch).map_err(|message| {
-                    CbwError::Config {
-                        path: Some(config_path.clone()),
-                        message,
-                    }
-                })?;
-                tracing::info!(
-                    "extending the run from {} to {} steps (at step {})",
-                    run_length(&saved.train, steps_per_epoch),
-                    run_length(&config.train, steps_per_epoch),
-                    s.step
-                );
-                crate::io::write_atomic(&config_path, config.to_toml().as_bytes())?;
-            }
-            model = m;
-            optim = o;
-            state = s;
-        } else {
-            if config_path.exists() {
-                if let Some(ckpt) = newest {
-                    return Err(CbwError::Config {
-                        path: Some(config_path),
-                        message: format!(
-                            "the run directory already holds a run (newest checkpoint {}); pass \
-                             --resume to continue it, or choose another --run-dir",
-                            ckpt.display()
-                        ),
-                    });
-                }
-                tracing::info!(
-                    "{} holds a run that stopped before its first checkpoint; starting it over",
-                    run_dir.display()
-                );
-                let log = run_dir.join(super::metrics_log::METRICS_FILE);
-                if log.exists() {
-                    std::fs::remove_file(&log).map_err(|e| CbwError::io(&log, e))?;
-                }
-            }
-            crate::io::write_atomic(&config_path, config.to_toml().as_bytes())?;
-        }
-        let loss = config.loss.build();
-        let decay = config.train.weight_average;
-        // A run resumed from a checkpoint without an average (one that started without it)
-        // starts its average at the resumed weights.
-        let average = (decay > 0.0).then(|| match resumed_average {
-            Some(avg) => WeightAverage::resume(avg, decay),
-            None => WeightAverage::start(&model, decay),
-        });
-        Ok(Self {
-            config,
-            run_dir: run_dir.to_path_buf(),
-            device,
-            train,
-            val,
-            model: Some(model),
-            average,
-            optim,
-            state,
-            loss,
-            lidar,
-            _lock: lock,
-        })
     }
 
     /// The loss in force at `step`: in the auto-mask's phase of that step
