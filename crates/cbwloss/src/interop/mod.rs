@@ -112,6 +112,7 @@ impl TensorFile {
 
     fn read_pytorch(path: &Path, key: Option<&str>) -> Result<TensorFile> {
         use burn_store::pytorch::{reader::PickleValue, PytorchReader};
+        check_zip_byteorder(path)?;
         let reader = match key {
             Some(k) => PytorchReader::with_top_level_key(path, k),
             None => PytorchReader::new(path),
@@ -253,6 +254,42 @@ impl TensorFile {
             ParamId::new(),
         ))
     }
+}
+
+/// A zip-format `torch.save` file records the byte order of its tensor data in a
+/// `byteorder` entry ("little" or "big"; absent in older files, which are little-endian).
+/// The reader takes every storage as little-endian, so a big-endian file is refused rather
+/// than read as garbage.
+fn check_zip_byteorder(path: &Path) -> Result<()> {
+    let Ok(file) = std::fs::File::open(path) else {
+        return Ok(()); // the reader names the unreadable file
+    };
+    let Ok(mut archive) = zip::ZipArchive::new(std::io::BufReader::new(file)) else {
+        return Ok(()); // not zip: the legacy format, little-endian by construction
+    };
+    let names: Vec<String> = archive
+        .file_names()
+        .filter(|n| n.rsplit('/').next() == Some("byteorder"))
+        .map(str::to_string)
+        .collect();
+    for name in names {
+        let mut text = String::new();
+        if let Ok(mut entry) = archive.by_name(&name) {
+            use std::io::Read;
+            let _ = (&mut entry).take(64).read_to_string(&mut text);
+        }
+        if text.trim() != "little" {
+            return Err(fail(
+                path,
+                format!(
+                    "its tensor data is stored {:?}-endian (`{name}`): only little-endian \
+                     checkpoints are read; re-save it with torch.save on a little-endian machine",
+                    text.trim()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The scalar entries of the top-level dict of a legacy-format `torch.save` file (PyTorch

@@ -467,6 +467,38 @@ fn bad_inputs_are_errors_that_name_the_file_and_what_is_wrong() {
             "whole snippet",
         ],
     );
+    // A zip-format checkpoint whose `byteorder` says big-endian is refused, naming the file
+    // (the reader would take its storages as little-endian: garbage weights, exit 0).
+    let big = t.join("big_endian.pth.tar");
+    {
+        use std::io::{Read, Write};
+        let mut src = zip::ZipArchive::new(std::fs::File::open(&disp).expect("open"))
+            .expect("the fixture is a zip-format checkpoint");
+        let mut out = zip::ZipWriter::new(std::fs::File::create(&big).expect("create"));
+        let stored = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored);
+        let mut prefix = String::new();
+        for i in 0..src.len() {
+            let mut entry = src.by_index(i).expect("entry");
+            let name = entry.name().to_string();
+            prefix = name.split('/').next().unwrap_or("archive").to_string();
+            if name.ends_with("/byteorder") {
+                continue;
+            }
+            let mut bytes = Vec::new();
+            entry.read_to_end(&mut bytes).expect("read");
+            out.start_file(name, stored).expect("start");
+            out.write_all(&bytes).expect("write");
+        }
+        out.start_file(format!("{prefix}/byteorder"), stored)
+            .expect("start");
+        out.write_all(b"big").expect("write");
+        out.finish().expect("finish");
+    }
+    let err = sc_sfmlearner::read_depth_net::<Inner>(&big, &dev())
+        .expect_err("big-endian")
+        .to_string();
+    expect(err, &["big_endian.pth.tar", "\"big\"-endian"]);
     let err = sc_sfmlearner::read_depth_net::<Inner>(&enc, &dev())
         .expect_err("refused")
         .to_string();
