@@ -679,6 +679,34 @@ fn damages() -> Vec<Damage> {
             training_sees_it: true,
         },
         Damage {
+            what: "index lists a scene twice",
+            apply: |r| {
+                edit_json(&r.join("ddad.json"), |v| {
+                    let files = v["scene_splits"]["1"]["filenames"]
+                        .as_array_mut()
+                        .expect("files");
+                    files.push(files[0].clone());
+                })
+            },
+            names: |r| r.join("ddad.json"),
+            says: "twice",
+            reader_says: "twice",
+            training_sees_it: true,
+        },
+        Damage {
+            what: "a sample listed twice",
+            apply: |r| {
+                edit_json(&scene_file(r, "000000"), |v| {
+                    let samples = v["samples"].as_array_mut().expect("samples");
+                    samples.push(samples[0].clone());
+                })
+            },
+            names: |r| scene_file(r, "000000"),
+            says: "a sample listed twice",
+            reader_says: "a sample listed twice",
+            training_sees_it: true,
+        },
+        Damage {
             what: "scene is not JSON",
             apply: |r| std::fs::write(scene_file(r, "000000"), "{\"samples\": 3}").expect("w"),
             names: |r| scene_file(r, "000000"),

@@ -207,6 +207,19 @@ impl DatasetIndex {
                         .map_err(|m| parse_err(path, 0, format!("scene_splits `{key}`: {m}")))
                 })
                 .collect::<Result<Vec<_>>>()?;
+            for (i, scene) in scenes.iter().enumerate() {
+                if scenes[..i].contains(scene) {
+                    return Err(parse_err(
+                        path,
+                        0,
+                        format!(
+                            "scene_splits `{key}` lists {} twice (its maps would be counted \
+                             twice)",
+                            scene.display()
+                        ),
+                    ));
+                }
+            }
             splits.insert(id, scenes);
         }
         Ok(Self {

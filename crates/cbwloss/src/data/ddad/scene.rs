@@ -210,7 +210,8 @@ impl Scene {
         camera: &str,
         lidar: &str,
     ) -> Vec<std::result::Result<CameraSample, String>> {
-        self.samples
+        let mut samples = self
+            .samples
             .iter()
             .enumerate()
             .map(|(i, s)| {
@@ -281,7 +282,24 @@ impl Scene {
                     calibration: self.calibration_path(&s.calibration_key),
                 })
             })
-            .collect()
+            .collect::<Vec<_>>();
+        // A sample listed twice (its image again) would give every map twice.
+        let mut first: HashMap<PathBuf, usize> = HashMap::new();
+        for r in samples.iter_mut() {
+            let Ok(s) = r else { continue };
+            if let Some(&j) = first.get(&s.image) {
+                *r = Err(format!(
+                    "sample {} ({}): its {camera} image {} is sample {j}'s too (a sample listed \
+                     twice)",
+                    s.index,
+                    s.timestamp,
+                    s.image.display()
+                ));
+            } else {
+                first.insert(s.image.clone(), s.index);
+            }
+        }
+        samples
     }
 
     /// [`Self::camera_samples`], stopping at the first problem (an error naming the scene).
