@@ -360,6 +360,42 @@ fn synth_refuses_to_overwrite_other_data() {
     );
 }
 
+/// A write that fails part way (here a file-size limit of 8 KiB, which the first picture
+/// exceeds: the same error path as a full disk) fails naming the file and leaves nothing: no
+/// world and no `.world.partial` scratch folder.
+#[cfg(target_os = "linux")]
+#[test]
+fn synth_that_cannot_write_leaves_nothing_behind() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    let out = std::process::Command::new("bash")
+        .args([
+            "-c",
+            // SIGXFSZ ignored: the write then fails with EFBIG instead of killing the process.
+            "trap '' XFSZ; ulimit -f 8; exec \"$0\" \"$@\"",
+            env!("CARGO_BIN_EXE_cbw"),
+            "synth",
+            "--out",
+            world.to_str().unwrap(),
+            "--sequences",
+            "1",
+            "--frames",
+            "3",
+            "--size",
+            "128x416",
+        ])
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("runs bash");
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains(".png") && err.contains("too large"), "{err}");
+    let left: Vec<_> = std::fs::read_dir(tmp.path())
+        .expect("tmp")
+        .map(|e| e.expect("entry").file_name())
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
 /// The arguments of `cbw demo` / `cbw ablate` (`command`) on the tests' tiny world (one 8-frame
 /// 64x128 training sequence) for `steps` steps, then `extra`.
 fn tiny_world_run(

@@ -71,6 +71,28 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
+/// Writes a folder through a scratch folder `tmp` (a sibling of its final place): `tmp` is
+/// made fresh, `write(tmp)` fills it and `publish(tmp)` moves it into place. When either fails
+/// (a full disk, a file over the size limit) `tmp` is removed, so nothing half-written is left
+/// behind, and the error is returned.
+pub fn write_dir_via<T>(
+    tmp: &Path,
+    write: impl FnOnce(&Path) -> Result<T>,
+    publish: impl FnOnce(&Path) -> Result<()>,
+) -> Result<T> {
+    if tmp.exists() {
+        std::fs::remove_dir_all(tmp).map_err(|e| CbwError::io(tmp, e))?;
+    }
+    let result = std::fs::create_dir_all(tmp)
+        .map_err(|e| CbwError::io(tmp, e))
+        .and_then(|()| write(tmp))
+        .and_then(|v| publish(tmp).map(|()| v));
+    if result.is_err() && tmp.exists() {
+        let _ = std::fs::remove_dir_all(tmp);
+    }
+    result
+}
+
 /// An n-dimensional float array read from or written to `.npy`.
 ///
 /// Ours rather than the `npyz` crate (checked for issue 18 against npyz 0.9.1, the newest): npyz

@@ -185,72 +185,76 @@ pub fn generate(
             )));
         }
     }
-    let tmp = partial_dir(out);
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|e| CbwError::io(&tmp, e))?;
-    }
-    let k = kitti_like_intrinsics(cfg.height, cfg.width);
-    let total: usize = SPLITS.iter().map(|(s, _)| cfg.count(s) * cfg.frames).sum();
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    for (split, salt) in SPLITS {
-        for i in 0..cfg.count(split) {
-            let dir = tmp.join(split).join(format!("seq_{i:03}"));
-            for sub in ["image", "depth", "moving"] {
-                let d = dir.join(sub);
-                std::fs::create_dir_all(&d).map_err(|e| CbwError::io(&d, e))?;
+    let write = |tmp: &Path| -> Result<()> {
+        let k = kitti_like_intrinsics(cfg.height, cfg.width);
+        let total: usize = SPLITS.iter().map(|(s, _)| cfg.count(s) * cfg.frames).sum();
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        for (split, salt) in SPLITS {
+            for i in 0..cfg.count(split) {
+                let dir = tmp.join(split).join(format!("seq_{i:03}"));
+                for sub in ["image", "depth", "moving"] {
+                    let d = dir.join(sub);
+                    std::fs::create_dir_all(&d).map_err(|e| CbwError::io(&d, e))?;
+                }
+                let scene = Scene::generate(SceneParams {
+                    frames: cfg.frames,
+                    seed: sequence_seed(cfg.seed, salt, i),
+                    world: WorldVersion::from_number(cfg.world_version)
+                        .map_err(CbwError::Invalid)?,
+                });
+                write_cam_txt(&dir.join("cam.txt"), &k)?;
+                write_kitti_poses(&dir.join("poses.txt"), &scene.camera_to_world)?;
+                (0..cfg.frames)
+                    .into_par_iter()
+                    .try_for_each(|f| -> Result<()> {
+                        let r = scene.render(f, &k, cfg.height, cfg.width);
+                        let name = format!("{f:06}.png");
+                        image_io::write_rgb8(
+                            &dir.join("image").join(&name),
+                            r.height,
+                            r.width,
+                            &r.rgb,
+                        )?;
+                        image_io::write_depth16(
+                            &dir.join("depth").join(&name),
+                            r.height,
+                            r.width,
+                            &r.depth,
+                        )?;
+                        image_io::write_gray8(
+                            &dir.join("moving").join(&name),
+                            r.height,
+                            r.width,
+                            &r.moving,
+                        )?;
+                        let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                        progress(n, total);
+                        Ok(())
+                    })?;
             }
-            let scene = Scene::generate(SceneParams {
-                frames: cfg.frames,
-                seed: sequence_seed(cfg.seed, salt, i),
-                world: WorldVersion::from_number(cfg.world_version).map_err(CbwError::Invalid)?,
-            });
-            write_cam_txt(&dir.join("cam.txt"), &k)?;
-            write_kitti_poses(&dir.join("poses.txt"), &scene.camera_to_world)?;
-            (0..cfg.frames)
-                .into_par_iter()
-                .try_for_each(|f| -> Result<()> {
-                    let r = scene.render(f, &k, cfg.height, cfg.width);
-                    let name = format!("{f:06}.png");
-                    image_io::write_rgb8(
-                        &dir.join("image").join(&name),
-                        r.height,
-                        r.width,
-                        &r.rgb,
-                    )?;
-                    image_io::write_depth16(
-                        &dir.join("depth").join(&name),
-                        r.height,
-                        r.width,
-                        &r.depth,
-                    )?;
-                    image_io::write_gray8(
-                        &dir.join("moving").join(&name),
-                        r.height,
-                        r.width,
-                        &r.moving,
-                    )?;
-                    let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                    progress(n, total);
-                    Ok(())
-                })?;
         }
-    }
-    let manifest = SynthManifest {
-        format: "cbw-synthetic".into(),
-        version: WORLD_VERSION,
-        config: *cfg,
+        let manifest = SynthManifest {
+            format: "cbw-synthetic".into(),
+            version: WORLD_VERSION,
+            config: *cfg,
+        };
+        let mpath = tmp.join("dataset.json");
+        let text = serde_json::to_string_pretty(&manifest)
+            .map_err(|e| CbwError::Invalid(e.to_string()))?;
+        crate::io::write_atomic(&mpath, text.as_bytes())?;
+        Ok(())
     };
-    let mpath = tmp.join("dataset.json");
-    let text =
-        serde_json::to_string_pretty(&manifest).map_err(|e| CbwError::Invalid(e.to_string()))?;
-    crate::io::write_atomic(&mpath, text.as_bytes())?;
-    if out.exists() {
-        std::fs::remove_dir(out).map_err(|e| CbwError::io(out, e))?; // empty, checked above
-    }
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|e| CbwError::io(parent, e))?;
-    }
-    std::fs::rename(&tmp, out).map_err(|e| CbwError::io(out, e))?;
+    let publish = |tmp: &Path| -> Result<()> {
+        if out.exists() {
+            std::fs::remove_dir(out).map_err(|e| CbwError::io(out, e))?; // empty, checked above
+        }
+        if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|e| CbwError::io(parent, e))?;
+        }
+        std::fs::rename(tmp, out).map_err(|e| CbwError::io(out, e))
+    };
+    // A failed write (a full disk) removes the scratch folder: nothing half-written is left.
+    crate::io::write_dir_via(&partial_dir(out), write, publish)?;
     Ok(true)
 }
 

@@ -15,7 +15,8 @@ use crate::{
 
 /// Writes `count` maps (`map(i)` for `i` in `0..count`) as `OUT/000000.npy`, ... and the
 /// `extra` text files next to them, into `OUT.partial` first; `OUT` is replaced only once
-/// every file is written. `progress(done)` is called after each map. Returns `count`.
+/// every file is written (a failure removes `OUT.partial`). `progress(done)` is called after
+/// each map. Returns `count`.
 pub fn write_map_folder(
     out: &Path,
     count: usize,
@@ -23,23 +24,23 @@ pub fn write_map_folder(
     extra: &[(&str, String)],
     mut progress: impl FnMut(usize),
 ) -> Result<usize> {
-    let tmp = out.with_extension("partial");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|e| CbwError::io(&tmp, e))?;
-    }
-    std::fs::create_dir_all(&tmp).map_err(|e| CbwError::io(&tmp, e))?;
-    for i in 0..count {
-        map(i)?.write(&tmp.join(format!("{i:06}.npy")))?;
-        progress(i + 1);
-    }
-    for (name, text) in extra {
-        write_atomic(&tmp.join(name), text.as_bytes())?;
-    }
-    if out.exists() {
-        std::fs::remove_dir_all(out).map_err(|e| CbwError::io(out, e))?;
-    }
-    std::fs::rename(&tmp, out).map_err(|e| CbwError::io(out, e))?;
-    Ok(count)
+    let write = |tmp: &Path| -> Result<usize> {
+        for i in 0..count {
+            map(i)?.write(&tmp.join(format!("{i:06}.npy")))?;
+            progress(i + 1);
+        }
+        for (name, text) in extra {
+            write_atomic(&tmp.join(name), text.as_bytes())?;
+        }
+        Ok(count)
+    };
+    let publish = |tmp: &Path| -> Result<()> {
+        if out.exists() {
+            std::fs::remove_dir_all(out).map_err(|e| CbwError::io(out, e))?;
+        }
+        std::fs::rename(tmp, out).map_err(|e| CbwError::io(out, e))
+    };
+    crate::io::write_dir_via(&out.with_extension("partial"), write, publish)
 }
 
 /// One frame of a KITTI raw split to export: its date's calibration folder and its scan.

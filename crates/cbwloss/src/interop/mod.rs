@@ -19,11 +19,11 @@
 
 pub mod monodepth2;
 pub mod sc_sfmlearner;
+mod torch_save;
 
 use std::{
     collections::BTreeMap,
     path::{Path, PathBuf},
-    rc::Rc,
 };
 
 use burn::{
@@ -112,7 +112,7 @@ impl TensorFile {
 
     fn read_pytorch(path: &Path, key: Option<&str>) -> Result<TensorFile> {
         use burn_store::pytorch::{reader::PickleValue, PytorchReader};
-        check_zip_byteorder(path)?;
+        torch_save::check(path)?;
         let reader = match key {
             Some(k) => PytorchReader::with_top_level_key(path, k),
             None => PytorchReader::new(path),
@@ -241,55 +241,25 @@ impl TensorFile {
         )
     }
 
-    /// A tensor under a new module path, as f32.
-    fn snapshot_as(&self, name: &str, module_path: &str) -> Option<TensorSnapshot> {
-        let t = self.tensors.get(name)?;
-        let data = t.clone_data_fn();
-        Some(TensorSnapshot::from_closure(
-            Rc::new(move || data().map(|d| d.convert::<f32>())),
-            DType::F32,
-            t.shape.clone(),
+    /// A tensor under a new module path, as f32, its data read now (so a storage that cannot
+    /// be read is an error naming the file and the tensor). `None`: no such tensor.
+    fn snapshot_as(&self, name: &str, module_path: &str) -> Result<Option<TensorSnapshot>> {
+        let Some(t) = self.tensors.get(name) else {
+            return Ok(None);
+        };
+        let data = t.to_data().map_err(|e| {
+            fail(
+                &self.path,
+                format!("cannot read the data of tensor `{name}`: {e:?}"),
+            )
+        })?;
+        Ok(Some(TensorSnapshot::from_data(
+            data.convert::<f32>(),
             module_path.split('.').map(str::to_string).collect(),
             Vec::new(),
             ParamId::new(),
-        ))
+        )))
     }
-}
-
-/// A zip-format `torch.save` file records the byte order of its tensor data in a
-/// `byteorder` entry ("little" or "big"; absent in older files, which are little-endian).
-/// The reader takes every storage as little-endian, so a big-endian file is refused rather
-/// than read as garbage.
-fn check_zip_byteorder(path: &Path) -> Result<()> {
-    let Ok(file) = std::fs::File::open(path) else {
-        return Ok(()); // the reader names the unreadable file
-    };
-    let Ok(mut archive) = zip::ZipArchive::new(std::io::BufReader::new(file)) else {
-        return Ok(()); // not zip: the legacy format, little-endian by construction
-    };
-    let names: Vec<String> = archive
-        .file_names()
-        .filter(|n| n.rsplit('/').next() == Some("byteorder"))
-        .map(str::to_string)
-        .collect();
-    for name in names {
-        let mut text = String::new();
-        if let Ok(mut entry) = archive.by_name(&name) {
-            use std::io::Read;
-            let _ = (&mut entry).take(64).read_to_string(&mut text);
-        }
-        if text.trim() != "little" {
-            return Err(fail(
-                path,
-                format!(
-                    "its tensor data is stored {:?}-endian (`{name}`): only little-endian \
-                     checkpoints are read; re-save it with torch.save on a little-endian machine",
-                    text.trim()
-                ),
-            ));
-        }
-    }
-    Ok(())
 }
 
 /// The scalar entries of the top-level dict of a legacy-format `torch.save` file (PyTorch
@@ -368,7 +338,10 @@ pub(crate) fn load_depth_net<'a, B: Backend>(
                 own.shape.to_vec()
             )),
             Some(_) => {
-                snapshots.push(file.snapshot_as(&name, &path).expect("present"));
+                let snapshot = file.snapshot_as(&name, &path)?.ok_or_else(|| {
+                    CbwError::Invalid(format!("`{name}` vanished from its file (a bug)"))
+                })?;
+                snapshots.push(snapshot);
                 used.entry(file.path.clone()).or_default().push(name);
             }
         }

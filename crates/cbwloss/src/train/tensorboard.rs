@@ -419,3 +419,32 @@ pub fn write_test_events(
     }
     tb.scalars(step, &scalars)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// CRC-32C (Castagnoli, reflected, as TFRecord uses) against the published check values:
+    /// the CRC catalogue's check of "123456789" and RFC 3720 (iSCSI) appendix B.4's vectors.
+    #[test]
+    fn crc32c_gives_the_published_check_values() {
+        assert_eq!(CRC32C.checksum(b"123456789"), 0xE306_9283);
+        assert_eq!(CRC32C.checksum(&[0u8; 32]), 0x8A91_36AA);
+        assert_eq!(CRC32C.checksum(&[0xFFu8; 32]), 0x62A8_AB43);
+        let ascending: Vec<u8> = (0..32).collect();
+        assert_eq!(CRC32C.checksum(&ascending), 0x46DD_794E);
+        let descending: Vec<u8> = (0..32).rev().collect();
+        assert_eq!(CRC32C.checksum(&descending), 0x113F_DB5C);
+    }
+
+    /// The mask TFRecord applies (`((c >> 15) | (c << 17)) + 0xa282ead8`), on a value worked
+    /// out by hand: c = 1 rotates right by 15 to 1 << 17 = 0x20000.
+    #[test]
+    fn the_mask_rotates_then_adds_the_constant() {
+        assert_eq!(1u32.rotate_right(15), 0x0002_0000);
+        assert_eq!(
+            masked_crc(b"123456789"),
+            0xE306_9283u32.rotate_right(15).wrapping_add(0xa282_ead8)
+        );
+    }
+}

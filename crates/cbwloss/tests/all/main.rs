@@ -19,5 +19,7 @@ mod losses;
 mod models;
 mod presets;
 mod readers;
+mod tensorboard;
+mod torch_files;
 mod train;
 mod viz;
