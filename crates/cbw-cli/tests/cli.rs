@@ -7,7 +7,7 @@ use std::{
 };
 
 mod kit;
-use kit::{cbw, stderr};
+use kit::{cbw, read_f32_npy, stderr};
 
 fn synth(dir: &Path, frames: &str) {
     let out = cbw(&[
@@ -156,9 +156,16 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
         plot.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "eval pose failed: {}", stderr(&out));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("5-frame snippet ATE"));
-    assert!(plot.exists());
-    // The same from a bare frame folder and a pose file (the KITTI odometry layout's way).
+    let from_data = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(from_data.contains("5-frame snippet ATE"), "{from_data}");
+    let top = image::open(&plot).expect("the trajectory plot is a picture");
+    assert!(
+        top.width() >= 200 && top.height() >= 200,
+        "{:?}",
+        (top.width(), top.height())
+    );
+    // The same from a bare frame folder and a pose file (the KITTI odometry layout's way):
+    // the same frames and ground truth, so the same scores.
     let seq = world.join("test/seq_000");
     let out = cbw(&[
         "eval",
@@ -174,6 +181,19 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
         out.status.success(),
         "eval pose --frames failed: {}",
         stderr(&out)
+    );
+    let ate_lines = |text: &str| -> Vec<String> {
+        text.lines()
+            .filter(|l| l.contains("ATE"))
+            .map(str::to_string)
+            .collect()
+    };
+    let from_frames = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(!ate_lines(&from_data).is_empty(), "{from_data}");
+    assert_eq!(
+        ate_lines(&from_frames),
+        ate_lines(&from_data),
+        "{from_frames}"
     );
     // A KITTI raw split scored with the eigen protocol (ground truth from the velodyne scan).
     let raw = tmp.path().join("raw");
@@ -498,9 +518,33 @@ fn demo_writes_a_scored_report_and_pictures() {
     // Titled, colour-barred panels: taller than the bare 2 rows of 64-pixel pictures.
     let depth = image::open(out.join("pictures/depth.png")).expect("depth.png");
     assert!(depth.height() > 2 * 64 * 2 + 2 * 40, "{}", depth.height());
-    // Running it again reuses the world and the finished run.
+    // Running it again reuses the world and the finished run: nothing is generated or trained
+    // again, and the report gives the same scores.
+    let world_manifest = std::fs::read(world.join("dataset.json")).expect("dataset.json");
+    let log_before = std::fs::read(out.join("metrics.jsonl")).expect("metrics.jsonl");
     let again = cbw(&args);
     assert!(again.status.success(), "{}", stderr(&again));
+    assert_eq!(
+        std::fs::read(world.join("dataset.json")).expect("dataset.json"),
+        world_manifest
+    );
+    let log_after = std::fs::read(out.join("metrics.jsonl")).expect("metrics.jsonl");
+    let train_lines = |log: &[u8]| {
+        String::from_utf8_lossy(log)
+            .lines()
+            .filter(|l| l.contains("\"kind\":\"train\""))
+            .count()
+    };
+    assert_eq!(
+        train_lines(&log_after),
+        train_lines(&log_before),
+        "no step trained again"
+    );
+    let again_json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).expect("json"))
+            .expect("parses");
+    assert_eq!(again_json["depth"], json["depth"]);
+    assert_eq!(again_json["ate"], json["ate"]);
 }
 
 #[test]
@@ -766,6 +810,17 @@ fn export_gt_writes_one_map_per_split_line_and_names_missing_scans() {
     assert!(out.status.success(), "{}", stderr(&out));
     let bytes = std::fs::read(out_dir.join("000000.npy")).expect("one map");
     assert!(String::from_utf8_lossy(&bytes[..80]).contains("'shape': (6, 10)"));
+    // The scan's two points, 5 m and 7 m ahead, and nothing else: monodepth2's projection
+    // (pixel = round(K p / z) - 1). (5, 0, 0) -> camera (0, 0, 5) -> (4.5, 3.5) -> (3, 3)
+    // (NumPy rounds half to even); (7, -0.2, 0.1) -> (0.2, -0.1, 7) -> (4.79, 3.36) -> (4, 2).
+    let map = read_f32_npy(&out_dir.join("000000.npy"));
+    let valid: Vec<(usize, usize, f32)> = map
+        .iter()
+        .enumerate()
+        .filter(|(_, &d)| d > 0.0)
+        .map(|(i, &d)| (i / 10, i % 10, d))
+        .collect();
+    assert_eq!(valid, [(2, 4, 7.0), (3, 3, 5.0)], "{map:?}");
     // A split line whose scan is missing: named, and nothing is written.
     std::fs::write(
         &split,
@@ -860,12 +915,7 @@ fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
             .expect("16-bit png")
             .to_luma16();
         assert_eq!((d16.width(), d16.height()), (w, h), "{stem}");
-        let npy = std::fs::read(out.join(format!("{stem}.npy"))).expect("npy");
-        let header_len = u16::from_le_bytes([npy[8], npy[9]]) as usize;
-        let values: Vec<f32> = npy[10 + header_len..]
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
+        let values = read_f32_npy(&out.join(format!("{stem}.npy")));
         assert_eq!(values.len(), (w * h) as usize);
         for (v, p) in values.iter().zip(d16.as_raw()) {
             assert!(
@@ -874,32 +924,57 @@ fn infer_on_odd_inputs(tmp: &Path, run: &Path, world: &Path) {
             );
         }
     }
-    // Metric depth from the camera height (the world's camera is 1.65 m above the road).
-    let metric = tmp.join("metric");
-    let o = cbw(&[
-        "infer",
-        "depth",
-        "--checkpoint",
-        run.to_str().unwrap(),
-        world
-            .join("test/seq_000/image/000000.png")
-            .to_str()
-            .unwrap(),
-        "--out",
-        metric.to_str().unwrap(),
-        "--outputs",
-        "npy",
-        "--camera-height",
-        "1.65",
-        "--intrinsics",
-        world.join("test/seq_000/cam.txt").to_str().unwrap(),
-    ]);
-    assert!(
-        o.status.success(),
-        "infer depth --camera-height failed: {}",
-        stderr(&o)
+    // Metric depth from the camera height (the world's camera is 1.65 m above the road): the
+    // network's depth times one factor per image, and that factor proportional to the height.
+    let depth_with = |name: &str, extra: &[&str]| -> Vec<f32> {
+        let out = tmp.join(name);
+        let frame = world.join("test/seq_000/image/000000.png");
+        let mut args = vec![
+            "infer",
+            "depth",
+            "--checkpoint",
+            run.to_str().unwrap(),
+            frame.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--outputs",
+            "npy",
+        ];
+        args.extend_from_slice(extra);
+        let o = cbw(&args);
+        assert!(
+            o.status.success(),
+            "infer depth {extra:?} failed: {}",
+            stderr(&o)
+        );
+        read_f32_npy(&out.join("000000.npy"))
+    };
+    let cam_txt = world.join("test/seq_000/cam.txt");
+    let cam_txt = cam_txt.to_str().unwrap();
+    let relative = depth_with("relative", &[]);
+    let metric = depth_with(
+        "metric",
+        &["--camera-height", "1.65", "--intrinsics", cam_txt],
     );
-    assert!(metric.join("000000.npy").exists());
+    let doubled = depth_with(
+        "doubled",
+        &["--camera-height", "3.3", "--intrinsics", cam_txt],
+    );
+    let ratios: Vec<f64> = metric
+        .iter()
+        .zip(&relative)
+        .map(|(m, r)| *m as f64 / *r as f64)
+        .collect();
+    let (lo, hi) = ratios
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &r| (a.min(r), b.max(r)));
+    assert!(
+        lo > 0.0 && (hi - lo) / lo < 1e-5,
+        "one factor: {lo} .. {hi}"
+    );
+    for (d, m) in doubled.iter().zip(&metric) {
+        assert!((*d as f64 / *m as f64 - 2.0).abs() < 1e-5, "{d} vs 2 x {m}");
+    }
     // A point cloud from a world frame and its intrinsics.
     let ply = tmp.join("cloud.ply");
     let frame = world.join("test/seq_000/image/000000.png");

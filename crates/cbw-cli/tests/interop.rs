@@ -10,7 +10,7 @@ use std::{
 };
 
 mod kit;
-use kit::{cbw, stderr};
+use kit::{cbw, read_f32_npy, stderr};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -30,15 +30,6 @@ fn unpack(dir: &Path, name: &str) -> PathBuf {
 }
 
 /// The values of a little-endian float32 `.npy` (what `cbw infer --outputs npy` writes).
-fn read_f32_npy(path: &Path) -> Vec<f32> {
-    let bytes = std::fs::read(path).expect("npy");
-    let header = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
-    bytes[10 + header..]
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect()
-}
-
 fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
@@ -132,17 +123,24 @@ fn import_infer_export_and_back_against_pytorch() {
         "64x128",
     ]);
     assert!(o.status.success(), "synth failed: {}", stderr(&o));
-    let o = cbw(&[
-        "eval",
-        "depth",
-        "--checkpoint",
-        s(&run),
-        "--data",
-        s(&world),
-        "--protocol",
-        "synthetic",
-    ]);
-    assert!(o.status.success(), "eval depth failed: {}", stderr(&o));
+    // Scored like a trained run; the re-imported export (the same weights) scores the same.
+    let eval_depth = |checkpoint: &Path| -> String {
+        let o = cbw(&[
+            "eval",
+            "depth",
+            "--checkpoint",
+            s(checkpoint),
+            "--data",
+            s(&world),
+            "--protocol",
+            "synthetic",
+        ]);
+        assert!(o.status.success(), "eval depth failed: {}", stderr(&o));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let scores = eval_depth(&run);
+    assert!(scores.contains("AbsRel"), "{scores}");
+    assert_eq!(eval_depth(&back), scores);
     let seq = world.join("test/seq_000");
     let o = cbw(&[
         "explain",
@@ -157,7 +155,8 @@ fn import_infer_export_and_back_against_pytorch() {
     ]);
     assert!(o.status.success(), "explain failed: {}", stderr(&o));
     assert!(stderr(&o).contains("untrained"), "{}", stderr(&o));
-    assert!(t.join("explain/composite.png").exists());
+    let composite = image::open(t.join("explain/composite.png")).expect("a picture");
+    assert!(composite.width() >= 128 && composite.height() >= 64);
     let o = cbw(&[
         "infer",
         "pose",

@@ -237,11 +237,20 @@ fn a_second_process_on_a_run_in_use_is_refused_naming_the_holder() {
         .parse::<usize>()
         .expect("a step")
         + 1;
+    let logged = losses(&run).len();
     let again = run_args(
         &resume_args(&run),
         Some(&format!("checkpoint:files:{step}")),
     );
     assert!(!stderr(&again).contains("in use by"), "{}", stderr(&again));
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(
+        again.status.signal(),
+        Some(6),
+        "the resume trained on to the checkpoint of step {step} and aborted there: {}",
+        stderr(&again)
+    );
+    assert!(losses(&run).len() > logged, "the resume logged new steps");
 }
 
 /// A finished 2-step run with checkpoints.

@@ -29,3 +29,13 @@ pub fn text(o: &Output) -> String {
         String::from_utf8_lossy(&o.stderr)
     )
 }
+
+/// The values of a little-endian f32 `.npy` file (version 1 header), in file order.
+pub fn read_f32_npy(path: &std::path::Path) -> Vec<f32> {
+    let bytes = std::fs::read(path).expect("npy");
+    let header = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    bytes[10 + header..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
