@@ -543,3 +543,46 @@ fn memory_estimates_bound_the_measured_peaks() {
         );
     }
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+
+    /// A full configuration's TOML with bytes changed and cut: never a panic; refused with the
+    /// line or the dotted key named, or read as a valid configuration that writes and reads
+    /// back to itself.
+    #[test]
+    fn a_mutated_config_is_refused_naming_the_line_or_key_or_round_trips(
+        flips in proptest::collection::vec((0.0f64..1.0, proptest::num::u8::ANY), 0..4),
+        cut in 0.0f64..1.5,
+    ) {
+        let mut bytes = Config::default().resolve().expect("valid").to_toml().into_bytes();
+        for (at, v) in flips {
+            let i = ((bytes.len() as f64 * at) as usize).min(bytes.len() - 1);
+            bytes[i] = v;
+        }
+        if cut < 1.0 {
+            bytes.truncate((bytes.len() as f64 * cut) as usize);
+        }
+        let text = String::from_utf8_lossy(&bytes);
+        let names_a_key = |m: &str| {
+            m.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '.'))
+                .any(|w| w.contains('.') && w.split('.').all(|p| !p.is_empty() && p.chars().next().is_some_and(|c| c.is_ascii_lowercase())))
+        };
+        match Config::from_toml_str(&text) {
+            Err(m) => proptest::prop_assert!(m.contains("line") || names_a_key(&m), "{m}"),
+            Ok(c) => match c.resolve() {
+                Err(e) => {
+                    let m = e.to_string();
+                    proptest::prop_assert!(names_a_key(&m), "the key is named: {m}");
+                }
+                Ok(c) => {
+                    let back = Config::from_toml_str(&c.to_toml())
+                        .map_err(|e| proptest::test_runner::TestCaseError::fail(e))?
+                        .resolve()
+                        .map_err(|e| proptest::test_runner::TestCaseError::fail(e.to_string()))?;
+                    proptest::prop_assert_eq!(back, c);
+                }
+            },
+        }
+    }
+}

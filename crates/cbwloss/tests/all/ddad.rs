@@ -821,6 +821,14 @@ fn damages() -> Vec<Damage> {
             training_sees_it: false,
         },
         Damage {
+            what: "a val scene with an empty samples list (export-gt used to accept it)",
+            apply: |r| edit_json(&scene_file(r, "000001"), |v| v["samples"] = json!([])),
+            names: |r| scene_file(r, "000001"),
+            says: "no samples",
+            reader_says: "no samples",
+            training_sees_it: true,
+        },
+        Damage {
             what: "a distorted camera",
             apply: |r| {
                 edit_json(&calib_file(r, "000000"), |v| {
@@ -1205,4 +1213,69 @@ fn the_ddad_protocol_resizes_depth_with_corners_aligned_as_packnet_sfm() {
     assert!(ddad.metrics.abs_rel < 1e-7, "{:?}", ddad.metrics);
     let synthetic = score_predictions(&pred, &gt, &opts(Protocol::Synthetic)).expect("scores");
     assert!(synthetic.metrics.abs_rel > 0.05, "{:?}", synthetic.metrics);
+}
+
+/// Everything a command reads of the dataset: training's open and every snippet of both
+/// splits, and the val split's lidar ground truth with every map. The first error's text.
+fn read_all(root: &Path) -> Result<(), String> {
+    let sets = datasets::open(DatasetKind::Ddad, root, &keep_all()).map_err(|e| e.to_string())?;
+    for split in [sets.train, sets.val] {
+        let ds = SnippetDataset::new(split, 3, 32, 32).map_err(|e| e.to_string())?;
+        for i in 0..ds.len() {
+            ds.load(&[i]).map_err(|e| e.to_string())?;
+        }
+    }
+    let index = DatasetIndex::open(root).map_err(|e| e.to_string())?;
+    let gt = ddad::ground_truth_samples(&index, DdadSplit::Val, "CAMERA_01")
+        .map_err(|e| e.to_string())?;
+    for s in &gt {
+        s.depth_map().map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+
+    /// A scene file with bytes changed and cut, as a hostile user would: `cbw data check` and
+    /// the readers agree (data check clean exactly when everything reads), no panic, and every
+    /// refusal names a file of the dataset.
+    #[test]
+    fn a_mutated_scene_is_refused_alike_by_data_check_and_the_readers(
+        val in proptest::bool::ANY,
+        flips in proptest::collection::vec((0.0f64..1.0, proptest::num::u8::ANY), 0..4),
+        cut in 0.0f64..1.5,
+    ) {
+        let tmp = tiny(PLAIN);
+        let root = tmp.path();
+        let file = scene_file(root, if val { "000001" } else { "000000" });
+        let mut bytes = std::fs::read(&file).expect("scene");
+        for (at, v) in flips {
+            let i = ((bytes.len() as f64 * at) as usize).min(bytes.len() - 1);
+            bytes[i] = v;
+        }
+        if cut < 1.0 {
+            bytes.truncate((bytes.len() as f64 * cut) as usize);
+        }
+        std::fs::write(&file, &bytes).expect("writes");
+        let report = check(DatasetKind::Ddad, root, &CheckOptions::default(), &|_| {});
+        let problems: Vec<String> = report.problems.iter().map(|p| p.to_string()).collect();
+        let root_name = root.display().to_string();
+        for p in &problems {
+            proptest::prop_assert!(p.starts_with(&root_name), "a problem names its file: {p}");
+        }
+        match read_all(root) {
+            Ok(()) => proptest::prop_assert!(
+                problems.is_empty(),
+                "the readers accept what data check refuses: {problems:#?}"
+            ),
+            Err(e) => {
+                proptest::prop_assert!(
+                    !problems.is_empty(),
+                    "data check is clean where a reader refuses: {e}"
+                );
+                proptest::prop_assert!(e.contains(&root_name), "the refusal names its file: {e}");
+            }
+        }
+    }
 }

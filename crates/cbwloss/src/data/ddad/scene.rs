@@ -302,8 +302,12 @@ impl Scene {
         samples
     }
 
-    /// [`Self::camera_samples`], stopping at the first problem (an error naming the scene).
+    /// [`Self::camera_samples`], stopping at the first problem (an error naming the scene); a
+    /// scene without samples is one, as `cbw data check` reports it.
     pub fn camera_samples_checked(&self, camera: &str, lidar: &str) -> Result<Vec<CameraSample>> {
+        if self.samples.is_empty() {
+            return Err(parse_err(&self.path, 0, "no samples"));
+        }
         self.camera_samples(camera, lidar)
             .into_iter()
             .map(|r| r.map_err(|m| parse_err(&self.path, 0, m)))
