@@ -242,4 +242,21 @@ fn import_refuses_missing_foreign_and_unmappable_files() {
     // A size DepthNet cannot take.
     let e = import(&["--encoder", s(&enc), "--depth", s(&dep), "--size", "60x100"]);
     assert!(e.contains("multiples of 32"), "{e}");
+    // A legacy decoder cut short (the probe's cut at byte 5585: no tensor data left, which
+    // burn-store's reader filled with zeros) and one whose first storage claims 2^40
+    // elements (an abort allocating 4 TiB): refused, naming the file.
+    let bytes = std::fs::read(&dep).expect("depth.pth");
+    let cut = t.join("cut_depth.pth");
+    std::fs::write(&cut, &bytes[..5585]).expect("writes");
+    let e = import(&["--encoder", s(&enc), "--depth", s(&cut)]);
+    assert!(e.contains("cut_depth.pth") && e.contains("legacy format"), "{e}");
+    let mut huge = bytes.clone();
+    huge[5585..5593].copy_from_slice(&(1i64 << 40).to_le_bytes());
+    let huge_path = t.join("huge_depth.pth");
+    std::fs::write(&huge_path, &huge).expect("writes");
+    let e = import(&["--encoder", s(&enc), "--depth", s(&huge_path)]);
+    assert!(
+        e.contains("huge_depth.pth") && e.contains("1099511627776 elements"),
+        "{e}"
+    );
 }
