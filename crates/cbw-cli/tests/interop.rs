@@ -249,7 +249,10 @@ fn import_refuses_missing_foreign_and_unmappable_files() {
     let cut = t.join("cut_depth.pth");
     std::fs::write(&cut, &bytes[..5585]).expect("writes");
     let e = import(&["--encoder", s(&enc), "--depth", s(&cut)]);
-    assert!(e.contains("cut_depth.pth") && e.contains("legacy format"), "{e}");
+    assert!(
+        e.contains("cut_depth.pth") && e.contains("legacy format"),
+        "{e}"
+    );
     let mut huge = bytes.clone();
     huge[5585..5593].copy_from_slice(&(1i64 << 40).to_le_bytes());
     let huge_path = t.join("huge_depth.pth");

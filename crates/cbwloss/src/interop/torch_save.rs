@@ -240,7 +240,7 @@ impl Machine {
             Value::List(l) => l.borrow_mut().extend(items),
             Value::Dict(d) => {
                 let items: Vec<Value> = items.collect();
-                if items.len() % 2 != 0 {
+                if !items.len().is_multiple_of(2) {
                     return Err("SETITEMS with a key and no value".into());
                 }
                 let d = d.clone();
@@ -541,7 +541,7 @@ impl Machine {
             }
             b'd' => {
                 let items: Vec<Value> = self.pop_mark()?.into_iter().map(flat).collect();
-                if items.len() % 2 != 0 {
+                if !items.len().is_multiple_of(2) {
                     return Err("DICT with a key and no value".into());
                 }
                 self.name_tensors(&items);
@@ -672,7 +672,7 @@ fn check_tensors(layout: &Layout) -> std::result::Result<(), String> {
         }
         let offset = u64::try_from(t.offset)
             .map_err(|_| format!("{name}: a negative storage offset {}", t.offset))?;
-        let end = offset.checked_add(numel).unwrap_or(u64::MAX);
+        let end = offset.saturating_add(numel);
         if end > storage.numel {
             return Err(format!(
                 "{name}: offset {offset} + {numel} elements runs past its storage `{}` of {} \

@@ -577,7 +577,7 @@ proptest::proptest! {
                 }
                 Ok(c) => {
                     let back = Config::from_toml_str(&c.to_toml())
-                        .map_err(|e| proptest::test_runner::TestCaseError::fail(e))?
+                        .map_err(proptest::test_runner::TestCaseError::fail)?
                         .resolve()
                         .map_err(|e| proptest::test_runner::TestCaseError::fail(e.to_string()))?;
                     proptest::prop_assert_eq!(back, c);

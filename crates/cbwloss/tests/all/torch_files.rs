@@ -60,7 +60,8 @@ fn legacy_depth() -> (Vec<u8>, usize) {
 /// The byte ranges of the legacy file that describe rather than hold data: the pickles and
 /// every storage's element count.
 fn legacy_structure(bytes: &[u8], start: usize) -> Vec<std::ops::Range<usize>> {
-    let mut ranges = vec![0..start];
+    let mut ranges = Vec::new();
+    ranges.push(0..start);
     let mut pos = start;
     while pos < bytes.len() {
         let count = i64::from_le_bytes(bytes[pos..pos + 8].try_into().expect("8 bytes"));
@@ -241,7 +242,8 @@ fn zip_checkpoints_with_missing_empty_or_cut_storages_are_refused() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let src = fixture_bytes("dispnet_model_best.pth.tar");
     let is_storage_0 = |n: &str| n.ends_with("/data/0");
-    let cases: Vec<(&str, Box<dyn Fn(Vec<u8>) -> Option<Vec<u8>>>, &str)> = vec![
+    type Edit = Box<dyn Fn(Vec<u8>) -> Option<Vec<u8>>>;
+    let cases: Vec<(&str, Edit, &str)> = vec![
         ("missing.pth.tar", Box::new(|_| None), "has no entry"),
         (
             "empty.pth.tar",
@@ -408,7 +410,7 @@ proptest! {
         extra in 0usize..3,
     ) {
         let f = fixtures();
-        let whole = [0..f.zip.len()];
+        let whole = std::iter::once(0..f.zip.len()).collect::<Vec<_>>();
         let bytes = mutate(&f.zip, &whole, &flips, cut, extra);
         let path = f.dir.path().join("mutated_dispnet.pth.tar");
         std::fs::write(&path, &bytes).expect("writes");
