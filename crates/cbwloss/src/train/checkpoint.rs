@@ -286,26 +286,6 @@ where
     })
 }
 
-/// The weight average a checkpoint folder holds (`average.mpk`, written by
-/// [`save_with_average`]), verified against the manifest and loaded into `model`; `None` when
-/// the checkpoint has none.
-pub fn load_average<B: Backend, M: Module<B>>(
-    dir: &Path,
-    model: M,
-    device: &Device<B>,
-) -> Result<Option<M>> {
-    let manifest = read_manifest(dir)?;
-    if !manifest.files.contains_key(AVERAGE_FILE) {
-        return Ok(None);
-    }
-    let path = dir.join(AVERAGE_FILE);
-    let bytes = read_verified(dir, AVERAGE_FILE, &manifest)?;
-    let record = Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| model.load_record(record)))
-        .map(Some)
-        .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))
-}
-
 /// Writes a checkpoint that holds a model and no optimizer state — weights that come from
 /// elsewhere (`cbw import`), not from a training run — with every guarantee of [`save`]: the
 /// temporary folder, the fsyncs, the rename, then `latest`, and the manifest with checksums and
@@ -496,8 +476,23 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest> {
 /// Verifies a checkpoint folder as a whole: every file the manifest lists is there with its
 /// size and SHA-256, and the folder holds no file the manifest does not list.
 pub fn verify_folder(dir: &Path, manifest: &Manifest) -> Result<()> {
+    verify_keeping(dir, manifest, &[]).map(|_| ())
+}
+
+/// [`verify_folder`], returning the bytes of the files named in `keep` (each file is read from
+/// disk once: the others are hashed as they stream by).
+fn verify_keeping(
+    dir: &Path,
+    manifest: &Manifest,
+    keep: &[&str],
+) -> Result<BTreeMap<String, Vec<u8>>> {
+    let mut kept = BTreeMap::new();
     for name in manifest.files.keys() {
-        read_verified(dir, name, manifest)?;
+        if keep.contains(&name.as_str()) {
+            kept.insert(name.clone(), read_verified(dir, name, manifest)?);
+        } else {
+            hash_verified(dir, name, manifest)?;
+        }
     }
     let entries = std::fs::read_dir(dir).map_err(|e| CbwError::io(dir, e))?;
     for entry in entries {
@@ -511,6 +506,141 @@ pub fn verify_folder(dir: &Path, manifest: &Manifest) -> Result<()> {
             ));
         }
     }
+    Ok(kept)
+}
+
+/// A checkpoint folder verified as a whole against its manifest, holding the bytes of the
+/// files it was opened for.
+struct Verified {
+    dir: PathBuf,
+    manifest: Manifest,
+    bytes: BTreeMap<String, Vec<u8>>,
+}
+
+impl Verified {
+    fn open(dir: &Path, keep: &[&str]) -> Result<Verified> {
+        let manifest = read_manifest(dir)?;
+        let bytes = verify_keeping(dir, &manifest, keep)?;
+        Ok(Verified {
+            dir: dir.to_path_buf(),
+            manifest,
+            bytes,
+        })
+    }
+
+    /// The verified bytes of `file`, which the folder was opened for.
+    fn take(&mut self, file: &str) -> Result<Vec<u8>> {
+        self.bytes.remove(file).ok_or_else(|| {
+            ckpt_err(
+                &self.dir.join(file),
+                "not listed in the checkpoint's manifest",
+            )
+        })
+    }
+
+    /// A record file loaded into `module`.
+    fn record<B: Backend, M: Module<B>>(
+        &mut self,
+        file: &str,
+        module: M,
+        device: &Device<B>,
+    ) -> Result<M> {
+        let path = self.dir.join(file);
+        let bytes = self.take(file)?;
+        let record =
+            Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
+        // burn panics when a record does not fit the module (the shapes were checked; kept as
+        // a guard).
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| module.load_record(record)))
+            .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))
+    }
+
+    /// An optimizer's record file loaded into `optim`.
+    fn record_optimizer<B, M, O>(&mut self, file: &str, optim: O, device: &Device<B>) -> Result<O>
+    where
+        B: AutodiffBackend,
+        M: AutodiffModule<B>,
+        O: Optimizer<M, B>,
+    {
+        let path = self.dir.join(file);
+        let bytes = self.take(file)?;
+        let record =
+            Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| optim.load_record(record)))
+            .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))
+    }
+
+    /// The model, after checking the network's parameter shapes against the recorded ones.
+    fn model<B: Backend, M: Module<B>>(&mut self, model: M, device: &Device<B>) -> Result<M> {
+        let diff = shape_differences(&self.manifest.parameters, &parameter_shapes(&model));
+        if !diff.is_empty() {
+            return Err(ckpt_err(
+                &self.dir,
+                format!(
+                    "written for another architecture ({} tensors differ: {}{}); the run's \
+                     config.toml must match the network that trained it",
+                    diff.len(),
+                    diff[..diff.len().min(3)].join("; "),
+                    if diff.len() > 3 { "; ..." } else { "" }
+                ),
+            ));
+        }
+        self.record(MODEL_FILE, model, device)
+    }
+
+    /// The weight average, when the checkpoint holds one.
+    fn average<B: Backend, M: Module<B>>(
+        &mut self,
+        model: M,
+        device: &Device<B>,
+    ) -> Result<Option<M>> {
+        if !self.manifest.files.contains_key(AVERAGE_FILE) {
+            return Ok(None);
+        }
+        self.record(AVERAGE_FILE, model, device).map(Some)
+    }
+}
+
+/// Hashes one file of a checkpoint as it streams by and checks it against the manifest.
+fn hash_verified(dir: &Path, file: &str, manifest: &Manifest) -> Result<()> {
+    use std::io::Read;
+    let path = dir.join(file);
+    let entry = manifest
+        .files
+        .get(file)
+        .ok_or_else(|| ckpt_err(&path, "not listed in the checkpoint's manifest"))?;
+    let mut f = std::fs::File::open(&path).map_err(|e| CbwError::io(&path, e))?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    let mut len = 0u64;
+    loop {
+        let n = f.read(&mut buf).map_err(|e| CbwError::io(&path, e))?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+        len += n as u64;
+    }
+    let hex: String = hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    check_entry(&path, entry, len, &hex)
+}
+
+/// The size and SHA-256 of a file against its manifest entry.
+fn check_entry(path: &Path, entry: &ManifestFile, len: u64, sha256: &str) -> Result<()> {
+    if entry.bytes != len || entry.sha256 != sha256 {
+        return Err(ckpt_err(
+            path,
+            format!(
+                "checksum mismatch: the file changed after the checkpoint was written \
+                 ({len} bytes, manifest says {})",
+                entry.bytes
+            ),
+        ));
+    }
     Ok(())
 }
 
@@ -522,17 +652,7 @@ fn read_verified(dir: &Path, file: &str, manifest: &Manifest) -> Result<Vec<u8>>
         .get(file)
         .ok_or_else(|| ckpt_err(&path, "not listed in the checkpoint's manifest"))?;
     let bytes = std::fs::read(&path).map_err(|e| CbwError::io(&path, e))?;
-    if entry.bytes != bytes.len() as u64 || entry.sha256 != sha256_hex(&bytes) {
-        return Err(ckpt_err(
-            &path,
-            format!(
-                "checksum mismatch: the file changed after the checkpoint was written \
-                 ({} bytes, manifest says {})",
-                bytes.len(),
-                entry.bytes
-            ),
-        ));
-    }
+    check_entry(&path, entry, bytes.len() as u64, &sha256_hex(&bytes))?;
     Ok(bytes)
 }
 
@@ -561,28 +681,7 @@ fn shape_differences(
 /// whole folder against its manifest ([`verify_folder`]) and the network's parameter shapes
 /// against the shapes it recorded.
 pub fn load_model<B: Backend, M: Module<B>>(dir: &Path, model: M, device: &Device<B>) -> Result<M> {
-    let manifest = read_manifest(dir)?;
-    verify_folder(dir, &manifest)?;
-    let path = dir.join(MODEL_FILE);
-    let diff = shape_differences(&manifest.parameters, &parameter_shapes(&model));
-    if !diff.is_empty() {
-        return Err(ckpt_err(
-            dir,
-            format!(
-                "written for another architecture ({} tensors differ: {}{}); the run's \
-                 config.toml must match the network that trained it",
-                diff.len(),
-                diff[..diff.len().min(3)].join("; "),
-                if diff.len() > 3 { "; ..." } else { "" }
-            ),
-        ));
-    }
-    let bytes = read_verified(dir, MODEL_FILE, &manifest)?;
-    let record = Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
-    // burn panics when a record does not fit the module (the shapes were checked; kept as a
-    // guard).
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| model.load_record(record)))
-        .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))
+    Verified::open(dir, &[MODEL_FILE])?.model(model, device)
 }
 
 /// The model of a run directory's newest checkpoint, with the run's resolved configuration
@@ -604,9 +703,10 @@ pub fn load_run<B: Backend>(
     )?;
     let dir = latest(run_dir)?
         .ok_or_else(|| ckpt_err(run_dir, "the run directory has no checkpoint yet"))?;
-    let model = load_model(&dir, crate::train::CbwModel::init(&config, device), device)?;
+    let mut folder = Verified::open(&dir, &[MODEL_FILE, AVERAGE_FILE])?;
+    let model = folder.model(crate::train::CbwModel::init(&config, device), device)?;
     // A run that keeps a weight average is evaluated (and so run) with it.
-    let model = match load_average(&dir, model.clone(), device)? {
+    let model = match folder.average(model.clone(), device)? {
         Some(avg) => {
             tracing::info!("{}: the run's weight average (average.mpk)", dir.display());
             avg
@@ -616,14 +716,22 @@ pub fn load_run<B: Backend>(
     Ok((config, model))
 }
 
-/// Loads model, optimizer and state of a checkpoint folder, each verified against the
-/// manifest.
-pub fn load<B, M, O>(
-    dir: &Path,
-    model: M,
-    optim: O,
-    device: &Device<B>,
-) -> Result<(M, O, TrainState)>
+/// What [`load`] gives: a checkpoint's model, optimizer, position and weight average.
+pub struct Loaded<B: AutodiffBackend, M: AutodiffModule<B>, O> {
+    /// The trained model.
+    pub model: M,
+    /// The optimizer with its state.
+    pub optim: O,
+    /// Where training stood.
+    pub state: TrainState,
+    /// The weight average (`train.weight_average`), when the checkpoint holds one, on the
+    /// inner backend.
+    pub average: Option<M::InnerModule>,
+}
+
+/// Loads model, optimizer, state and weight average of a checkpoint folder, the whole folder
+/// verified against the manifest first (each file read once).
+pub fn load<B, M, O>(dir: &Path, model: M, optim: O, device: &Device<B>) -> Result<Loaded<B, M, O>>
 where
     B: AutodiffBackend,
     M: AutodiffModule<B>,
@@ -638,16 +746,17 @@ where
              cannot resume from it",
         ));
     }
-    let state_path = dir.join(STATE_FILE);
-    let state_bytes = read_verified(dir, STATE_FILE, &manifest)?;
+    let mut folder = Verified::open(dir, &[STATE_FILE, MODEL_FILE, OPTIMIZER_FILE, AVERAGE_FILE])?;
+    let state_bytes = folder.take(STATE_FILE)?;
     let state: TrainState =
-        serde_json::from_slice(&state_bytes).map_err(|e| ckpt_err(&state_path, e))?;
-    let model = load_model(dir, model, device)?;
-    let path = dir.join(OPTIMIZER_FILE);
-    let bytes = read_verified(dir, OPTIMIZER_FILE, &manifest)?;
-    let record = Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
-    let optim =
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| optim.load_record(record)))
-            .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))?;
-    Ok((model, optim, state))
+        serde_json::from_slice(&state_bytes).map_err(|e| ckpt_err(&dir.join(STATE_FILE), e))?;
+    let model = folder.model(model, device)?;
+    let average = folder.average(model.valid(), device)?;
+    let optim = folder.record_optimizer(OPTIMIZER_FILE, optim, device)?;
+    Ok(Loaded {
+        model,
+        optim,
+        state,
+        average,
+    })
 }

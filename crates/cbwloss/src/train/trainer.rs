@@ -243,8 +243,13 @@ impl<B: AutodiffBackend> Trainer<B> {
                               one); run the same command without --resume to start it over"
                             .into(),
                 })?;
-                let (m, o, s) = checkpoint::load(&ckpt, model, optim, &device)?;
-                resumed_average = checkpoint::load_average(&ckpt, m.valid(), &device)?;
+                let checkpoint::Loaded {
+                    model: m,
+                    optim: o,
+                    state: s,
+                    average,
+                } = checkpoint::load(&ckpt, model, optim, &device)?;
+                resumed_average = average;
                 s.validate(steps_per_epoch)
                     .map_err(|message| CbwError::Checkpoint {
                         path: ckpt.join("state.json"),
