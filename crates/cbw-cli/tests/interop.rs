@@ -108,6 +108,46 @@ fn import_infer_export_and_back_against_pytorch() {
     assert!(o.status.success(), "re-import failed: {}", stderr(&o));
     assert_eq!(infer_depth(&back, &t.join("infer_back")), depth);
 
+    // ONNX: the imported weights as initialisers, the run's size in the input and metadata
+    // (onnxruntime's numbers are checked by .ci/run); --all-scales belongs to it alone.
+    let o = cbw(&[
+        "export",
+        "--format",
+        "onnx",
+        "--checkpoint",
+        s(&run),
+        "--out",
+        s(&t.join("onnx")),
+    ]);
+    assert!(
+        o.status.success(),
+        "export --format onnx failed: {}",
+        stderr(&o)
+    );
+    let model = cbwloss::interop::onnx::read_model(&t.join("onnx/depth_net.onnx")).expect("ONNX");
+    let graph = model.graph.expect("graph");
+    assert!(graph
+        .initializer
+        .iter()
+        .any(|i| i.name.as_deref() == Some("encoder.layer4.1.bn2.running_var")));
+    let outputs: Vec<String> = graph.output.iter().filter_map(|o| o.name.clone()).collect();
+    assert_eq!(outputs, ["depth"]);
+    assert!(model
+        .metadata_props
+        .iter()
+        .any(|p| p.key.as_deref() == Some("cbw.height") && p.value.as_deref() == Some("64")));
+    let o = cbw(&[
+        "export",
+        "--all-scales",
+        "--checkpoint",
+        s(&run),
+        "--out",
+        s(&t.join("st")),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--format onnx"), "{}", stderr(&o));
+    assert!(!t.join("st").exists());
+
     // The other commands that take a run: depth evaluation and explain run; the pose
     // commands refuse the untrained CameraNet, saying why.
     let world = t.join("world");

@@ -67,10 +67,12 @@ struct ScSfmlearnerArgs {
     out: PathBuf,
 }
 
-/// Write a run's DepthNet for PyTorch: `encoder.safetensors` and `depth.safetensors` with
-/// monodepth2's and torchvision's names (strict `load_state_dict` into monodepth2's
-/// `ResnetEncoder` and `DepthDecoder(..., scales=range(3))`); size and backbone in the
-/// metadata. CameraNet is not exported.
+/// Write a run's DepthNet for PyTorch or an ONNX runtime. `safetensors`: `encoder.safetensors`
+/// and `depth.safetensors` with monodepth2's and torchvision's names (strict `load_state_dict`
+/// into monodepth2's `ResnetEncoder` and `DepthDecoder(..., scales=range(3))`); size and
+/// backbone in the metadata. `onnx`: `depth_net.onnx` (opset 17), image `[N, 3, H, W]` in
+/// [0, 1] to depth `[N, 1, H, W]`, the batch dynamic, normalisation inside the graph, the
+/// weight average where the run keeps one. CameraNet is not exported yet.
 #[derive(clap::Args)]
 pub struct ExportArgs {
     /// A run directory (its newest checkpoint and resolved config).
@@ -82,6 +84,9 @@ pub struct ExportArgs {
     /// File format.
     #[arg(long, value_enum, default_value = "safetensors")]
     format: ExportFormat,
+    /// ONNX: also output the depth at 1/2 and 1/4 resolution (`depth_1`, `depth_2`).
+    #[arg(long)]
+    all_scales: bool,
 }
 
 /// Export formats.
@@ -89,6 +94,8 @@ pub struct ExportArgs {
 enum ExportFormat {
     /// `.safetensors` with monodepth2's key names.
     Safetensors,
+    /// `depth_net.onnx`, for onnxruntime, TensorRT and other ONNX runtimes.
+    Onnx,
 }
 
 pub fn import(args: ImportArgs) -> Result<()> {
@@ -141,6 +148,9 @@ pub fn import(args: ImportArgs) -> Result<()> {
 
 pub fn export(args: ExportArgs) -> Result<()> {
     let device = Default::default();
+    if args.all_scales && args.format != ExportFormat::Onnx {
+        anyhow::bail!("--all-scales applies to --format onnx (a .safetensors export holds every head's weights)");
+    }
     match args.format {
         ExportFormat::Safetensors => {
             let s = monodepth2::export::<cbwloss::CpuBackend>(&args.checkpoint, &args.out, &device)
@@ -155,6 +165,25 @@ pub fn export(args: ExportArgs) -> Result<()> {
                     .map(|f| f.display().to_string())
                     .collect::<Vec<_>>()
                     .join(", ")
+            );
+        }
+        ExportFormat::Onnx => {
+            let s = cbwloss::interop::onnx::export::<cbwloss::CpuBackend>(
+                &args.checkpoint,
+                &args.out,
+                args.all_scales,
+                &device,
+            )
+            .with_context(|| format!("exporting {}", args.checkpoint.display()))?;
+            tracing::info!(
+                "DepthNet ({}, {}x{}, {} weights) -> {} (opset {}; outputs {})",
+                s.backbone.name(),
+                s.height,
+                s.width,
+                if s.average { "averaged" } else { "trained" },
+                s.file.display(),
+                cbwloss::interop::onnx::OPSET,
+                s.outputs.join(", ")
             );
         }
     }

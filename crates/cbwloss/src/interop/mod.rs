@@ -18,6 +18,7 @@
 //! the pose commands refuse such a run ([`untrained_camera`]).
 
 pub mod monodepth2;
+pub mod onnx;
 pub mod sc_sfmlearner;
 mod torch_save;
 

@@ -106,7 +106,8 @@ const TMP_PREFIX: &str = ".tmp-";
 const LATEST_TMP: &str = ".latest.tmp";
 const MODEL_FILE: &str = "model.mpk";
 const OPTIMIZER_FILE: &str = "optimizer.mpk";
-const AVERAGE_FILE: &str = "average.mpk";
+/// The weight average's file in a checkpoint folder (`train.weight_average`).
+pub const AVERAGE_FILE: &str = "average.mpk";
 const STATE_FILE: &str = "state.json";
 
 fn recorder() -> NamedMpkBytesRecorder<FullPrecisionSettings> {

@@ -17,6 +17,7 @@ mod kernels;
 mod layout;
 mod losses;
 mod models;
+mod onnx;
 mod presets;
 mod readers;
 mod tensorboard;
