@@ -223,6 +223,35 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("Protocol `eigen`, cap 80 m, 1 images"));
     infer_on_odd_inputs(tmp.path(), &run, &world);
+    // Both networks as ONNX, with check inputs and cbw's outputs for them (onnxruntime's
+    // agreement is checked by .ci/run).
+    let onnx = tmp.path().join("onnx");
+    let out = cbw(&[
+        "export",
+        "--format",
+        "onnx",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--out",
+        onnx.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "export --format onnx: {}",
+        stderr(&out)
+    );
+    let camera = cbwloss::interop::onnx::read_model(&onnx.join("camera_net.onnx")).expect("ONNX");
+    let outputs: Vec<String> = camera
+        .graph
+        .expect("graph")
+        .output
+        .iter()
+        .filter_map(|o| o.name.clone())
+        .collect();
+    assert_eq!(outputs, ["pose_vectors", "poses"]);
+    let poses = read_f32_npy(&onnx.join("check/poses.npy"));
+    assert_eq!(poses.len(), 2 * 2 * 16, "two snippets, two references, 4x4");
+    assert!(poses.chunks(16).all(|m| m[12..] == [0.0, 0.0, 0.0, 1.0]));
     // The run directory is not reused by accident.
     let reuse = train(&world, &run, &["--max-steps", "1"]);
     assert!(

@@ -124,6 +124,16 @@ fn import_infer_export_and_back_against_pytorch() {
         "export --format onnx failed: {}",
         stderr(&o)
     );
+    // The imported CameraNet is untrained: not exported, saying why.
+    assert!(!t.join("onnx/camera_net.onnx").exists());
+    assert!(
+        stderr(&o).contains("CameraNet not exported"),
+        "{}",
+        stderr(&o)
+    );
+    for f in ["image.npy", "depth.npy"] {
+        assert!(t.join("onnx/check").join(f).exists(), "{f}");
+    }
     let model = cbwloss::interop::onnx::read_model(&t.join("onnx/depth_net.onnx")).expect("ONNX");
     let graph = model.graph.expect("graph");
     assert!(graph

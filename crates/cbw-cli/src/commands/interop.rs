@@ -72,7 +72,8 @@ struct ScSfmlearnerArgs {
 /// into monodepth2's `ResnetEncoder` and `DepthDecoder(..., scales=range(3))`); size and
 /// backbone in the metadata. `onnx`: `depth_net.onnx` (opset 17), image `[N, 3, H, W]` in
 /// [0, 1] to depth `[N, 1, H, W]`, the batch dynamic, normalisation inside the graph, the
-/// weight average where the run keeps one. CameraNet is not exported yet.
+/// weight average where the run keeps one; `camera_net.onnx` (frames `[N, 3·frames, H, W]`
+/// to poses `[N, refs, 4, 4]` and 6-vectors); `check/` holds inputs with cbw's outputs.
 #[derive(clap::Args)]
 pub struct ExportArgs {
     /// A run directory (its newest checkpoint and resolved config).
@@ -176,15 +177,29 @@ pub fn export(args: ExportArgs) -> Result<()> {
             )
             .with_context(|| format!("exporting {}", args.checkpoint.display()))?;
             tracing::info!(
-                "DepthNet ({}, {}x{}, {} weights) -> {} (opset {}; outputs {})",
+                "DepthNet ({}, {}x{}, {} weights; outputs {}) and {} -> {} (opset {}); check \
+                 inputs with cbw's outputs in {}",
                 s.backbone.name(),
                 s.height,
                 s.width,
                 if s.average { "averaged" } else { "trained" },
-                s.file.display(),
+                s.outputs.join(", "),
+                if s.camera_skipped.is_some() {
+                    "no CameraNet"
+                } else {
+                    "CameraNet"
+                },
+                s.files
+                    .iter()
+                    .map(|f| f.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", "),
                 cbwloss::interop::onnx::OPSET,
-                s.outputs.join(", ")
+                args.out.join(cbwloss::interop::onnx::CHECK_DIR).display()
             );
+            if let Some(why) = s.camera_skipped {
+                tracing::warn!("CameraNet not exported: {why}");
+            }
         }
     }
     Ok(())

@@ -158,3 +158,82 @@ fn a_size_depth_net_cannot_take_is_refused() {
         .to_string();
     assert!(err.contains("multiples of 32"), "{err}");
 }
+
+#[test]
+fn the_onnx_camera_net_gives_vectors_and_4x4_poses_per_reference_for_every_variant() {
+    use cbwloss::{
+        interop::onnx::camera_net_model,
+        models::pose_net::{CameraNetConfig, PoseInit, PoseNetKind},
+    };
+    for (kind, num_refs, convs) in [
+        (PoseNetKind::Pn7, 2, 8),
+        (PoseNetKind::Pn7Gn, 4, 8),
+        (PoseNetKind::Resnet18, 2, 20 + 4),
+    ] {
+        let net = CameraNetConfig {
+            kind,
+            num_refs,
+            init: PoseInit::Xavier,
+        }
+        .init::<Inner>(&Default::default());
+        let model = camera_net_model(&net, kind, (64, 128), &[]).expect("exports");
+        let model = proto::ModelProto::decode(model.encode_to_vec().as_slice()).expect("decodes");
+        assert_eq!(model.opset_import[0].version, Some(OPSET));
+        let graph = model.graph.as_ref().expect("graph");
+        let c = (3 * (num_refs + 1)).to_string();
+        assert_eq!(dims(&graph.input[0]), ["N", c.as_str(), "64", "128"]);
+        let r = num_refs.to_string();
+        let outputs: Vec<(String, Vec<String>)> = graph
+            .output
+            .iter()
+            .map(|o| (o.name.clone().unwrap_or_default(), dims(o)))
+            .collect();
+        assert_eq!(outputs[0].0, "pose_vectors");
+        assert_eq!(outputs[0].1, ["N", r.as_str(), "6"]);
+        assert_eq!(outputs[1].0, "poses");
+        assert_eq!(outputs[1].1, ["N", r.as_str(), "4", "4"]);
+        // Every CameraNet tensor is there with its values (GroupNorm's affine as [C, 1, 1]).
+        let inits: std::collections::HashMap<&str, &proto::TensorProto> = graph
+            .initializer
+            .iter()
+            .map(|t| (t.name.as_deref().unwrap_or_default(), t))
+            .collect();
+        for s in net.collect(None, None, false) {
+            let path = s.full_path();
+            let name = if path.starts_with("encoder.") {
+                torch_name(&path).expect("torchvision name")
+            } else {
+                path.clone()
+            };
+            let t = inits
+                .get(name.as_str())
+                .unwrap_or_else(|| panic!("no `{name}`"));
+            let want: Vec<u8> = s
+                .to_data()
+                .expect("data")
+                .to_vec::<f32>()
+                .expect("f32")
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect();
+            assert_eq!(t.raw_data.as_deref(), Some(want.as_slice()), "{name}");
+        }
+        let mut known: std::collections::HashSet<String> =
+            inits.keys().map(|k| k.to_string()).collect();
+        known.insert("frames".into());
+        let mut conv_count = 0;
+        for n in &graph.node {
+            conv_count += usize::from(n.op_type.as_deref() == Some("Conv"));
+            for i in &n.input {
+                assert!(
+                    known.contains(i),
+                    "{:?} reads `{i}` before it is computed",
+                    n.op_type
+                );
+            }
+            known.extend(n.output.iter().cloned());
+        }
+        assert_eq!(conv_count, convs, "{kind:?}");
+        assert!(known.contains("pose_vectors") && known.contains("poses"));
+    }
+}
