@@ -179,6 +179,40 @@ fn depth16_fits(input: &Path, depth: &[f32], scale: f32) -> Result<()> {
     Ok(())
 }
 
+/// Writes one frame's depth `d` (`height x width`) as each of `outputs` into `out`, named
+/// after `input`.
+fn write_depth_outputs(
+    input: &Path,
+    height: usize,
+    width: usize,
+    d: &[f32],
+    outputs: &[DepthOutput],
+    out: &Path,
+    scale: f32,
+) -> Result<()> {
+    let stem = input
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "frame".into());
+    for o in outputs {
+        match o {
+            DepthOutput::Png => {
+                Picture::from_depth(height, width, d).save(&out.join(format!("{stem}.png")))?
+            }
+            DepthOutput::Depth16 => {
+                depth16_fits(input, d, scale)?;
+                image_io::write_depth16(&out.join(format!("{stem}_depth16.png")), height, width, d)?
+            }
+            DepthOutput::Npy => NpyArray {
+                shape: vec![height, width],
+                data: d.to_vec(),
+            }
+            .write(&out.join(format!("{stem}.npy")))?,
+        }
+    }
+    Ok(())
+}
+
 fn depth(a: DepthArgs) -> Result<()> {
     if !(a.scale.is_finite() && a.scale > 0.0) {
         bail!("--scale must be a positive number, got {}", a.scale);
@@ -202,55 +236,62 @@ fn depth(a: DepthArgs) -> Result<()> {
     };
     let bar = progress::bar(files.len() as u64, "depth");
     let start = Instant::now();
-    let result = (|| -> Result<()> {
-        for f in &files {
-            let img = read_image(f)?;
-            let mut d = predict_depth(
-                &model.depth,
-                &img,
-                (config.data.height, config.data.width),
-                a.scale,
-                &device,
-            )?;
-            if let (Some(known), Some(k)) = (a.camera_height, &intrinsics) {
-                let s = camera_height_scale(&d, img.height, img.width, k, known).with_context(
-                    || {
-                        format!(
-                            "{}: no road pixels below the horizon to measure the camera height",
-                            f.display()
-                        )
-                    },
-                )?;
-                d.iter_mut().for_each(|v| *v *= s);
-            }
-            let stem = f
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "frame".into());
-            for o in &a.outputs {
-                match o {
-                    DepthOutput::Png => Picture::from_depth(img.height, img.width, &d)
-                        .save(&a.out.join(format!("{stem}.png")))?,
-                    DepthOutput::Depth16 => {
-                        depth16_fits(f, &d, a.scale)?;
-                        image_io::write_depth16(
-                            &a.out.join(format!("{stem}_depth16.png")),
-                            img.height,
-                            img.width,
-                            &d,
-                        )?
-                    }
-                    DepthOutput::Npy => NpyArray {
-                        shape: vec![img.height, img.width],
-                        data: d.clone(),
-                    }
-                    .write(&a.out.join(format!("{stem}.npy")))?,
+    // Three stages overlapped, two frames of slack between them: a thread decodes the next
+    // images, this thread runs DepthNet, a thread writes the outputs. The first error stops
+    // all three (the channels close).
+    let (size, outputs) = ((config.data.height, config.data.width), &a.outputs);
+    let result = std::thread::scope(|scope| -> Result<()> {
+        let (to_net, from_reader) =
+            std::sync::mpsc::sync_channel::<(&PathBuf, image_io::RgbImage)>(2);
+        let (to_writer, from_net) =
+            std::sync::mpsc::sync_channel::<(&PathBuf, usize, usize, Vec<f32>)>(2);
+        let (files, bar, out_dir, scale) = (&files, &bar, &a.out, a.scale);
+        let reader = scope.spawn(move || -> Result<()> {
+            for f in files {
+                let img = read_image(f)?;
+                if to_net.send((f, img)).is_err() {
+                    break; // the network stage stopped (its error is reported)
                 }
             }
-            bar.inc(1);
-        }
-        Ok(())
-    })();
+            Ok(())
+        });
+        let writer = scope.spawn(move || -> Result<()> {
+            for (f, height, width, d) in from_net {
+                write_depth_outputs(f, height, width, &d, outputs, out_dir, scale)?;
+                bar.inc(1);
+            }
+            Ok(())
+        });
+        let net = (|| -> Result<()> {
+            for (f, img) in from_reader {
+                let mut d = predict_depth(&model.depth, &img, size, a.scale, &device)?;
+                if let (Some(known), Some(k)) = (a.camera_height, &intrinsics) {
+                    let s = camera_height_scale(&d, img.height, img.width, k, known).with_context(
+                        || {
+                            format!(
+                                "{}: no road pixels below the horizon to measure the camera \
+                                 height",
+                                f.display()
+                            )
+                        },
+                    )?;
+                    d.iter_mut().for_each(|v| *v *= s);
+                }
+                if to_writer.send((f, img.height, img.width, d)).is_err() {
+                    break; // the writer stopped (its error is reported)
+                }
+            }
+            Ok(())
+        })();
+        drop(to_writer);
+        let joined = |h: std::thread::ScopedJoinHandle<'_, Result<()>>| {
+            h.join()
+                .unwrap_or_else(|_| Err(anyhow::anyhow!("an inference thread panicked (a bug)")))
+        };
+        // The reader's error came first in the frame order; then the network's, the writer's.
+        let (read, write) = (joined(reader), joined(writer));
+        read.and(net).and(write)
+    });
     bar.finish_and_clear();
     let _ = std::fs::remove_dir_all(&scratch);
     result?;
