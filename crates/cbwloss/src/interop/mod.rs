@@ -298,6 +298,15 @@ fn legacy_scalars(path: &Path) -> BTreeMap<String, Scalar> {
         .collect()
 }
 
+/// A module tensor's values as f32 (`path`: its module path, for the error).
+pub(crate) fn snapshot_values(s: &TensorSnapshot, path: &str) -> Result<Vec<f32>> {
+    s.to_data()
+        .map_err(|e| CbwError::Invalid(format!("cannot read `{path}`: {e:?}")))?
+        .convert::<f32>()
+        .to_vec::<f32>()
+        .map_err(|e| CbwError::Invalid(format!("cannot read `{path}`: {e:?}")))
+}
+
 fn is_float(d: DType) -> bool {
     matches!(d, DType::F32 | DType::F64 | DType::F16 | DType::BF16)
 }

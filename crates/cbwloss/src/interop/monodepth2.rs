@@ -358,12 +358,7 @@ pub fn export<B: Backend>(run_dir: &Path, out: &Path, device: &B::Device) -> Res
         let path = s.full_path();
         let name = torch_name(&path)
             .ok_or_else(|| CbwError::Invalid(format!("no monodepth2 name for `{path}` (a bug)")))?;
-        let values = s
-            .to_data()
-            .map_err(|e| CbwError::Invalid(format!("cannot read `{path}`: {e:?}")))?
-            .convert::<f32>()
-            .to_vec::<f32>()
-            .map_err(|e| CbwError::Invalid(format!("cannot read `{path}`: {e:?}")))?;
+        let values = super::snapshot_values(&s, &path)?;
         let entry = Entry {
             name: name.clone(),
             dtype: safetensors::Dtype::F32,

@@ -33,6 +33,27 @@ fn dims(v: &proto::ValueInfoProto) -> Vec<String> {
         .collect()
 }
 
+/// Asserts that initialiser `name` holds the module tensor's values bit for bit; returns it.
+fn same_values<'a>(
+    inits: &std::collections::HashMap<&str, &'a proto::TensorProto>,
+    name: &str,
+    tensor: &burn_store::TensorSnapshot,
+) -> &'a proto::TensorProto {
+    let t = inits
+        .get(name)
+        .unwrap_or_else(|| panic!("no initialiser `{name}`"));
+    let want: Vec<u8> = tensor
+        .to_data()
+        .expect("data")
+        .to_vec::<f32>()
+        .expect("f32")
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    assert_eq!(t.raw_data.as_deref(), Some(want.as_slice()), "{name}");
+    t
+}
+
 #[test]
 fn the_onnx_depth_net_has_the_checkpoints_weights_a_dynamic_batch_and_opset_17() {
     for (backbone, convs) in [(Backbone::Resnet18, 20 + 13), (Backbone::Resnet50, 53 + 13)] {
@@ -77,18 +98,7 @@ fn the_onnx_depth_net_has_the_checkpoints_weights_a_dynamic_batch_and_opset_17()
         let params = net.collect(None, None, false);
         for s in &params {
             let name = torch_name(&s.full_path()).expect("a monodepth2 name");
-            let t = inits
-                .get(name.as_str())
-                .unwrap_or_else(|| panic!("no `{name}`"));
-            let want: Vec<u8> = s
-                .to_data()
-                .expect("data")
-                .to_vec::<f32>()
-                .expect("f32")
-                .iter()
-                .flat_map(|v| v.to_le_bytes())
-                .collect();
-            assert_eq!(t.raw_data.as_deref(), Some(want.as_slice()), "{name}");
+            let t = same_values(&inits, &name, s);
             let shape: Vec<i64> = s.shape.iter().map(|&d| d as i64).collect();
             assert_eq!(t.dims, shape, "{name}");
         }
@@ -205,18 +215,7 @@ fn the_onnx_camera_net_gives_vectors_and_4x4_poses_per_reference_for_every_varia
             } else {
                 path.clone()
             };
-            let t = inits
-                .get(name.as_str())
-                .unwrap_or_else(|| panic!("no `{name}`"));
-            let want: Vec<u8> = s
-                .to_data()
-                .expect("data")
-                .to_vec::<f32>()
-                .expect("f32")
-                .iter()
-                .flat_map(|v| v.to_le_bytes())
-                .collect();
-            assert_eq!(t.raw_data.as_deref(), Some(want.as_slice()), "{name}");
+            same_values(&inits, &name, &s);
         }
         let mut known: std::collections::HashSet<String> =
             inits.keys().map(|k| k.to_string()).collect();

@@ -167,12 +167,7 @@ impl Weights {
             let path = s.full_path();
             let name = name(&path)
                 .ok_or_else(|| CbwError::Invalid(format!("no ONNX name for `{path}` (a bug)")))?;
-            let values = s
-                .to_data()
-                .map_err(|e| CbwError::Invalid(format!("cannot read `{path}`: {e:?}")))?
-                .convert::<f32>()
-                .to_vec::<f32>()
-                .map_err(|e| CbwError::Invalid(format!("cannot read `{path}`: {e:?}")))?;
+            let values = super::snapshot_values(&s, &path)?;
             tensors.insert(name, (s.shape.to_vec(), values));
         }
         Ok(Weights { tensors })
