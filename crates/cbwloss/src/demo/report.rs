@@ -252,7 +252,8 @@ impl DemoReport {
             md.push_str(&format!(
                 "**Warning:** at step {step} DepthNet's output saturated (one depth for every \
                  pixel; no gradient passes a saturated sigmoid), so this run stopped learning \
-                 depth there. Run the demo again with a lower `--learning-rate` or with `--set train.grad_clip_relative=2`.\n\n"
+                 depth there. Run the demo again with {}.\n\n",
+                crate::train::saturation_advice(c)
             ));
         }
         md.push_str("## Depth on the held-out test sequences (median scaling, cap 80 m)\n\n");

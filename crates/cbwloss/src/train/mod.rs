@@ -23,3 +23,19 @@ pub use observer::{
     NoopObserver, Probe, StepReport, TrainObserver, TrainSummary, ValidationReport,
 };
 pub use trainer::Trainer;
+
+/// What to change after DepthNet saturated (one depth for every pixel): a lower learning rate,
+/// and the relative gradient clip when the run did not have it.
+pub fn saturation_advice(config: &crate::config::Config) -> String {
+    match config.train.grad_clip_relative {
+        Some(k) => format!(
+            "a lower `--learning-rate` (now {}; the relative gradient clip, {k}, was already on)",
+            config.train.learning_rate
+        ),
+        None => format!(
+            "a lower `--learning-rate` (now {}) or the relative gradient clip \
+             (`--set train.grad_clip_relative=2`)",
+            config.train.learning_rate
+        ),
+    }
+}

@@ -543,8 +543,9 @@ impl<B: AutodiffBackend> Trainer<B> {
                 tracing::error!(
                     "step {}: DepthNet predicts the same depth for every pixel (its sigmoid \
                      output saturated, so no gradient reaches it); this run will not recover. \
-                     Restart it with a lower learning rate (--lr) or gradient clipping",
-                    state.step
+                     Restart it with {}",
+                    state.step,
+                    crate::train::saturation_advice(&self.config)
                 );
             }
             let grads = pass.loss.breakdown.total.backward();

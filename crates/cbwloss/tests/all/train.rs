@@ -842,3 +842,16 @@ fn a_resumed_run_extends_only_its_length_and_only_where_its_decay_stays_put() {
         "config.toml says the new length"
     );
 }
+
+/// The advice after DepthNet saturates names the real flag and offers the clip only to a run
+/// without it (world 2's seed 2 saturated with the clip on: issue 42 Finding 7).
+#[test]
+fn the_saturation_advice_offers_the_clip_only_when_it_was_off() {
+    let off = cbwloss::config::Config::default();
+    let advice = cbwloss::train::saturation_advice(&off);
+    assert!(advice.contains("--learning-rate") && advice.contains("grad_clip_relative=2"));
+    let mut on = off.clone();
+    on.train.grad_clip_relative = Some(2.0);
+    let advice = cbwloss::train::saturation_advice(&on);
+    assert!(advice.contains("already on") && !advice.contains("--set"), "{advice}");
+}
