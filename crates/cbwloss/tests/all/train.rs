@@ -853,5 +853,8 @@ fn the_saturation_advice_offers_the_clip_only_when_it_was_off() {
     let mut on = off.clone();
     on.train.grad_clip_relative = Some(2.0);
     let advice = cbwloss::train::saturation_advice(&on);
-    assert!(advice.contains("already on") && !advice.contains("--set"), "{advice}");
+    assert!(
+        advice.contains("already on") && !advice.contains("--set"),
+        "{advice}"
+    );
 }
