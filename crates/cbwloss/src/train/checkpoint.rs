@@ -539,6 +539,23 @@ impl Verified {
         })
     }
 
+    /// A record file decoded and handed to `apply` (a module's or an optimizer's
+    /// `load_record`). burn panics when a record does not fit (the shapes were checked; kept
+    /// as a guard).
+    fn load_into<B: Backend, R: burn::record::Record<B>, T>(
+        &mut self,
+        file: &str,
+        device: &Device<B>,
+        apply: impl FnOnce(R) -> T,
+    ) -> Result<T> {
+        let path = self.dir.join(file);
+        let bytes = self.take(file)?;
+        let record =
+            Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| apply(record)))
+            .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))
+    }
+
     /// A record file loaded into `module`.
     fn record<B: Backend, M: Module<B>>(
         &mut self,
@@ -546,14 +563,7 @@ impl Verified {
         module: M,
         device: &Device<B>,
     ) -> Result<M> {
-        let path = self.dir.join(file);
-        let bytes = self.take(file)?;
-        let record =
-            Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
-        // burn panics when a record does not fit the module (the shapes were checked; kept as
-        // a guard).
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| module.load_record(record)))
-            .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))
+        self.load_into(file, device, |r| module.load_record(r))
     }
 
     /// An optimizer's record file loaded into `optim`.
@@ -563,12 +573,7 @@ impl Verified {
         M: AutodiffModule<B>,
         O: Optimizer<M, B>,
     {
-        let path = self.dir.join(file);
-        let bytes = self.take(file)?;
-        let record =
-            Recorder::<B>::load(&recorder(), bytes, device).map_err(|e| ckpt_err(&path, e))?;
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| optim.load_record(record)))
-            .map_err(|_| ckpt_err(&path, "does not fit this network's architecture"))
+        self.load_into(file, device, |r| optim.load_record(r))
     }
 
     /// The model, after checking the network's parameter shapes against the recorded ones.
