@@ -31,7 +31,8 @@ pub struct InferArgs {
 
 #[derive(clap::Subcommand)]
 enum InferCommand {
-    /// Depth maps for images, folders of images, or videos (through ffmpeg when installed).
+    /// Depth maps for images, folders of images, or videos (H.264 in MP4 / MOV decoded
+    /// in-process; other videos through ffmpeg when installed).
     Depth(DepthArgs),
     /// Visual odometry for a folder of frames: a trajectory in KITTI and TUM formats and a
     /// top-view plot.
@@ -56,7 +57,9 @@ struct DepthArgs {
     /// A run directory (its newest checkpoint and resolved config).
     #[arg(long)]
     checkpoint: PathBuf,
-    /// Images (PNG/JPEG, any size, grey/RGB/RGBA), folders of images, or videos.
+    /// Images (PNG/JPEG, any size, grey/RGB/RGBA), folders of images, or videos. A video's
+    /// depth maps are named by frame number (000001 ...), after the video when there are
+    /// several inputs (clip_000001 ...).
     #[arg(required = true)]
     inputs: Vec<PathBuf>,
     /// Output folder (created).
@@ -125,34 +128,98 @@ pub fn run(args: InferArgs) -> Result<()> {
     }
 }
 
-/// Expands the inputs into image files (folders to their sorted images, videos to frames).
-fn expand_inputs(inputs: &[PathBuf], scratch: &Path, fps: Option<f64>) -> Result<Vec<PathBuf>> {
+/// One input of `cbw infer depth` as the reader stage walks it.
+enum Input {
+    /// An image file (or a frame ffmpeg decoded); `stem` names its outputs.
+    Image { path: PathBuf, stem: String },
+    /// A video decoded in-process, frame by frame; its outputs are `{prefix}{N:06}`.
+    Video {
+        path: PathBuf,
+        video: Box<video::H264Video>,
+        prefix: String,
+        frames: usize,
+    },
+}
+
+impl Input {
+    /// The frames this input gives.
+    fn frames(&self) -> usize {
+        match self {
+            Input::Image { .. } => 1,
+            Input::Video { frames, .. } => *frames,
+        }
+    }
+}
+
+fn stem_of(p: &Path) -> String {
+    p.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "frame".into())
+}
+
+/// Expands the inputs: folders to their sorted images, H.264 videos to in-process decoders,
+/// other videos to the frames ffmpeg decodes into `scratch`. A video's frames are named
+/// `000001 ...`, after the video (`clip_000001 ...`) when there are several inputs.
+fn expand_inputs(inputs: &[PathBuf], scratch: &Path, fps: Option<f64>) -> Result<Vec<Input>> {
+    if let Some(f) = fps {
+        if !(f.is_finite() && f > 0.0) {
+            bail!("--fps must be a positive number, got {f}");
+        }
+    }
     let mut out = Vec::new();
     for (i, p) in inputs.iter().enumerate() {
+        let prefix = if inputs.len() > 1 {
+            format!("{}_", stem_of(p))
+        } else {
+            String::new()
+        };
         if p.is_dir() {
             let imgs = sequence::list_images(p)?;
             if imgs.is_empty() {
                 bail!("{}: no PNG or JPEG images in the folder", p.display());
             }
-            out.extend(imgs);
+            out.extend(imgs.into_iter().map(|path| Input::Image {
+                stem: stem_of(&path),
+                path,
+            }));
         } else if !p.exists() {
             bail!("{}: no such file or folder", p.display());
         } else if video::is_video(p) {
-            out.extend(video::decode_video(
-                p,
-                &scratch.join(format!("video_{i}")),
-                fps,
-            )?);
+            match video::probe(p)? {
+                video::Probe::H264(v) => out.push(Input::Video {
+                    path: p.clone(),
+                    frames: v.keep(fps).len(),
+                    video: Box::new(v),
+                    prefix,
+                }),
+                video::Probe::Other(_) => {
+                    let frames = video::decode_video(p, &scratch.join(format!("video_{i}")), fps)?;
+                    out.extend(frames.into_iter().map(|path| Input::Image {
+                        stem: format!("{prefix}{}", stem_of(&path)),
+                        path,
+                    }));
+                }
+            }
         } else {
-            out.push(p.clone());
+            out.push(Input::Image {
+                stem: stem_of(p),
+                path: p.clone(),
+            });
         }
     }
     Ok(out)
 }
 
+/// One frame between the stages: the outputs' name, a label for messages, the image.
+struct Frame {
+    stem: String,
+    label: String,
+    img: image_io::RgbImage,
+}
+
 /// Refuses a 16-bit depth PNG that could hold none of an image's depths (it stores metres x
 /// 256 up to 255.996 m; beyond that a pixel reads as "no depth"); warns when some do not fit.
-fn depth16_fits(input: &Path, depth: &[f32], scale: f32) -> Result<()> {
+fn depth16_fits(input: &str, depth: &[f32], scale: f32) -> Result<()> {
     let over = depth
         .iter()
         .filter(|d| !(d.is_finite() && **d <= image_io::MAX_PNG_DEPTH))
@@ -160,18 +227,16 @@ fn depth16_fits(input: &Path, depth: &[f32], scale: f32) -> Result<()> {
     if over == depth.len() {
         let nearest = depth.iter().copied().fold(f32::INFINITY, f32::min);
         bail!(
-            "{}: none of its depths fits a 16-bit depth PNG (metres x 256, up to {:.3} m; the \
+            "{input}: none of its depths fits a 16-bit depth PNG (metres x 256, up to {:.3} m; the \
              nearest is {nearest:.3e} m with --scale {scale}): write `--outputs npy`, or lower \
              --scale",
-            input.display(),
             image_io::MAX_PNG_DEPTH
         );
     }
     if over > 0 {
         tracing::warn!(
-            "{}: {over} of {} depths are beyond the 16-bit PNG's {:.3} m and are written as 0 \
+            "{input}: {over} of {} depths are beyond the 16-bit PNG's {:.3} m and are written as 0 \
              (no depth); `--outputs npy` keeps them",
-            input.display(),
             depth.len(),
             image_io::MAX_PNG_DEPTH
         );
@@ -180,9 +245,9 @@ fn depth16_fits(input: &Path, depth: &[f32], scale: f32) -> Result<()> {
 }
 
 /// Writes one frame's depth `d` (`height x width`) as each of `outputs` into `out`, named
-/// after `input`.
+/// after `frame` (its label names it in messages).
 fn write_depth_outputs(
-    input: &Path,
+    frame: &Frame,
     height: usize,
     width: usize,
     d: &[f32],
@@ -190,17 +255,14 @@ fn write_depth_outputs(
     out: &Path,
     scale: f32,
 ) -> Result<()> {
-    let stem = input
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "frame".into());
+    let stem = &frame.stem;
     for o in outputs {
         match o {
             DepthOutput::Png => {
                 Picture::from_depth(height, width, d).save(&out.join(format!("{stem}.png")))?
             }
             DepthOutput::Depth16 => {
-                depth16_fits(input, d, scale)?;
+                depth16_fits(&frame.label, d, scale)?;
                 image_io::write_depth16(&out.join(format!("{stem}_depth16.png")), height, width, d)?
             }
             DepthOutput::Npy => NpyArray {
@@ -226,58 +288,88 @@ fn depth(a: DepthArgs) -> Result<()> {
     };
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let scratch = tempfile_dir(&a.out)?;
-    let files = expand_inputs(&a.inputs, &scratch, a.fps);
-    let files = match files {
+    let inputs = match expand_inputs(&a.inputs, &scratch, a.fps) {
         Ok(f) => f,
         Err(e) => {
             let _ = std::fs::remove_dir_all(&scratch);
             return Err(e);
         }
     };
-    let bar = progress::bar(files.len() as u64, "depth");
+    let total: usize = inputs.iter().map(Input::frames).sum();
+    let bar = progress::bar(total as u64, "depth");
     let start = Instant::now();
-    // Three stages overlapped, two frames of slack between them: a thread decodes the next
-    // images, this thread runs DepthNet, a thread writes the outputs. The first error stops
-    // all three (the channels close).
+    // Three stages overlapped, two frames of slack between them: a thread reads the next
+    // images (or decodes the next video frames), this thread runs DepthNet, a thread writes the
+    // outputs. The first error stops all three (the channels close).
     let (size, outputs) = ((config.data.height, config.data.width), &a.outputs);
     let result = std::thread::scope(|scope| -> Result<()> {
-        let (to_net, from_reader) =
-            std::sync::mpsc::sync_channel::<(&PathBuf, image_io::RgbImage)>(2);
+        let (to_net, from_reader) = std::sync::mpsc::sync_channel::<Frame>(2);
         let (to_writer, from_net) =
-            std::sync::mpsc::sync_channel::<(&PathBuf, usize, usize, Vec<f32>)>(2);
-        let (files, bar, out_dir, scale) = (&files, &bar, &a.out, a.scale);
+            std::sync::mpsc::sync_channel::<(Frame, usize, usize, Vec<f32>)>(2);
+        let (bar, out_dir, scale, fps) = (&bar, &a.out, a.scale, a.fps);
         let reader = scope.spawn(move || -> Result<()> {
-            for f in files {
-                let img = read_image(f)?;
-                if to_net.send((f, img)).is_err() {
-                    break; // the network stage stopped (its error is reported)
+            for input in inputs {
+                match input {
+                    Input::Image { path, stem } => {
+                        let img = read_image(&path)?;
+                        let label = path.display().to_string();
+                        if to_net.send(Frame { stem, label, img }).is_err() {
+                            break; // the network stage stopped (its error is reported)
+                        }
+                    }
+                    Input::Video {
+                        path,
+                        mut video,
+                        prefix,
+                        ..
+                    } => {
+                        let mut stopped = false;
+                        video.decode(fps, |f| {
+                            let frame = Frame {
+                                stem: format!("{prefix}{:06}", f.number),
+                                label: format!("{} frame {}", path.display(), f.number),
+                                img: f.rgb(),
+                            };
+                            stopped = to_net.send(frame).is_err();
+                            Ok(if stopped {
+                                std::ops::ControlFlow::Break(())
+                            } else {
+                                std::ops::ControlFlow::Continue(())
+                            })
+                        })?;
+                        if stopped {
+                            break;
+                        }
+                    }
                 }
             }
             Ok(())
         });
         let writer = scope.spawn(move || -> Result<()> {
             for (f, height, width, d) in from_net {
-                write_depth_outputs(f, height, width, &d, outputs, out_dir, scale)?;
+                write_depth_outputs(&f, height, width, &d, outputs, out_dir, scale)?;
                 bar.inc(1);
             }
             Ok(())
         });
         let net = (|| -> Result<()> {
-            for (f, img) in from_reader {
-                let mut d = predict_depth(&model.depth, &img, size, a.scale, &device)?;
+            for f in from_reader {
+                let img = &f.img;
+                let mut d = predict_depth(&model.depth, img, size, a.scale, &device)?;
                 if let (Some(known), Some(k)) = (a.camera_height, &intrinsics) {
                     let s = camera_height_scale(&d, img.height, img.width, k, known).with_context(
                         || {
                             format!(
                                 "{}: no road pixels below the horizon to measure the camera \
                                  height",
-                                f.display()
+                                f.label
                             )
                         },
                     )?;
                     d.iter_mut().for_each(|v| *v *= s);
                 }
-                if to_writer.send((f, img.height, img.width, d)).is_err() {
+                let (h, w) = (img.height, img.width);
+                if to_writer.send((f, h, w, d)).is_err() {
                     break; // the writer stopped (its error is reported)
                 }
             }
@@ -292,15 +384,15 @@ fn depth(a: DepthArgs) -> Result<()> {
         let (read, write) = (joined(reader), joined(writer));
         read.and(net).and(write)
     });
+    let written = bar.position();
     bar.finish_and_clear();
     let _ = std::fs::remove_dir_all(&scratch);
     result?;
     let secs = start.elapsed().as_secs_f64();
     tracing::info!(
-        "{} images in {:.1} s ({:.2} frames/s) -> {}",
-        files.len(),
-        secs,
-        files.len() as f64 / secs.max(1e-9),
+        "{written} frames in {secs:.1} s ({:.2} frames/s, decoding, DepthNet and writing \
+         overlapped) -> {}",
+        written as f64 / secs.max(1e-9),
         a.out.display()
     );
     Ok(())

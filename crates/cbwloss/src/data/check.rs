@@ -355,8 +355,9 @@ pub fn check(
             }
         }
         DatasetKind::Folder if root.is_file() => {
-            // A video: decoded (by ffmpeg, into the cache training reads) and its frames
-            // checked; without ffmpeg the problem is the one training would meet.
+            // A video: decoded (in-process for H.264 in MP4 / MOV, else by ffmpeg) into the
+            // cache training reads, and its frames checked; a video that needs ffmpeg where
+            // there is none gives the problem training would meet.
             if !super::video::is_video(root) {
                 report.problems.push(Problem::new(
                     root,

@@ -47,6 +47,9 @@ pub mod tol {
     pub const ROUNDING_FLOOR_FACTOR: f64 = 4.0;
     /// A PyTorch checkpoint's disparity in cbw vs in PyTorch (relative; f32 both sides).
     pub const PEER_DISPARITY_REL: f64 = 1e-4;
+    /// In-process YCbCr -> RGB (f32, rounded) vs ffmpeg's default swscale conversion (fixed
+    /// point), 8-bit levels: measured at most 3 on the video fixtures.
+    pub const VIDEO_RGB_LEVELS: i32 = 3;
 }
 
 pub fn tensor<const D: usize>(data: Vec<f32>, shape: [usize; D]) -> Tensor<B, D> {

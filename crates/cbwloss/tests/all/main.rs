@@ -23,4 +23,5 @@ mod readers;
 mod tensorboard;
 mod torch_files;
 mod train;
+mod video;
 mod viz;
