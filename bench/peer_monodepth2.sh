@@ -5,15 +5,26 @@
 #
 #   bash bench/peer_monodepth2.sh MONODEPTH2_CHECKOUT
 #   STEPS=400,1200,3000 SEED=1 bash bench/peer_monodepth2.sh ~/src/monodepth2
+#   KITTI_RAW=~/kitti TRAIN_SPLIT=train.txt TEST_SPLIT=test.txt SIZE=96x320 \
+#     STEPS=1000,3000 bash bench/peer_monodepth2.sh ~/src/monodepth2
+#
+# On KITTI raw (KITTI_RAW set) monodepth2 reads the raw layout with its own KITTIRAWDataset
+# (its fixed KITTI intrinsics, .png frames); TRAIN_SPLIT's lines (`DATE/DRIVE FRAME l`, as cbw
+# train --train-split takes them) are its training lines, less those whose previous or next
+# frame is not in the split. TEST_SPLIT's frames are scored with `cbw eval depth --protocol
+# eigen --disparity` against the lidar maps `cbw eval export-gt` projects for them: the frames,
+# size, steps, batch, learning rate and seed of a `cbw train --dataset kitti-raw` run.
 #
 # You supply the checkout: monodepth2 (github.com/nianticlabs/monodepth2) is not a package and
 # its licence allows non-commercial use only, so none of its code is in this repository. Its
 # code is imported from the checkout at run time; nothing is written into the checkout.
 #
 # Settings (environment; relative WORLD, OUT, VENV and CBW paths are from the repository root):
-#   WORLD    the cbw world (default data/demo-world). If it does not exist it is generated as
-#            `cbw demo` generates it (8 train sequences of 40 frames, 1 val, 4 test, 64x160,
-#            world seed 0), by a 1-step `cbw demo` run into a scratch folder (under a minute).
+#   KITTI_RAW, TRAIN_SPLIT, TEST_SPLIT, SIZE (default 96x320): the KITTI raw mode above
+#   WORLD    the cbw world (default data/demo-world; not with KITTI_RAW). If it does not
+#            exist it is generated as `cbw demo` generates it (8 train sequences of 40
+#            frames, 1 val, 4 test, 64x160, world seed 0), by a 1-step `cbw demo` run into a
+#            scratch folder (under a minute).
 #   STEPS    comma list of step counts to score at (default 400, cbw demo's budget); one
 #            training run up to the largest, scored at each.
 #   SEED     seeds torch, numpy and random (default 0)
@@ -82,16 +93,31 @@ if [ ! -x "$CBW" ]; then
   cargo build --release -p cbw-cli
 fi
 
-if [ ! -e "$WORLD" ]; then
+KITTI_RAW=${KITTI_RAW:-}
+if [ -n "$KITTI_RAW" ]; then
+  [ -d "$KITTI_RAW" ] || die "KITTI_RAW=$KITTI_RAW: no such folder"
+  for v in TRAIN_SPLIT TEST_SPLIT; do
+    [ -n "${!v:-}" ] || die "KITTI_RAW needs $v (a split file: DATE/DRIVE FRAME l per line)"
+    [ -f "${!v}" ] || die "$v=${!v}: no such file"
+  done
+  SIZE=${SIZE:-96x320}
+  [[ $SIZE =~ ^[0-9]+x[0-9]+$ ]] || die "SIZE must be HEIGHTxWIDTH, e.g. 96x320"
+  DATA_ARGS=(--kitti-raw "$KITTI_RAW" --train-split "$TRAIN_SPLIT" --test-split "$TEST_SPLIT" --size "$SIZE")
+  WHAT=$KITTI_RAW
+elif [ ! -e "$WORLD" ]; then
   echo "== $WORLD missing: generating cbw demo's world there (a 1-step demo run)" >&2
   scratch=$(mktemp -d)
   RAYON_NUM_THREADS=$THREADS "$CBW" demo --world "$WORLD" --out "$scratch/run" --steps 1 \
     --eval-every 0 --pictures 1 >"$scratch/log" 2>&1 || { cat "$scratch/log" >&2; die "generating $WORLD failed"; }
   rm -rf "$scratch"
 fi
-for s in train test; do
-  [ -d "$WORLD/$s" ] || die "$WORLD has no $s/ (expected a cbw world: cbw demo --world DIR, or cbw synth --out DIR)"
-done
+if [ -z "$KITTI_RAW" ]; then
+  for s in train test; do
+    [ -d "$WORLD/$s" ] || die "$WORLD has no $s/ (expected a cbw world: cbw demo --world DIR, or cbw synth --out DIR)"
+  done
+  DATA_ARGS=(--world "$WORLD")
+  WHAT=$WORLD
+fi
 
 if [ ! -x "$VENV/bin/python" ]; then
   echo "== making $VENV from bench/peer/requirements.txt" >&2
@@ -109,10 +135,10 @@ if git -C "$MD2" rev-parse --git-dir >/dev/null 2>&1; then
 fi
 
 mkdir -p "$OUT"
-echo "== monodepth2 $COMMIT on $WORLD: STEPS=$STEPS SEED=$SEED LR=$LR BATCH=$BATCH THREADS=$THREADS" >&2
+echo "== monodepth2 $COMMIT on $WHAT: STEPS=$STEPS SEED=$SEED LR=$LR BATCH=$BATCH THREADS=$THREADS" >&2
 OMP_NUM_THREADS=$THREADS MKL_NUM_THREADS=$THREADS PYTHONDONTWRITEBYTECODE=1 \
   "$VENV/bin/python" bench/peer/monodepth2_cbw.py \
-  --monodepth2 "$MD2" --world "$WORLD" --out "$OUT" --cbw "$CBW" --steps "$STEPS" \
+  --monodepth2 "$MD2" "${DATA_ARGS[@]}" --out "$OUT" --cbw "$CBW" --steps "$STEPS" \
   --seed "$SEED" --lr "$LR" --batch "$BATCH" --threads "$THREADS" --commit "$COMMIT" \
   2>&1 | tee "$OUT/train.log"
 cat "$OUT/results.md"

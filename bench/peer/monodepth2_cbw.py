@@ -39,7 +39,12 @@ import time
 def parse_args():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--monodepth2", required=True, help="checkout of nianticlabs/monodepth2")
-    p.add_argument("--world", required=True, help="cbw world (train/, val/, test/)")
+    p.add_argument("--world", help="cbw world (train/, val/, test/)")
+    p.add_argument("--kitti-raw", help="KITTI raw root (instead of --world): monodepth2 "
+                   "reads it with its own KITTIRAWDataset")
+    p.add_argument("--train-split", help="with --kitti-raw: training lines `DATE/DRIVE FRAME l`")
+    p.add_argument("--test-split", help="with --kitti-raw: the lines scored against the lidar")
+    p.add_argument("--size", default="96x320", help="with --kitti-raw: HEIGHTxWIDTH")
     p.add_argument("--out", required=True)
     p.add_argument("--cbw", required=True, help="the cbw binary (for `cbw eval`)")
     p.add_argument("--steps", required=True, help="comma list of step counts to score at")
@@ -258,6 +263,68 @@ class Scorer:
         return row
 
 
+def read_split(path):
+    with open(path) as f:
+        return [line.split() for line in f if line.strip()]
+
+
+def kitti_train_lines(root, split):
+    """The split's lines whose previous and next frames are in the split too (monodepth2
+    trains on frames 0, -1, +1; its own split files leave out a drive's first and last
+    frame the same way), as `DATE/DRIVE FRAME SIDE`."""
+    rows = read_split(split)
+    have = {(r[0], int(r[1])) for r in rows}
+    lines = []
+    for r in rows:
+        folder, i = r[0], int(r[1])
+        side = r[2] if len(r) > 2 else "l"
+        if (folder, i - 1) in have and (folder, i + 1) in have:
+            lines.append("{} {} {}".format(folder, i, side))
+    return lines
+
+
+class KittiScorer:
+    """Scale-0 disparity of every test line (as evaluate_depth.py) -> `cbw eval depth
+    --disparity --protocol eigen` against the lidar maps `cbw eval export-gt` projects for
+    the same lines (monodepth2's export_gt_depth.py, re-implemented in cbw)."""
+
+    def __init__(self, root, test_split, out, cbw, opt):
+        self.out, self.cbw, self.opt = out, cbw, opt
+        rows = read_split(test_split)
+        lines = ["{} {} {}".format(r[0], int(r[1]), r[2] if len(r) > 2 else "l") for r in rows]
+        self.gt_dir = os.path.join(out, "gt_lidar")
+        if os.path.isdir(self.gt_dir):
+            for f in os.listdir(self.gt_dir):
+                os.remove(os.path.join(self.gt_dir, f))
+            os.rmdir(self.gt_dir)
+        log = os.path.join(out, "export_gt.log")
+        open(log, "w").close()
+        run_cbw([cbw, "eval", "export-gt", "--raw", root, "--split", test_split,
+                 "--out", self.gt_dir], log)
+        self.depth_set = datasets.KITTIRAWDataset(
+            root, lines, opt.height, opt.width, [0], 4, is_train=False, img_ext=".png")
+
+    @torch.no_grad()
+    def __call__(self, models, step):
+        d = os.path.join(self.out, "step_{}".format(step))
+        os.makedirs(d, exist_ok=True)
+        log = os.path.join(d, "cbw_eval.log")
+        open(log, "w").close()
+        disps = []
+        for items in batches(self.depth_set, 16):
+            out = models["depth"](models["encoder"](stack(items, ("color", 0, 0))))
+            disp, _ = disp_to_depth(out[("disp", 0)], self.opt.min_depth, self.opt.max_depth)
+            disps.append(disp[:, 0].numpy())
+        pred = os.path.join(d, "disparity.npy")
+        np.save(pred, np.concatenate(disps).astype(np.float32))
+        dj = os.path.join(d, "depth.json")
+        run_cbw([self.cbw, "eval", "depth", "--pred", pred, "--disparity", "--gt", self.gt_dir,
+                 "--protocol", "eigen", "--json", dj], log)
+        row = dict(json.load(open(dj))["scores"]["metrics"])
+        row["ate5"] = float("nan")  # the raw drive has no ground-truth poses here
+        return row
+
+
 def main():
     a = ARGS
     stops = sorted({int(s) for s in a.steps.split(",") if s.strip()})
@@ -268,17 +335,34 @@ def main():
     np.random.seed(a.seed)
     torch.manual_seed(a.seed)
 
-    world = os.path.abspath(a.world)
     out = os.path.abspath(a.out)
     os.makedirs(out, exist_ok=True)
-    train_lines = snippet_lines(world, "train")
-    val_lines = snippet_lines(world, "val") or train_lines  # val is never run; see above
-    if not train_lines:
-        sys.exit("{}/train holds no sequence with 3 or more frames".format(world))
-    with PIL.Image.open(frame_files(world, train_lines[0].split()[0])[0]) as im:
-        width, height = im.size
+    kitti = a.kitti_raw is not None
+    if kitti:
+        if not (a.train_split and a.test_split):
+            sys.exit("--kitti-raw needs --train-split and --test-split")
+        world = os.path.abspath(a.kitti_raw)
+        train_lines = kitti_train_lines(world, a.train_split)
+        val_lines = train_lines
+        if not train_lines:
+            sys.exit("{}: no line with its previous and next frames in the split".format(
+                a.train_split))
+        try:
+            height, width = (int(v) for v in a.size.split("x"))
+        except ValueError:
+            sys.exit("--size must be HEIGHTxWIDTH, got {}".format(a.size))
+    else:
+        if a.world is None:
+            sys.exit("give --world or --kitti-raw")
+        world = os.path.abspath(a.world)
+        train_lines = snippet_lines(world, "train")
+        val_lines = snippet_lines(world, "val") or train_lines  # val is never run; see above
+        if not train_lines:
+            sys.exit("{}/train holds no sequence with 3 or more frames".format(world))
+        with PIL.Image.open(frame_files(world, train_lines[0].split()[0])[0]) as im:
+            width, height = im.size
     if height % 32 or width % 32:
-        sys.exit("monodepth2 needs frame sizes that are multiples of 32; the world is "
+        sys.exit("monodepth2 needs frame sizes that are multiples of 32; got "
                  "{}x{}".format(height, width))
 
     # monodepth2's own option parser: its defaults except the settings below.
@@ -289,20 +373,26 @@ def main():
         "--batch_size", str(a.batch), "--learning_rate", repr(a.lr)])
     # Trainer.__init__ reads splits/<split>/{train,val}_files.txt and looks the dataset class
     # up as datasets.KITTIRAWDataset: hand it ours.
+    # On KITTI raw its own KITTIRAWDataset reads the frames (its fixed KITTI intrinsics, as
+    # any monodepth2 run on KITTI).
     splits = {"train_files.txt": train_lines, "val_files.txt": val_lines}
     md2_trainer.readlines = lambda path: list(splits[os.path.basename(path)])
-    datasets.KITTIRAWDataset = CbwDataset
+    if not kitti:
+        datasets.KITTIRAWDataset = CbwDataset
     t = md2_trainer.Trainer(opt)
 
     steps_per_epoch = len(t.train_loader)
     if steps_per_epoch == 0:
         sys.exit("fewer training snippets ({}) than BATCH ({})".format(len(train_lines), a.batch))
-    scorer = Scorer(world, out, a.cbw, opt)
+    if kitti:
+        scorer = KittiScorer(world, a.test_split, out, a.cbw, opt)
+    else:
+        scorer = Scorer(world, out, a.cbw, opt)
     meta = {
         "method": "monodepth2 (unmodified: ResNet-18 depth, separate ResNet-18 pair pose net, "
                   "min reprojection, auto-masking, smoothness 1e-3, Adam, StepLR 15 epochs x0.1)",
         "monodepth2_commit": a.commit, "monodepth2_checkout": os.path.abspath(a.monodepth2),
-        "world": world, "height": height, "width": width, "seed": a.seed, "lr": a.lr,
+        "world": world, "kitti_raw": kitti, "height": height, "width": width, "seed": a.seed, "lr": a.lr,
         "batch": a.batch, "threads": a.threads, "torch": torch.__version__,
         "train_snippets": len(train_lines), "steps_per_epoch": steps_per_epoch,
         "weights_init": "scratch", "rows": []}
@@ -340,7 +430,7 @@ def main():
                 row.update(steps=t.step, epoch=t.epoch, train_seconds=train_s,
                            lr_now=t.model_optimizer.param_groups[0]["lr"], loss=last_loss)
                 meta["rows"].append(row)
-                print("step {}: AbsRel {:.4f}, 5-frame ATE {:.4f} m".format(
+                print("step {}: AbsRel {:.4f}, 5-frame ATE {:.4f} m (nan: no poses)".format(
                     t.step, row["abs_rel"], row["ate5"]), flush=True)
                 write_results(out, meta)
                 tick = time.time()
@@ -365,10 +455,16 @@ def write_results(out, meta):
         lines.append("| {} | {:.4f} | {:.4f} | {:.3f} | {:.4f} | {:.4f} | {:.4f} | {:.1f} |".format(
             r["steps"], r["abs_rel"], r["sq_rel"], r["rmse"], r["rmse_log"], r["a1"],
             r["ate5"], r["train_seconds"]))
-    lines += ["", "Depth: `cbw eval depth --protocol synthetic --disparity` over every test frame "
-              "(median scaling, cap 80 m). ATE: `cbw eval pose` 5-frame snippet ATE, mean over "
-              "the test sequences weighted by their snippet counts. train s: training time so "
-              "far, scoring excluded."]
+    if meta.get("kitti_raw"):
+        lines += ["", "Depth: `cbw eval depth --protocol eigen --disparity` over the test split's "
+                  "frames, against the lidar maps of `cbw eval export-gt` (Garg crop, median "
+                  "scaling, cap 80 m). No ATE (no ground-truth poses). train s: training time "
+                  "so far, scoring excluded."]
+    else:
+        lines += ["", "Depth: `cbw eval depth --protocol synthetic --disparity` over every test "
+                  "frame (median scaling, cap 80 m). ATE: `cbw eval pose` 5-frame snippet ATE, "
+                  "mean over the test sequences weighted by their snippet counts. train s: "
+                  "training time so far, scoring excluded."]
     with open(os.path.join(out, "results.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
 
