@@ -9,7 +9,8 @@
 #     STEPS=1000,3000 bash bench/peer_monodepth2.sh ~/src/monodepth2
 #
 # On KITTI raw (KITTI_RAW set) monodepth2 reads the raw layout with its own KITTIRAWDataset
-# (its fixed KITTI intrinsics, .png frames); TRAIN_SPLIT's lines (`DATE/DRIVE FRAME l`, as cbw
+# (its fixed KITTI intrinsics, .png frames; without the lidar maps in its training batches,
+# which only its logging reads); TRAIN_SPLIT's lines (`DATE/DRIVE FRAME l`, as cbw
 # train --train-split takes them) are its training lines, less those whose previous or next
 # frame is not in the split. TEST_SPLIT's frames are scored with `cbw eval depth --protocol
 # eigen --disparity` against the lidar maps `cbw eval export-gt` projects for them: the frames,

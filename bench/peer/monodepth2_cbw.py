@@ -163,6 +163,20 @@ class CbwDataset(MonoDataset):
         super(CbwDataset, self).preprocess(inputs, color_aug)
 
 
+class KittiRawDataset(datasets.KITTIRAWDataset):
+    """monodepth2's own KITTIRAWDataset with shim 2 (the colour jitter as a transform) and
+    without depth_gt in its items: the Trainer reads it only to log depth metrics, which this
+    loop does not, and kitti_utils' projection uses NumPy's removed `np.int`."""
+
+    def check_depth(self):
+        return False
+
+    def preprocess(self, inputs, color_aug):
+        if isinstance(color_aug, tuple):
+            color_aug = color_jitter_with(color_aug)
+        super(KittiRawDataset, self).preprocess(inputs, color_aug)
+
+
 def stack(items, key):
     return torch.stack([it[key] for it in items])
 
@@ -181,6 +195,23 @@ def run_cbw(args, log):
         r = subprocess.run(args, stdout=f, stderr=subprocess.STDOUT)
     if r.returncode != 0:
         sys.exit("`{}` failed (exit {}); see {}".format(" ".join(args), r.returncode, log))
+
+
+def score_disparity(models, dataset, opt, d, log, cbw, eval_args):
+    """Scale-0 disparity of every item of `dataset` (depth encoder + decoder, scaled by
+    disp_to_depth as evaluate_depth.py does) -> d/disparity.npy -> `cbw eval depth
+    --disparity EVAL_ARGS`; returns cbw's metrics."""
+    disps = []
+    for items in batches(dataset, 16):
+        out = models["depth"](models["encoder"](stack(items, ("color", 0, 0))))
+        disp, _ = disp_to_depth(out[("disp", 0)], opt.min_depth, opt.max_depth)
+        disps.append(disp[:, 0].numpy())
+    pred = os.path.join(d, "disparity.npy")
+    np.save(pred, np.concatenate(disps).astype(np.float32))
+    dj = os.path.join(d, "depth.json")
+    run_cbw([cbw, "eval", "depth", "--pred", pred, "--disparity"] + eval_args + ["--json", dj],
+            log)
+    return dict(json.load(open(dj))["scores"]["metrics"])
 
 
 class Scorer:
@@ -218,17 +249,8 @@ class Scorer:
         open(log, "w").close()
 
         # Depth: as evaluate_depth.py (scale 0, disparity scaled by disp_to_depth).
-        disps = []
-        for items in batches(self.depth_set, 16):
-            out = models["depth"](models["encoder"](stack(items, ("color", 0, 0))))
-            disp, _ = disp_to_depth(out[("disp", 0)], self.opt.min_depth, self.opt.max_depth)
-            disps.append(disp[:, 0].numpy())
-        pred = os.path.join(d, "disparity.npy")
-        np.save(pred, np.concatenate(disps).astype(np.float32))
-        dj = os.path.join(d, "depth.json")
-        run_cbw([self.cbw, "eval", "depth", "--pred", pred, "--disparity", "--gt", self.gt_dir,
-                 "--protocol", "synthetic", "--json", dj], log)
-        row = dict(json.load(open(dj))["scores"]["metrics"])
+        row = score_disparity(models, self.depth_set, self.opt, d, log, self.cbw,
+                              ["--gt", self.gt_dir, "--protocol", "synthetic"])
 
         # Pose: the pair network on (k, k+1), in temporal order as the Trainer feeds it. Its
         # (axisangle, translation) give T with X_{k+1} = T X_k (Project3D warps frame 0's
@@ -301,7 +323,7 @@ class KittiScorer:
         open(log, "w").close()
         run_cbw([cbw, "eval", "export-gt", "--raw", root, "--split", test_split,
                  "--out", self.gt_dir], log)
-        self.depth_set = datasets.KITTIRAWDataset(
+        self.depth_set = KittiRawDataset(
             root, lines, opt.height, opt.width, [0], 4, is_train=False, img_ext=".png")
 
     @torch.no_grad()
@@ -310,17 +332,8 @@ class KittiScorer:
         os.makedirs(d, exist_ok=True)
         log = os.path.join(d, "cbw_eval.log")
         open(log, "w").close()
-        disps = []
-        for items in batches(self.depth_set, 16):
-            out = models["depth"](models["encoder"](stack(items, ("color", 0, 0))))
-            disp, _ = disp_to_depth(out[("disp", 0)], self.opt.min_depth, self.opt.max_depth)
-            disps.append(disp[:, 0].numpy())
-        pred = os.path.join(d, "disparity.npy")
-        np.save(pred, np.concatenate(disps).astype(np.float32))
-        dj = os.path.join(d, "depth.json")
-        run_cbw([self.cbw, "eval", "depth", "--pred", pred, "--disparity", "--gt", self.gt_dir,
-                 "--protocol", "eigen", "--json", dj], log)
-        row = dict(json.load(open(dj))["scores"]["metrics"])
+        row = score_disparity(models, self.depth_set, self.opt, d, log, self.cbw,
+                              ["--gt", self.gt_dir, "--protocol", "eigen"])
         row["ate5"] = float("nan")  # the raw drive has no ground-truth poses here
         return row
 
@@ -374,11 +387,10 @@ def main():
     # Trainer.__init__ reads splits/<split>/{train,val}_files.txt and looks the dataset class
     # up as datasets.KITTIRAWDataset: hand it ours.
     # On KITTI raw its own KITTIRAWDataset reads the frames (its fixed KITTI intrinsics, as
-    # any monodepth2 run on KITTI).
+    # any monodepth2 run on KITTI), with shim 2.
     splits = {"train_files.txt": train_lines, "val_files.txt": val_lines}
     md2_trainer.readlines = lambda path: list(splits[os.path.basename(path)])
-    if not kitti:
-        datasets.KITTIRAWDataset = CbwDataset
+    datasets.KITTIRAWDataset = KittiRawDataset if kitti else CbwDataset
     t = md2_trainer.Trainer(opt)
 
     steps_per_epoch = len(t.train_loader)
