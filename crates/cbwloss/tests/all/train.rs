@@ -382,6 +382,7 @@ fn a_run_writes_tensorboard_events() {
 
 #[test]
 fn batch_norm_recalibration_averages_the_batch_statistics_of_the_current_weights() {
+    use burn::module::{Module, RunningState};
     use cbwloss::train::CbwModel;
     use cbwloss::{bench::synthetic_batch, config::Config, train::recalibrate_batch_norm};
     let mut config = Config::default();
@@ -414,8 +415,15 @@ fn batch_norm_recalibration_averages_the_batch_statistics_of_the_current_weights
             .collect()
     };
     let model = CbwModel::<B>::init_seeded(&config, &device, 7);
-    // The same weights (the same seed) with the running statistics a training pass moved.
-    let moved = CbwModel::<B>::init_seeded(&config, &device, 7);
+    // The same weights with the running statistics a training pass moved: a clone (which
+    // shares the weights) given running statistics of its own. (A second `init_seeded` would
+    // race with other tests drawing from the backend's process-wide RNG between its seeding
+    // and its draws, and could get other weights.)
+    let mut moved = model.clone();
+    for bn in moved.batch_norms_mut() {
+        bn.running_mean = RunningState::from_record(bn.running_mean.clone().into_record());
+        bn.running_var = RunningState::from_record(bn.running_var.clone().into_record());
+    }
     let _ = cbwloss::train::forward_loss(&moved, &batch(5), &config.loss.build(), inverse);
     let before = stats(&model);
     assert_ne!(
