@@ -197,6 +197,15 @@ def run_cbw(args, log):
         sys.exit("`{}` failed (exit {}); see {}".format(" ".join(args), r.returncode, log))
 
 
+def step_dir(out, step):
+    """OUT/step_N (made) and its fresh cbw_eval.log."""
+    d = os.path.join(out, "step_{}".format(step))
+    os.makedirs(d, exist_ok=True)
+    log = os.path.join(d, "cbw_eval.log")
+    open(log, "w").close()
+    return d, log
+
+
 def score_disparity(models, dataset, opt, d, log, cbw, eval_args):
     """Scale-0 disparity of every item of `dataset` (depth encoder + decoder, scaled by
     disp_to_depth as evaluate_depth.py does) -> d/disparity.npy -> `cbw eval depth
@@ -243,10 +252,7 @@ class Scorer:
 
     @torch.no_grad()
     def __call__(self, models, step):
-        d = os.path.join(self.out, "step_{}".format(step))
-        os.makedirs(d, exist_ok=True)
-        log = os.path.join(d, "cbw_eval.log")
-        open(log, "w").close()
+        d, log = step_dir(self.out, step)
 
         # Depth: as evaluate_depth.py (scale 0, disparity scaled by disp_to_depth).
         row = score_disparity(models, self.depth_set, self.opt, d, log, self.cbw,
@@ -328,10 +334,7 @@ class KittiScorer:
 
     @torch.no_grad()
     def __call__(self, models, step):
-        d = os.path.join(self.out, "step_{}".format(step))
-        os.makedirs(d, exist_ok=True)
-        log = os.path.join(d, "cbw_eval.log")
-        open(log, "w").close()
+        d, log = step_dir(self.out, step)
         row = score_disparity(models, self.depth_set, self.opt, d, log, self.cbw,
                               ["--gt", self.gt_dir, "--protocol", "eigen"])
         row["ate5"] = float("nan")  # the raw drive has no ground-truth poses here

@@ -89,9 +89,13 @@ pub fn encode_png_rgb8(h: usize, w: usize, rgb: &[u8]) -> Result<Vec<u8>> {
 }
 
 fn planar(img: &image::RgbImage) -> RgbImage {
-    let (w, h) = (img.width() as usize, img.height() as usize);
+    planar_rgb8(img.height() as usize, img.width() as usize, img.as_raw())
+}
+
+/// Interleaved 8-bit RGB (`h·w·3`) as planar RGB in [0, 1], as images are read.
+pub fn planar_rgb8(h: usize, w: usize, rgb: &[u8]) -> RgbImage {
     let mut data = vec![0.0f32; 3 * h * w];
-    for (i, px) in img.as_raw().chunks_exact(3).enumerate() {
+    for (i, px) in rgb.chunks_exact(3).enumerate() {
         for c in 0..3 {
             data[c * h * w + i] = px[c] as f32 / 255.0;
         }

@@ -130,19 +130,7 @@ impl VideoFrame {
 
     /// Planar RGB in [0, 1] (`3·h·w`), as images are read for the networks.
     pub fn rgb(&self) -> super::image_io::RgbImage {
-        let (h, w) = (self.height, self.width);
-        let rgb = self.rgb8();
-        let mut data = vec![0.0f32; 3 * h * w];
-        for (i, px) in rgb.chunks_exact(3).enumerate() {
-            for c in 0..3 {
-                data[c * h * w + i] = px[c] as f32 / 255.0;
-            }
-        }
-        super::image_io::RgbImage {
-            height: h,
-            width: w,
-            data,
-        }
+        super::image_io::planar_rgb8(self.height, self.width, &self.rgb8())
     }
 }
 
