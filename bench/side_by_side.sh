@@ -13,6 +13,7 @@
 #   INFER_ROUNDS=15 bash bench/side_by_side.sh # more alternating inference processes (default 9)
 #   PROFILE=1 SIZES=128x416 bash bench/side_by_side.sh   # also both op profiles, side by side
 #   BACKBONE=resnet50 SIZES=256x832 COMPOSED=0 bash bench/side_by_side.sh   # the ResNet-50 row
+#   ONNX=0 bash bench/side_by_side.sh          # without the onnxruntime rounds
 #
 # BACKBONE (resnet18, the default, or resnet50) is DepthNet's encoder on both sides; files and
 # rows of another encoder than ResNet-18 are tagged SIZE-BACKBONE. COMPOSED=0 skips the
@@ -57,6 +58,7 @@ THREADS=${THREADS:-$(nproc)}
 VENV=${VENV:-bench/reference/.venv}
 BACKBONE=${BACKBONE:-resnet18}
 COMPOSED=${COMPOSED:-1}
+ONNX=${ONNX:-1}
 case $BACKBONE in resnet18|resnet50) ;; *) echo "side_by_side: BACKBONE must be resnet18 or resnet50, not $BACKBONE" >&2; exit 2;; esac
 tag() { if [ "$BACKBONE" = resnet18 ]; then echo "$1"; else echo "$1-$BACKBONE"; fi; }
 TAGS=""
@@ -70,6 +72,11 @@ fi
 cargo build --release -p cbw-cli
 # The two sides in the order round $1 runs them: cbw first in odd rounds, PyTorch in even ones.
 sides() { if [ $(($1 % 2)) = 1 ]; then echo "cbw torch"; else echo "torch cbw"; fi; }
+# The inference rounds' sides: with onnxruntime, the three in rotation.
+infer_sides() {
+  if [ "$ONNX" != 1 ]; then sides "$1"; return; fi
+  case $(($1 % 3)) in 1) echo "cbw torch ort";; 2) echo "torch ort cbw";; *) echo "ort cbw torch";; esac
+}
 for size in $SIZES; do
   t=$(tag "$size")
   rm -f "$OUT"/cbw-"$t"-step*.json "$OUT"/torch-"$t"-step*.json
@@ -97,14 +104,31 @@ for size in $SIZES; do
       --inverse-pose computed --no-fused --warmup "$WARMUP" --iterations "$ITER" \
       --json "$OUT/cbw-composed-$t.json" >&2
   fi
-  rm -f "$OUT"/cbw-inference-"$t"-*.json "$OUT"/torch-inference-"$t"-*.json
+  rm -f "$OUT"/cbw-inference-"$t"-*.json "$OUT"/torch-inference-"$t"-*.json \
+    "$OUT"/ort-inference-"$t"-*.json
+  if [ "$ONNX" = 1 ] && [ "$INFER_ROUNDS" -gt 0 ]; then
+    echo "== $t: cbw's DepthNet exported to ONNX for onnxruntime" >&2
+    onnx_dir="$OUT/onnx-$t"
+    rm -rf "$onnx_dir" "$OUT/onnx-run-$t" "$OUT/onnx-world-$t"
+    target/release/cbw synth --out "$OUT/onnx-world-$t" --sequences 1 --frames 5 --size "$size" \
+      --log warn
+    target/release/cbw train --data "$OUT/onnx-world-$t" --run-dir "$OUT/onnx-run-$t" \
+      --size "$size" --backbone "$BACKBONE" --max-steps 1 --log warn
+    target/release/cbw export --format onnx --checkpoint "$OUT/onnx-run-$t" --out "$onnx_dir" \
+      --log warn
+    rm -rf "$OUT/onnx-run-$t" "$OUT/onnx-world-$t"
+  fi
   for r in $(seq 1 "$INFER_ROUNDS"); do
-    for side in $(sides "$r"); do
+    for side in $(infer_sides "$r"); do
       echo "== $t: DepthNet inference alone, round $r of $INFER_ROUNDS, $side" >&2
       if [ "$side" = cbw ]; then
         RAYON_NUM_THREADS=$THREADS target/release/cbw bench --inference-only --size "$size" \
           --backbone "$BACKBONE" --warmup "$INFER_WARMUP" --inference-iterations "$INFER_ITER" \
           --json "$OUT/cbw-inference-$t-$r.json" >&2
+      elif [ "$side" = ort ]; then
+        "$VENV/bin/python" bench/reference/onnx_inference.py "$onnx_dir/depth_net.onnx" \
+          --size "$size" --threads "$THREADS" --warmup "$INFER_WARMUP" \
+          --iterations "$INFER_ITER" > "$OUT/ort-inference-$t-$r.json"
       else
         "$VENV/bin/python" bench/reference/cbw_reference.py --inference-only --size "$size" \
           --backbone "$BACKBONE" --threads "$THREADS" --warmup "$INFER_WARMUP" \
@@ -113,13 +137,14 @@ for size in $SIZES; do
     done
   done
 done
-python3 - "$OUT" "$STEP_ROUNDS" "$INFER_ROUNDS" $TAGS <<'PY' | tee "$OUT/side_by_side.md"
+python3 - "$OUT" "$STEP_ROUNDS" "$INFER_ROUNDS" "$ONNX" $TAGS <<'PY' | tee "$OUT/side_by_side.md"
 import json, os, statistics, sys
-out, step_rounds, rounds, sizes = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4:]
+out, step_rounds, rounds, onnx, sizes = (sys.argv[1], int(sys.argv[2]), int(sys.argv[3]),
+                                        sys.argv[4] == "1", sys.argv[5:])
 med = statistics.median
 print("| size | what | PyTorch ms | cbw ms | cbw / PyTorch | cbw --no-fused ms | ratio |")
 print("|---|---|---|---|---|---|---|")
-ratios, step_lines, per_round = [], [], []
+ratios, step_lines, per_round, ort_rounds = [], [], [], []
 for s in sizes:
     runs = [json.load(open(f"{out}/cbw-{s}-step{r}.json")) for r in range(1, step_rounds + 1)]
     cs, ps = [b[0] for b in runs], [b[1] for b in runs]
@@ -142,6 +167,13 @@ for s in sizes:
             print(f"| {s} | DepthNet inference (1 frame), {rounds} alternating processes per side "
                   f"| {ti:.1f} | {ci:.1f} | {ci / ti:.2f} | - | - |")
             per_round.append((s, cr, tr))
+            if onnx:
+                orr = [json.load(open(f"{out}/ort-inference-{s}-{r}.json"))["depth_inference_ms"]
+                       for r in range(1, rounds + 1)]
+                oi = med(orr)
+                print(f"| {s} | DepthNet inference (1 frame), onnxruntime on cbw's ONNX export "
+                      f"(the PyTorch column), the same rounds | {oi:.1f} | {ci:.1f} | {ci / oi:.2f} | - | - |")
+                ort_rounds.append((s, cr, orr))
         tm, cm = med(t[tk] for t in ts), med(c[ck]["median_ms"] for c in cs)
         uc = f"{u[ck]['median_ms']:.1f} | {u[ck]['median_ms'] / tm:.2f}" if u else "- | -"
         print(f"| {s} | {name} | {tm:.1f} | {cm:.1f} | {cm / tm:.2f} | {uc} |")
@@ -170,6 +202,10 @@ for s, cr, tr in step_lines:
     rounds_line(f"Training step at {s}", cr, tr)
 for s, cr, tr in per_round:
     rounds_line(f"DepthNet inference alone at {s}", cr, tr)
+for s, cr, orr in ort_rounds:
+    print(f"DepthNet inference alone at {s}, onnxruntime's median ms of each process: "
+          + " / ".join(f"{o:.1f}" for o in orr) + "; cbw / onnxruntime per round "
+          + " / ".join(f"{c / o:.2f}" for c, o in zip(cr, orr)))
 PY
 if [ "${PROFILE:-0}" = 1 ]; then
   for size in $SIZES; do

@@ -11,13 +11,70 @@ use crate::{
     error::{CbwError, Result},
     eval::protocol::resize_bilinear_half_pixel,
     geometry::Intrinsics,
-    models::DepthNet,
+    models::{DepthNet, FastDepthNet},
 };
+
+/// DepthNet ready for inference. On the CPU backends (with the fused kernels on, the default)
+/// it is compiled once into a [`FastDepthNet`] (BatchNorm folded, activations fused into the
+/// convolutions, Winograd 3x3 layers, only the finest head; see [`crate::models::fast`]);
+/// elsewhere (CUDA, or `CBW_FUSED=0`) the burn module runs.
+#[derive(Debug)]
+pub struct DepthPredictor<B: Backend> {
+    net: DepthNet<B>,
+    fast: Option<FastDepthNet>,
+}
+
+impl<B: Backend> DepthPredictor<B> {
+    /// Prepares `net` for inference (compiling it on the CPU backends; the module itself is
+    /// shared, not copied).
+    pub fn new(net: &DepthNet<B>) -> Result<Self> {
+        let fast = (crate::kernels::enabled() && crate::kernels::serves::<B>())
+            .then(|| FastDepthNet::new(net))
+            .transpose()?;
+        Ok(Self {
+            net: net.clone(),
+            fast,
+        })
+    }
+
+    /// Whether the compiled CPU network runs (rather than the burn module).
+    pub fn is_compiled(&self) -> bool {
+        self.fast.is_some()
+    }
+
+    /// The burn module.
+    pub fn net(&self) -> &DepthNet<B> {
+        &self.net
+    }
+
+    /// DepthNet's finest depth of `n` images already at the network's input size `(h, w)`
+    /// (planar RGB in [0, 1], `n·3·h·w` values): `n·h·w` values at that size.
+    pub fn depth(
+        &self,
+        planar: Vec<f32>,
+        n: usize,
+        (h, w): (usize, usize),
+        device: &Device<B>,
+    ) -> Result<Vec<f32>> {
+        if planar.len() != n * 3 * h * w {
+            return Err(CbwError::Invalid(format!(
+                "{} values are not {n} RGB images of {h}x{w}",
+                planar.len()
+            )));
+        }
+        crate::models::depth_net::check_input_size(h, w)?;
+        if let Some(fast) = &self.fast {
+            return Ok(fast.depth(&planar, n, h, w));
+        }
+        let x = Tensor::<B, 4>::from_data(TensorData::new(planar, [n, 3, h, w]), device);
+        crate::host_values(self.net.forward(x).depth())
+    }
+}
 
 /// Depth (metres up to the model's unknown scale, times `scale`) of an image at the image's own
 /// size: `h·w` values. The image is resized to `model_size` `(h, w)` for the network.
 pub fn predict_depth<B: Backend>(
-    net: &DepthNet<B>,
+    net: &DepthPredictor<B>,
     image: &RgbImage,
     model_size: (usize, usize),
     scale: f32,
@@ -34,13 +91,12 @@ pub fn predict_depth<B: Backend>(
 /// RGB in [0, 1], `3·h·w` values): `h·w` values at that size. The one prediction path of
 /// inference, the KITTI lidar evaluation and the DDAD evaluation.
 pub fn depth_at_input_size<B: Backend>(
-    net: &DepthNet<B>,
+    net: &DepthPredictor<B>,
     planar: Vec<f32>,
-    (h, w): (usize, usize),
+    size: (usize, usize),
     device: &Device<B>,
 ) -> Result<Vec<f32>> {
-    let x = Tensor::<B, 4>::from_data(TensorData::new(planar, [1, 3, h, w]), device);
-    crate::host_values(net.forward(x).depth())
+    net.depth(planar, 1, size, device)
 }
 
 /// Bilinear (half-pixel) resize of a planar RGB image to `h x w`, channel by channel.

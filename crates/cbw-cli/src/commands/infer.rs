@@ -13,7 +13,9 @@ use cbwloss::{
         split::predict_frame_steps,
         trajectory::{Trajectory, TrajectoryFormat},
     },
-    infer::{camera_height_scale, point_cloud, predict_depth, read_image, write_ply},
+    infer::{
+        camera_height_scale, point_cloud, predict_depth, read_image, write_ply, DepthPredictor,
+    },
     io::NpyArray,
     train::checkpoint::load_run,
     viz::{trajectory_figure, Picture},
@@ -282,6 +284,8 @@ fn depth(a: DepthArgs) -> Result<()> {
     let device = Default::default();
     let (config, model) = load_run::<cbwloss::CpuBackend>(&a.checkpoint, &device)
         .with_context(|| format!("loading {}", a.checkpoint.display()))?;
+    let predictor = DepthPredictor::new(&model.depth)
+        .with_context(|| format!("preparing {}'s DepthNet", a.checkpoint.display()))?;
     let intrinsics = match &a.intrinsics {
         Some(p) => Some(sequence::read_cam_txt(p)?),
         None => None,
@@ -355,7 +359,7 @@ fn depth(a: DepthArgs) -> Result<()> {
         let net = (|| -> Result<()> {
             for f in from_reader {
                 let img = &f.img;
-                let mut d = predict_depth(&model.depth, img, size, a.scale, &device)?;
+                let mut d = predict_depth(&predictor, img, size, a.scale, &device)?;
                 if let (Some(known), Some(k)) = (a.camera_height, &intrinsics) {
                     let s = camera_height_scale(&d, img.height, img.width, k, known).with_context(
                         || {
@@ -463,8 +467,10 @@ fn cloud(a: CloudArgs) -> Result<()> {
         .with_context(|| format!("loading {}", a.checkpoint.display()))?;
     let k = sequence::read_cam_txt(&a.intrinsics)?;
     let img = read_image(&a.image)?;
+    let predictor = DepthPredictor::new(&model.depth)
+        .with_context(|| format!("preparing {}'s DepthNet", a.checkpoint.display()))?;
     let d = predict_depth(
-        &model.depth,
+        &predictor,
         &img,
         (config.data.height, config.data.width),
         a.scale,

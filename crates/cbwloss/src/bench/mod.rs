@@ -302,14 +302,17 @@ impl<B: AutodiffBackend> Bencher<B> {
             .ok_or_else(|| crate::error::CbwError::Invalid("bench lost its model".into()))?
             .valid();
         let frame = self.batch.tgt.clone().inner().narrow(0, 0, 1);
+        let [_, _, h, w] = frame.dims();
+        let frame = crate::host_values(frame)?;
+        // The prediction path of `cbw infer` (compiled once for the CPU, outside the timing).
+        let predictor = crate::infer::DepthPredictor::new(&model.depth)?;
         let mut out = Vec::with_capacity(iterations);
         if burn_flex::profile::enabled() {
             burn_flex::profile::set_phase("inference");
         }
         for i in 0..warmup + iterations {
             let t0 = Instant::now();
-            let depth = model.depth.forward(frame.clone()).depth();
-            let _ = depth.into_data();
+            let _depth = predictor.depth(frame.clone(), 1, (h, w), device)?;
             B::InnerBackend::sync(device).ok();
             if i >= warmup {
                 out.push(t0.elapsed().as_secs_f64() * 1e3);

@@ -28,6 +28,7 @@ pub fn score_samples<B: Backend>(
     mut progress: impl FnMut(usize),
 ) -> Result<ProtocolScores> {
     let mut scorer = ProtocolScorer::new(opts);
+    let net = crate::infer::DepthPredictor::new(net)?;
     for (i, s) in samples.iter().enumerate() {
         let named = |e: CbwError| {
             CbwError::Dataset(format!(
@@ -37,7 +38,7 @@ pub fn score_samples<B: Backend>(
             ))
         };
         let img = image_io::read_rgb_resized(&s.sample.image, h, w)?;
-        let pred = depth_at_input_size(net, img.data, (h, w), device)?;
+        let pred = depth_at_input_size(&net, img.data, (h, w), device)?;
         let gt = s.depth_map()?;
         scorer
             .add(

@@ -153,10 +153,11 @@ impl LidarSplit {
         mut progress: impl FnMut(usize),
     ) -> Result<Vec<Vec<f32>>> {
         let (h, w) = (self.height, self.width);
+        let net = crate::infer::DepthPredictor::new(net)?;
         let mut out = Vec::with_capacity(self.images.len());
         for (i, img) in self.images.iter().enumerate() {
             out.push(crate::infer::depth_at_input_size(
-                net,
+                &net,
                 img.clone(),
                 (h, w),
                 device,

@@ -141,6 +141,7 @@ pub fn evaluate_depth<B: Backend>(
         ..*opts
     };
     let mut done = 0;
+    let predictor = crate::infer::DepthPredictor::new(net)?;
     for chunk in frames.chunks(4) {
         let mut imgs = Vec::new();
         let mut dims = None;
@@ -156,9 +157,7 @@ pub fn evaluate_depth<B: Backend>(
             imgs.extend(img.data);
         }
         let (h, w) = dims.unwrap_or((0, 0));
-        crate::models::depth_net::check_input_size(h, w)?;
-        let x = Tensor::<B, 4>::from_data(TensorData::new(imgs, [chunk.len(), 3, h, w]), device);
-        let pred = crate::host_values(net.forward(x).depth())?;
+        let pred = predictor.depth(imgs, chunk.len(), (h, w), device)?;
         for (b, &(si, f)) in chunk.iter().enumerate() {
             let s = &sequences[si];
             let gt_path = &s.depth.as_ref().map(|d| d[f].clone()).unwrap_or_default();

@@ -106,7 +106,7 @@ fn fused<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, relu: bool) -> Tensor<B
 /// The inference affine map of `bn`, `y = x·s + t` per channel with `s = γ/sqrt(r_var + ε)`,
 /// `t = β - r_mean·s` (f64, rounded to f32), from its parameters on the host; `None` when a
 /// parameter is not f32 or not of the channel count.
-fn inference_affine<B: Backend>(bn: &BatchNorm<B>) -> Option<(Vec<f32>, Vec<f32>)> {
+pub(crate) fn inference_affine<B: Backend>(bn: &BatchNorm<B>) -> Option<(Vec<f32>, Vec<f32>)> {
     let host = |t: Tensor<B, 1>| t.into_data().convert::<f32>().to_vec::<f32>().ok();
     let (g, b, rm, rv) = (
         host(bn.gamma.val())?,

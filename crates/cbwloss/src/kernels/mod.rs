@@ -37,6 +37,7 @@
 
 pub mod adamw;
 pub mod batch_norm;
+pub mod conv;
 pub mod elu;
 pub mod feature_error;
 pub mod pad;
@@ -146,7 +147,7 @@ pub(crate) fn same<B: 'static, T: 'static>() -> bool {
 }
 
 /// Whether `B` is a backend the fused kernels serve (the CPU training backend or plain Flex).
-pub(crate) fn serves<B: 'static>() -> bool {
+pub fn serves<B: 'static>() -> bool {
     same::<B, CpuTrainBackend>() || same::<B, CpuBackend>()
 }
 

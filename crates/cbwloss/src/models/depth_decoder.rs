@@ -20,7 +20,7 @@ pub const NUM_SCALES: usize = 3;
 /// A 3x3 convolution with reflection padding, optionally followed by ELU.
 #[derive(Module, Debug)]
 pub struct ReflectConv<B: Backend> {
-    conv: Conv2d<B>,
+    pub(crate) conv: Conv2d<B>,
 }
 
 impl<B: Backend> ReflectConv<B> {
@@ -44,11 +44,11 @@ impl<B: Backend> ReflectConv<B> {
 #[derive(Module, Debug)]
 pub struct DepthDecoder<B: Backend> {
     /// `upconv(i, 0)` for i = 4..0 (index 4 - i).
-    up0: Vec<ReflectConv<B>>,
+    pub(crate) up0: Vec<ReflectConv<B>>,
     /// `upconv(i, 1)` for i = 4..0.
-    up1: Vec<ReflectConv<B>>,
+    pub(crate) up1: Vec<ReflectConv<B>>,
     /// Disparity heads for scales 0..NUM_SCALES.
-    heads: Vec<ReflectConv<B>>,
+    pub(crate) heads: Vec<ReflectConv<B>>,
 }
 
 impl<B: Backend> DepthDecoder<B> {

@@ -3,10 +3,12 @@
 
 pub mod depth_decoder;
 pub mod depth_net;
+pub mod fast;
 pub mod pose_net;
 pub mod resnet;
 
 pub use depth_net::{disparity_to_depth, DepthNet, DepthNetConfig, DepthOutput};
+pub use fast::FastDepthNet;
 pub use pose_net::{CameraNet, CameraNetConfig, PoseInit, PoseNetKind, POSE_SCALE};
 pub use resnet::{Backbone, ResNet, ResNetConfig};
 

@@ -83,13 +83,13 @@ pub struct Downsample<B: Backend> {
 /// A residual block: basic (two 3x3 convs) or bottleneck (1x1, 3x3, 1x1) when `conv3` is set.
 #[derive(Module, Debug)]
 pub struct Block<B: Backend> {
-    conv1: Conv2d<B>,
-    bn1: BatchNorm<B>,
-    conv2: Conv2d<B>,
-    bn2: BatchNorm<B>,
-    conv3: Option<Conv2d<B>>,
-    bn3: Option<BatchNorm<B>>,
-    downsample: Option<Downsample<B>>,
+    pub(crate) conv1: Conv2d<B>,
+    pub(crate) bn1: BatchNorm<B>,
+    pub(crate) conv2: Conv2d<B>,
+    pub(crate) bn2: BatchNorm<B>,
+    pub(crate) conv3: Option<Conv2d<B>>,
+    pub(crate) bn3: Option<BatchNorm<B>>,
+    pub(crate) downsample: Option<Downsample<B>>,
 }
 
 impl<B: Backend> Block<B> {
@@ -191,12 +191,12 @@ impl ResNetConfig {
 /// A ResNet without its classifier.
 #[derive(Module, Debug)]
 pub struct ResNet<B: Backend> {
-    conv1: Conv2d<B>,
-    bn1: BatchNorm<B>,
-    layer1: Vec<Block<B>>,
-    layer2: Vec<Block<B>>,
-    layer3: Vec<Block<B>>,
-    layer4: Vec<Block<B>>,
+    pub(crate) conv1: Conv2d<B>,
+    pub(crate) bn1: BatchNorm<B>,
+    pub(crate) layer1: Vec<Block<B>>,
+    pub(crate) layer2: Vec<Block<B>>,
+    pub(crate) layer3: Vec<Block<B>>,
+    pub(crate) layer4: Vec<Block<B>>,
 }
 
 impl<B: Backend> ResNet<B> {

@@ -50,6 +50,13 @@ pub mod tol {
     /// In-process YCbCr -> RGB (f32, rounded) vs ffmpeg's default swscale conversion (fixed
     /// point), 8-bit levels: measured at most 3 on the video fixtures.
     pub const VIDEO_RGB_LEVELS: i32 = 3;
+    /// Winograd F(4x4, 3x3) convolutions in f32 vs direct f64 loops (relative to the largest
+    /// output): its transforms add roundings of values up to ~10x the inputs (measured
+    /// 3.3e-6 at most on the test cases).
+    pub const WINOGRAD_F32_REL: f64 = 2e-5;
+    /// DepthNet compiled for CPU inference (folded BatchNorm, Winograd) vs the burn forward,
+    /// the finest depth elementwise (relative; measured 3e-7 with ResNet-18 at 96x160).
+    pub const FAST_DEPTH_REL: f64 = 1e-5;
 }
 
 pub fn tensor<const D: usize>(data: Vec<f32>, shape: [usize; D]) -> Tensor<B, D> {

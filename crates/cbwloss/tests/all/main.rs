@@ -11,6 +11,7 @@ mod data;
 mod datasets;
 mod ddad;
 mod eval;
+mod fast_inference;
 mod geometry;
 mod interop;
 mod kernels;
