@@ -113,7 +113,7 @@ for size in $SIZES; do
     target/release/cbw synth --out "$OUT/onnx-world-$t" --sequences 1 --frames 5 --size "$size" \
       --log warn
     target/release/cbw train --data "$OUT/onnx-world-$t" --run-dir "$OUT/onnx-run-$t" \
-      --size "$size" --backbone "$BACKBONE" --max-steps 1 --log warn
+      --size "$size" --set model.backbone="$BACKBONE" --max-steps 1 --log warn
     target/release/cbw export --format onnx --checkpoint "$OUT/onnx-run-$t" --out "$onnx_dir" \
       --log warn
     rm -rf "$OUT/onnx-run-$t" "$OUT/onnx-world-$t"

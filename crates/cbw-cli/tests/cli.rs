@@ -1558,12 +1558,13 @@ fn bench_profiles_the_step_op_by_op() {
             );
         }
     }
-    // And at inference (the batch norms in place, the blocks' ends in one pass).
+    // And at inference, the layers of the compiled network (batch norms folded, activations
+    // fused): Winograd 3x3 layers, im2col ones (the stem), the direct head, the pooling.
     for op in [
-        "cbw_batch_norm_relu",
-        "cbw_batch_norm_add_relu",
-        "cbw_elu",
-        "cbw_upsample_cat_pad",
+        "cbw_conv_winograd",
+        "cbw_conv_im2col",
+        "cbw_conv_direct",
+        "cbw_max_pool",
     ] {
         assert!(
             rows.iter()

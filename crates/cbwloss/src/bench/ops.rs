@@ -35,6 +35,9 @@ pub struct OpProfile {
 /// The kind of layer work a backend op is, for the summary of an [`OpProfile`].
 pub fn op_category(op: &str) -> &'static str {
     match op {
+        // The compiled inference network's layers (cbwloss::kernels::infer_conv).
+        o if o.starts_with("cbw_conv") => "convolution forward",
+        "cbw_max_pool" => "pooling",
         o if o.starts_with("cbw_") => {
             "cbw's fused kernels (loss terms, sampling, padding, batch norm + ReLU, ELU)"
         }

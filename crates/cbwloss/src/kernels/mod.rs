@@ -37,9 +37,9 @@
 
 pub mod adamw;
 pub mod batch_norm;
-pub mod conv;
 pub mod elu;
 pub mod feature_error;
+pub mod infer_conv;
 pub mod pad;
 pub mod photometric;
 pub mod sample;

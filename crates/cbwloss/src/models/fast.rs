@@ -1,5 +1,5 @@
 //! DepthNet compiled for CPU inference: the same network as [`DepthNet::forward`]'s finest depth,
-//! on host f32 buffers with the layers of [`crate::kernels::conv`].
+//! on host f32 buffers with the layers of [`crate::kernels::infer_conv`].
 //!
 //! What compiling does, once per loaded model:
 //! - every BatchNorm is folded into the convolution before it (`W·s`, `b·s + t` with the
@@ -30,7 +30,7 @@ use crate::{
     error::{CbwError, Result},
     kernels::{
         batch_norm::inference_affine,
-        conv::{max_pool_3x3_s2, ConvLayer, Epilogue, Input, Pad, Part},
+        infer_conv::{max_pool_3x3_s2, ConvLayer, Epilogue, Input, Pad, Part},
     },
 };
 

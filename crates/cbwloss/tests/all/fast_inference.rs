@@ -1,9 +1,9 @@
 //! DepthNet compiled for CPU inference (`cbwloss::models::fast`) and its convolutions
-//! (`cbwloss::kernels::conv`): the same values as direct f64 loops and as the burn forward.
+//! (`cbwloss::kernels::infer_conv`): the same values as direct f64 loops and as the burn forward.
 
 use burn::tensor::{Tensor, TensorData};
 use cbwloss::{
-    kernels::conv::{ConvLayer, Epilogue, Input, Pad, Part},
+    kernels::infer_conv::{ConvLayer, Epilogue, Input, Pad, Part},
     models::{Backbone, DepthNetConfig, FastDepthNet},
 };
 

@@ -233,10 +233,23 @@ impl ConvLayer {
         let (oh, ow) = self.out_size(input.h, input.w);
         let mut out = vec![0.0f32; self.c_out * oh * ow];
         let tiles = oh.div_ceil(4) * ow.div_ceil(4);
+        let winograd = allow_winograd && self.winograd.is_some() && tiles >= WINOGRAD_MIN_TILES;
+        // A row of `cbw bench --profile-ops`, named like burn's conv2d rows.
+        let _scope = burn_flex::profile::Scope::new(
+            match (winograd, self.c_out < 8) {
+                (true, _) => "cbw_conv_winograd",
+                (false, true) => "cbw_conv_direct",
+                (false, false) => "cbw_conv_im2col",
+            },
+            || {
+                format!(
+                    "[1, {}, {}, {}] w[{}, {}, {}, {}]",
+                    self.c_in, input.h, input.w, self.c_out, self.c_in, self.k, self.k
+                )
+            },
+        );
         match &self.winograd {
-            Some(u) if allow_winograd && tiles >= WINOGRAD_MIN_TILES => {
-                winograd(self, u, input, (oh, ow), &mut out, epilogue)
-            }
+            Some(u) if winograd => winograd_conv(self, u, input, (oh, ow), &mut out, epilogue),
             _ if self.c_out < 8 => direct_few_outputs(self, input, (oh, ow), &mut out, epilogue),
             _ => im2col(self, input, (oh, ow), &mut out, epilogue),
         }
@@ -249,6 +262,14 @@ impl ConvLayer {
 struct Ptr(*mut f32);
 unsafe impl Send for Ptr {}
 unsafe impl Sync for Ptr {}
+
+impl Ptr {
+    /// The pointer (a method, so a closure captures the whole `Ptr`, which is `Sync`, rather
+    /// than its raw field).
+    fn get(self) -> *mut f32 {
+        self.0
+    }
+}
 
 /// `dst[m, n] = lhs[m, k] · rhs[k, n]`, all row-major with the given row strides, on the calling
 /// thread.
@@ -411,7 +432,6 @@ fn direct_few_outputs(
     (0..oh).into_par_iter().for_each_init(
         || (vec![0.0f32; width], vec![0.0f32; l.c_out * ow]),
         |(prow, acc), oy| {
-            let ptr = ptr;
             for (co, a) in acc.chunks_mut(ow).enumerate() {
                 a.fill(l.bias[co]);
             }
@@ -442,7 +462,7 @@ fn direct_few_outputs(
                 let start = co * plane + oy * ow;
                 epi.apply_slice(a, start);
                 // SAFETY: output row oy of every channel is written by this task only.
-                let dst = unsafe { std::slice::from_raw_parts_mut(ptr.0.add(start), ow) };
+                let dst = unsafe { std::slice::from_raw_parts_mut(ptr.get().add(start), ow) };
                 dst.copy_from_slice(a);
             }
         },
@@ -517,7 +537,7 @@ fn at(m: [&[f32; LANES]; 6], o: &mut [[f32; LANES]; 4]) {
 }
 
 /// The Winograd path (see the module docs).
-fn winograd(
+fn winograd_conv(
     l: &ConvLayer,
     u: &[f32],
     input: Input,
@@ -737,6 +757,8 @@ impl Wino<'_> {
         runs
     }
 
+    // Index loops over lanes, rows and columns read like the transforms' formulas.
+    #[allow(clippy::needless_range_loop)]
     /// The input transform of channels `cs` over `n` tiles, LANES at a time: `V[ξ, c, t] = (Bᵀ
     /// d B)_ξ` into `v` (`[36, c_in, n]`).
     #[inline(always)]
@@ -864,6 +886,7 @@ impl Wino<'_> {
         }
     }
 
+    #[allow(clippy::needless_range_loop)]
     /// The output transform `Y = Aᵀ M A` of output channels `cos`, LANES tiles at a time, then
     /// bias and epilogue, cropped to the output.
     #[inline(always)]
@@ -959,6 +982,7 @@ fn padded_row(input: &Input, pad: Pad, c: usize, y: usize, dst: &mut [f32]) {
 
 /// Max pooling 3x3, stride 2, padding 1 (ResNet's stem): `[c, h, w]` -> `[c, OH, OW]`.
 pub fn max_pool_3x3_s2(x: &[f32], c: usize, h: usize, w: usize) -> (Vec<f32>, (usize, usize)) {
+    let _scope = burn_flex::profile::Scope::new("cbw_max_pool", || format!("[1, {c}, {h}, {w}]"));
     let (oh, ow) = ((h + 2 - 3) / 2 + 1, (w + 2 - 3) / 2 + 1);
     let mut out = vec![0.0f32; c * oh * ow];
     out.par_chunks_mut(oh * ow)
