@@ -19,7 +19,7 @@
 //! are 36 gemms `M_ξ[C_out, T] = U_ξ[C_out, C_in] · V_ξ[C_in, T]` over a block of `T` tiles, and
 //! `Y = Aᵀ M A` gives a 4x4 output tile: 36 multiplications per output tile and channel pair
 //! instead of 144. The price is rounding: in f32 its outputs differ from the direct
-//! convolution's by about 1e-6 relative to the layer's output scale
+//! convolution's by a few 1e-6 relative to the layer's output scale (3.3e-6 at most measured)
 //! (`tests/all/fast_inference.rs` measures it); CPU inference uses it, training does not.
 //! It pays when there are enough tiles for the gemms to be efficient
 //! ([`WINOGRAD_MIN_TILES`]); smaller planes take im2col.
@@ -167,7 +167,8 @@ pub struct ConvLayer {
     pub stride: usize,
     /// Padding.
     pub pad: Pad,
-    /// `[c_out, c_in·k·k]`.
+    /// `[c_out, c_in·k·k]`. Read-only after [`ConvLayer::new`] in effect: Winograd's weights
+    /// are computed from it there.
     pub weight: Vec<f32>,
     /// `[c_out]`.
     pub bias: Vec<f32>,

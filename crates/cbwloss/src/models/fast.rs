@@ -56,10 +56,6 @@ pub struct FastDepthNet {
     head: ConvLayer,
 }
 
-fn host<B: Backend, const D: usize>(t: burn::tensor::Tensor<B, D>) -> Result<Vec<f32>> {
-    crate::host_values(t)
-}
-
 /// A convolution (and the BatchNorm after it, folded in) as a [`ConvLayer`].
 fn fold<B: Backend>(conv: &Conv2d<B>, bn: Option<&BatchNorm<B>>, pad: Pad) -> Result<ConvLayer> {
     let [c_out, c_in, kh, kw] = conv.weight.val().dims();
@@ -70,9 +66,9 @@ fn fold<B: Backend>(conv: &Conv2d<B>, bn: Option<&BatchNorm<B>>, pad: Pad) -> Re
             conv.stride, conv.dilation, conv.groups
         )));
     }
-    let mut weight = host(conv.weight.val())?;
+    let mut weight = crate::host_values(conv.weight.val())?;
     let mut bias = match &conv.bias {
-        Some(b) => host(b.val())?,
+        Some(b) => crate::host_values(b.val())?,
         None => vec![0.0; c_out],
     };
     if let Some(bn) = bn {
