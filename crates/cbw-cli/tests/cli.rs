@@ -799,6 +799,17 @@ fn eval_pose_scores_trajectory_files_in_both_formats() {
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert!(report["trajectory"]["ate"]["rmse"].as_f64().unwrap() < 0.1);
+    // The ground truth's own mean odometry is reported beside it: this path weaves (x = sin),
+    // so a constant step misses it, by more than the scaled-down prediction does.
+    assert!(text.contains("the same for mean odometry"), "{text}");
+    let reference = report["mean_odometry_snippet_ate"]["mean"]
+        .as_f64()
+        .unwrap();
+    let model = report["snippet_ate"]["mean"].as_f64().unwrap();
+    assert!(
+        reference > model,
+        "mean odometry {reference}, prediction {model}"
+    );
     // A malformed line names the file and line.
     std::fs::write(&pred, "0.0 0 0 0 0 0 0 1\n0.1 0 0 oops 0 0 0 1\n").unwrap();
     let out = cbw(&[

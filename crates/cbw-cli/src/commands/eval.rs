@@ -21,7 +21,10 @@ use cbwloss::{
             score_predictions, GroundTruthMap, PredictionMap, Protocol, ProtocolOptions,
             ProtocolScores,
         },
-        split::{ate_scores, evaluate_depth, predict_frame_steps, window_ates, AteScores},
+        split::{
+            ate_scores, evaluate_depth, own_mean_odometry_ate, predict_frame_steps, window_ates,
+            AteScores,
+        },
         trajectory::{score_trajectory, Trajectory, TrajectoryFormat, TrajectoryScores},
         DepthEvalOptions, DepthMetrics,
     },
@@ -521,6 +524,8 @@ fn ddad_checkpoint_depth(
 #[derive(Serialize)]
 struct PoseReport {
     snippet_ate: AteScores,
+    /// The same ATE for every step predicted as the mean ground-truth step of this sequence.
+    mean_odometry_snippet_ate: Option<AteScores>,
     trajectory: TrajectoryScores,
 }
 
@@ -600,6 +605,7 @@ fn pose(a: PoseArgs) -> Result<()> {
         (gt, pred)
     };
     let snippet = ate_scores(&window_ates(&gt, &steps_of(&pred)));
+    let mean_odometry = own_mean_odometry_ate(&gt);
     let trajectory = score_trajectory(&gt, &pred)?;
     println!("Pose over {} frames\n", trajectory.frames);
     println!("| metric | value |\n|---|---|");
@@ -607,6 +613,12 @@ fn pose(a: PoseArgs) -> Result<()> {
         "| 5-frame snippet ATE (m) | {:.4} ± {:.4} ({} snippets) |",
         snippet.mean, snippet.std, snippet.snippets
     );
+    if let Some(m) = mean_odometry {
+        println!(
+            "| the same for mean odometry (every step the mean ground-truth step) | {:.4} ± {:.4} |",
+            m.mean, m.std
+        );
+    }
     println!(
         "| ATE after Sim(3) alignment, RMSE (m) | {:.4} (scale {:.4}) |",
         trajectory.ate.rmse, trajectory.sim3_scale
@@ -648,6 +660,7 @@ fn pose(a: PoseArgs) -> Result<()> {
             path,
             &PoseReport {
                 snippet_ate: snippet,
+                mean_odometry_snippet_ate: mean_odometry,
                 trajectory,
             },
         )?;

@@ -219,12 +219,7 @@ pub fn ate_scores(values: &[f64]) -> AteScores {
 }
 
 fn gt_steps(s: &Sequence) -> Option<Vec<Se3>> {
-    let p = s.poses.as_ref()?;
-    Some(
-        p.windows(2)
-            .map(|w| w[1].inverse().compose(&w[0]))
-            .collect(),
-    )
+    Some(super::pose::steps_of(s.poses.as_ref()?))
 }
 
 /// The 5-frame snippet ATE of every window of a sequence: ground-truth camera-to-world poses
@@ -246,20 +241,10 @@ pub fn window_ates(gt_poses: &[Se3], steps: &[Se3]) -> Vec<f64> {
 /// The 5-frame ATE of "mean odometry": every step predicted as the mean ground-truth motion of
 /// the training sequences (mean of the pose vectors).
 pub fn mean_odometry_ate(train: &[Sequence], test: &[Sequence]) -> Result<AteScores> {
-    let steps: Vec<[f64; 6]> = train
-        .iter()
-        .filter_map(gt_steps)
-        .flatten()
-        .map(|s| s.to_vec())
-        .collect();
-    if steps.is_empty() {
-        return Err(CbwError::Dataset(
-            "no ground-truth poses in the training sequences".into(),
-        ));
-    }
-    let mean =
-        [0, 1, 2, 3, 4, 5].map(|k| steps.iter().map(|v| v[k]).sum::<f64>() / steps.len() as f64);
-    let step = Se3::from_vec(mean);
+    let steps: Vec<Se3> = train.iter().filter_map(gt_steps).flatten().collect();
+    let step = mean_step(&steps).ok_or_else(|| {
+        CbwError::Dataset("no ground-truth poses in the training sequences".into())
+    })?;
     let mut ates = Vec::new();
     for s in test {
         if let Some(p) = &s.poses {
@@ -267,6 +252,31 @@ pub fn mean_odometry_ate(train: &[Sequence], test: &[Sequence]) -> Result<AteSco
         }
     }
     Ok(ate_scores(&ates))
+}
+
+/// The mean of relative motions, as the mean of their pose vectors (translation, axis-angle
+/// rotation); `None` for none.
+pub fn mean_step(steps: &[Se3]) -> Option<Se3> {
+    if steps.is_empty() {
+        return None;
+    }
+    let vectors: Vec<[f64; 6]> = steps.iter().map(|s| s.to_vec()).collect();
+    let n = vectors.len() as f64;
+    Some(Se3::from_vec(
+        [0, 1, 2, 3, 4, 5].map(|k| vectors.iter().map(|v| v[k]).sum::<f64>() / n),
+    ))
+}
+
+/// The 5-frame ATE of one trajectory's own "mean odometry": every step predicted as the mean of
+/// its ground-truth steps (camera-to-world poses, N). The reference a pose network has to beat
+/// on that sequence: a constant speed and turn rate fitted to the answer. `None` with fewer
+/// than two poses.
+pub fn own_mean_odometry_ate(gt_poses: &[Se3]) -> Option<AteScores> {
+    let step = mean_step(&super::pose::steps_of(gt_poses))?;
+    Some(ate_scores(&window_ates(
+        gt_poses,
+        &vec![step; gt_poses.len() - 1],
+    )))
 }
 
 /// The relative motions `T_{i -> i+1}` of a sequence predicted by CameraNet with snippets of

@@ -15,7 +15,7 @@ use cbwloss::{
             garg_crop, resize_bilinear_half_pixel, score_predictions, GroundTruthMap,
             PredictionMap, Protocol, ProtocolOptions,
         },
-        split::{ate_scores, image_scaled, window_ates},
+        split::{ate_scores, image_scaled, mean_step, own_mean_odometry_ate, window_ates},
         trajectory::{
             quaternion_to_rotation, rotation_to_quaternion, score_trajectory, umeyama_sim3,
             Trajectory, TrajectoryFormat,
@@ -727,4 +727,33 @@ fn the_demos_verdict_says_which_baseline_the_model_beats_and_by_how_much() {
         v.contains("depth was not scored") && v.contains("pose was not scored"),
         "{v}"
     );
+}
+
+#[test]
+fn mean_odometry_is_exact_at_constant_speed_and_turn_rate_and_not_when_braking() {
+    // Camera-to-world poses chained from one step: the mean step is that step, so the
+    // reference reproduces the trajectory (ATE 0 up to rounding).
+    let step = Se3::from_vec([0.02, -0.01, 1.1, 0.0, 0.03, 0.0]);
+    let mut arc = vec![Se3::identity()];
+    for _ in 0..20 {
+        let last = *arc.last().expect("a pose");
+        arc.push(last.compose(&step.inverse()));
+    }
+    let exact = own_mean_odometry_ate(&arc).expect("poses");
+    assert_eq!(exact.snippets, 17);
+    assert!(exact.mean < 1e-9, "constant motion: {exact:?}");
+    // Braking from 1.5 to 0.1 m a frame: a constant speed misses the shape of every snippet.
+    let braking: Vec<Se3> = (0..21)
+        .map(|i| {
+            let s = (1.5 * i as f64 - 0.035 * (i * i) as f64).max(0.0);
+            Se3::from_vec([0.0, 0.0, s, 0.0, 0.0, 0.0])
+        })
+        .collect();
+    let off = own_mean_odometry_ate(&braking).expect("poses");
+    assert!(off.mean > 1e-3, "braking: {off:?}");
+    let mean = mean_step(&steps_of(&arc)).expect("steps").to_vec();
+    for (m, s) in mean.iter().zip(step.to_vec()) {
+        assert!((m - s).abs() < 1e-9, "mean step {mean:?} against {step:?}");
+    }
+    assert!(own_mean_odometry_ate(&arc[..1]).is_none());
 }
