@@ -221,7 +221,54 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
         "eval depth on KITTI raw failed: {}",
         stderr(&out)
     );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("Protocol `eigen`, cap 80 m, 1 images"));
+    let scored = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(scored.contains("Protocol `eigen`, cap 80 m, 1 images"));
+    // The same with a picture per line: the scores do not change, and the picture is a PNG
+    // of two panel columns (frame | lidar over predicted depth | error) named after the frame.
+    let pictures = tmp.path().join("pictures");
+    let mut args = vec![
+        "eval",
+        "depth",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--data",
+        raw.to_str().unwrap(),
+        "--split-file",
+        split.to_str().unwrap(),
+        "--protocol",
+        "eigen",
+    ];
+    args.extend(["--pictures", pictures.to_str().unwrap()]);
+    let out = cbw(&args);
+    assert!(out.status.success(), "--pictures: {}", stderr(&out));
+    assert_eq!(String::from_utf8_lossy(&out.stdout), scored);
+    let picture = image::open(pictures.join("0000_2011_09_26_drive_0002_sync_0000000069_l.png"))
+        .expect("one picture for the split's line")
+        .to_rgb8();
+    // The fixture's frame is 10 pixels wide (S_rect_02), its panels scaled up as a whole.
+    let panel = 10 * cbwloss::viz::panel_scale(10) as u32;
+    assert!(
+        picture.width() >= 2 * panel && picture.width() < 3 * panel,
+        "{}x{}",
+        picture.width(),
+        picture.height()
+    );
+    // Pictures need the split's lidar: refused without --split-file, with the flag named.
+    let out = cbw(&[
+        "eval",
+        "depth",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--data",
+        world.to_str().unwrap(),
+        "--pictures",
+        pictures.to_str().unwrap(),
+    ]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("--split-file"),
+        "{}",
+        stderr(&out)
+    );
     infer_on_odd_inputs(tmp.path(), &run, &world);
     // Both networks as ONNX, with check inputs and cbw's outputs for them (onnxruntime's
     // agreement is checked by .ci/run).

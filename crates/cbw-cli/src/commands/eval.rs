@@ -112,6 +112,11 @@ pub struct DepthArgs {
     /// Also write the scores as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// With --checkpoint and --split-file: one PNG per split line into this folder (created;
+    /// `NNNN_DRIVE_FRAME.png`): the frame, its lidar points, the predicted depth on their
+    /// colour scale and the AbsRel error at each point.
+    #[arg(long, requires = "split_file")]
+    pictures: Option<PathBuf>,
 }
 
 /// Pose evaluation.
@@ -320,6 +325,9 @@ fn depth(a: DepthArgs) -> Result<()> {
             bail!("give either --pred FILE --gt GT, or --checkpoint RUN --data DIR");
         };
         if a.dataset == Some(DatasetKind::Ddad) {
+            if a.pictures.is_some() {
+                bail!("--pictures is for a KITTI raw split (--split-file); not for --dataset ddad");
+            }
             let report = ddad_checkpoint_depth(&a, run, data, median_scaling)?;
             return print_depth_report(&report, a.json.as_deref());
         }
@@ -342,6 +350,7 @@ fn depth(a: DepthArgs) -> Result<()> {
                 protocol,
                 a.cap,
                 median_scaling,
+                a.pictures.as_deref(),
             )?;
             return print_depth_report(&report, a.json.as_deref());
         }
@@ -416,7 +425,9 @@ fn print_depth_report(report: &DepthReport, json: Option<&Path>) -> Result<()> {
 }
 
 /// Our model on the frames of a KITTI raw split, scored with a KITTI protocol
-/// ([`LidarSplit`]: the same loop as `cbw train`'s lidar curve).
+/// ([`LidarSplit`]: the same loop as `cbw train`'s lidar curve); with `pictures`, one picture
+/// per line into that folder ([`LidarSplit::picture`]).
+#[allow(clippy::too_many_arguments)]
 fn kitti_checkpoint_depth(
     run: &Path,
     raw: &Path,
@@ -425,6 +436,7 @@ fn kitti_checkpoint_depth(
     protocol: Protocol,
     cap: Option<f64>,
     median_scaling: bool,
+    pictures: Option<&Path>,
 ) -> Result<DepthReport> {
     let gts = match gt_dir {
         Some(g) => Some(read_ground_truth(g)?),
@@ -449,11 +461,28 @@ fn kitti_checkpoint_depth(
         cap,
         median_scaling,
     };
+    let scores = split.score_predictions(&preds, &opts)?;
+    if let Some(dir) = pictures {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the pictures folder {}", dir.display()))?;
+        let bar = progress::bar(split.len() as u64, "pictures");
+        for (i, (e, pred)) in split.entries.iter().zip(&preds).enumerate() {
+            let drive = Path::new(&e.drive)
+                .file_name()
+                .map(|d| d.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let path = dir.join(format!("{i:04}_{drive}_{:010}_{}.png", e.frame, e.side));
+            split.picture(i, pred, &opts)?.save(&path)?;
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        tracing::info!("{} pictures in {}", split.len(), dir.display());
+    }
     Ok(DepthReport {
         protocol,
         cap,
         median_scaling,
-        scores: split.score_predictions(&preds, &opts)?,
+        scores,
         moving_objects: None,
         moving_objects_image_scaled: None,
     })

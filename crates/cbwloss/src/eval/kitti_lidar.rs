@@ -44,6 +44,9 @@ pub fn split_velodyne_path(raw: &Path, e: &SplitEntry) -> PathBuf {
         .join(format!("{:010}.bin", e.frame))
 }
 
+/// Widest panel of [`LidarSplit::picture`], in pixels: half of a KITTI frame.
+pub const PICTURE_WIDTH: usize = 640;
+
 /// One ground-truth map: `(height, width, depths)`, metres, 0 = no measurement.
 pub type GtMap = (usize, usize, Vec<f32>);
 
@@ -63,6 +66,8 @@ pub struct LidarSplit {
     images: Vec<Vec<f32>>,
     /// Per line, the ground-truth map.
     gts: Vec<GtMap>,
+    /// Per line, the image file.
+    paths: Vec<PathBuf>,
 }
 
 impl LidarSplit {
@@ -98,9 +103,9 @@ impl LidarSplit {
         };
         let (h, w) = size;
         let mut images = Vec::with_capacity(entries.len());
-        for e in &entries {
-            let img = image_io::read_rgb_resized(&split_image_path(raw, e), h, w)
-                .map_err(|err| at_line(e, err))?;
+        let paths: Vec<PathBuf> = entries.iter().map(|e| split_image_path(raw, e)).collect();
+        for (e, path) in entries.iter().zip(&paths) {
+            let img = image_io::read_rgb_resized(path, h, w).map_err(|err| at_line(e, err))?;
             images.push(img.data);
         }
         let gts = match gts {
@@ -132,6 +137,7 @@ impl LidarSplit {
             width: w,
             images,
             gts,
+            paths,
         })
     }
 
@@ -196,6 +202,145 @@ impl LidarSplit {
             })?;
         }
         scorer.finish()
+    }
+
+    /// A picture of split line `index` (0-based) a person can check the depth on: the frame,
+    /// its lidar points, the prediction `pred` (`height·width`, from [`LidarSplit::predict`])
+    /// and the AbsRel error at each point, 2 x 2, each at most [`PICTURE_WIDTH`] pixels wide.
+    ///
+    /// The points are those the protocol scores (its crop and cap), the prediction is resized
+    /// and median-scaled (when `opts` asks for it) as the protocol does, and the lidar and the
+    /// prediction share one colour scale (disparity, brighter = closer). Where a panel pixel
+    /// covers several points the nearest is drawn. The error panel's mean is the image's AbsRel
+    /// over every scored point.
+    pub fn picture(
+        &self,
+        index: usize,
+        pred: &[f32],
+        opts: &ProtocolOptions,
+    ) -> Result<crate::viz::Picture> {
+        use crate::viz::{composite, disparity_top, ColourBar, Panel, Picture};
+        let (gh, gw, gt) = self.gts.get(index).ok_or_else(|| {
+            CbwError::Invalid(format!(
+                "{}: no line {index} (it has {})",
+                self.split_file.display(),
+                self.len()
+            ))
+        })?;
+        let (gh, gw) = (*gh, *gw);
+        let e = &self.entries[index];
+        let at_line = |err: CbwError| {
+            CbwError::Dataset(format!(
+                "{} line {}: {err}",
+                self.split_file.display(),
+                e.line
+            ))
+        };
+        let map = PredictionMap {
+            height: self.height,
+            width: self.width,
+            values: pred,
+            disparity: false,
+        };
+        let depth = super::protocol::prediction_at_gt_size(&map, gh, gw, index)?;
+        let mask = opts.protocol.mask(gt, gh, gw, opts.cap);
+        let scored: Vec<f32> = gt
+            .iter()
+            .zip(&mask)
+            .map(|(g, m)| if *m { *g } else { 0.0 })
+            .collect();
+        let points = mask.iter().filter(|m| **m).count();
+        if points == 0 {
+            return Err(at_line(CbwError::Invalid(format!(
+                "no lidar point under the `{}` protocol (cap {} m)",
+                opts.protocol.name(),
+                opts.cap
+            ))));
+        }
+        let scale = if opts.median_scaling {
+            crate::viz::median_scale(&scored, &depth).unwrap_or(1.0)
+        } else {
+            1.0
+        };
+        let (lo, hi) = (super::protocol::MIN_DEPTH as f32, opts.cap as f32);
+        let scaled = |i: usize| (depth[i] * scale).clamp(lo, hi);
+        let error = |i: usize| (scored[i] - scaled(i)).abs() / scored[i];
+        let mean_error = (0..gt.len())
+            .filter(|&i| mask[i])
+            .map(|i| error(i) as f64)
+            .sum::<f64>()
+            / points as f64;
+        // Panels at 1/k of the ground truth's size.
+        let k = gw.div_ceil(PICTURE_WIDTH).max(1);
+        let (dh, dw) = (gh / k, gw / k);
+        let frame = image_io::read_rgb_resized(&self.paths[index], dh, dw).map_err(at_line)?;
+        let mut lidar = vec![0.0f32; dh * dw];
+        let mut lidar_error = vec![0.0f32; dh * dw];
+        let mut shown = vec![0.0f32; dh * dw];
+        for y in 0..dh {
+            for x in 0..dw {
+                let o = y * dw + x;
+                shown[o] = scaled((y * k + k / 2) * gw + x * k + k / 2);
+                let nearest = (0..k * k)
+                    .map(|j| (y * k + j / k) * gw + x * k + j % k)
+                    .filter(|&i| mask[i])
+                    .min_by(|&a, &b| scored[a].total_cmp(&scored[b]));
+                if let Some(i) = nearest {
+                    lidar[o] = scored[i];
+                    lidar_error[o] = error(i);
+                }
+            }
+        }
+        let top = disparity_top(&lidar);
+        // The points over the frame darkened to a third, so both can be seen.
+        let points_picture = {
+            let dots = Picture::from_depth_scaled(dh, dw, &lidar, top);
+            let mut base = Picture::from_planar(dh, dw, &frame.data);
+            for (o, v) in lidar.iter().enumerate() {
+                for c in 0..3 {
+                    let b = &mut base.rgb[o * 3 + c];
+                    *b = if *v > 0.0 {
+                        dots.rgb[o * 3 + c]
+                    } else {
+                        *b / 3
+                    };
+                }
+            }
+            base
+        };
+        let name = format!("{} {:010} {}", e.drive, e.frame, e.side);
+        let scaling = if opts.median_scaling {
+            format!("median-scaled x{scale:.3}")
+        } else {
+            "as predicted, no scaling".to_string()
+        };
+        let panels = [
+            Panel::new(
+                format!("{name} (line {})", e.line),
+                Picture::from_planar(dh, dw, &frame.data),
+            ),
+            Panel::new(
+                format!(
+                    "lidar: {points} points scored (`{}` crop, cap {} m)",
+                    opts.protocol.name(),
+                    opts.cap
+                ),
+                points_picture,
+            )
+            .with_bar(ColourBar::depth(top, "m")),
+            Panel::new(
+                format!("predicted depth ({scaling})"),
+                Picture::from_depth_scaled(dh, dw, &shown, top),
+            )
+            .with_bar(ColourBar::depth(top, "m")),
+            Panel::abs_rel_error(
+                format!("AbsRel at the lidar points (this image: {mean_error:.3})"),
+                dh,
+                dw,
+                &lidar_error,
+            ),
+        ];
+        Ok(composite(&panels, 2))
     }
 
     /// [`LidarSplit::predict`] then [`LidarSplit::score_predictions`].
