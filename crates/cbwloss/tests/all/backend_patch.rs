@@ -550,3 +550,32 @@ fn the_op_profile_counts_each_outermost_op_once_by_shape_and_phase() {
     assert!(conv.nanos > 0);
     drop(y);
 }
+
+#[test]
+fn a_seed_decides_its_own_threads_draws_whatever_other_threads_draw() {
+    use burn::tensor::{backend::Backend, Distribution};
+    type Cpu = Inner;
+    let device = Default::default();
+    let draw = || {
+        Cpu::seed(&device, 42);
+        let a = Tensor::<Cpu, 1>::random([64], Distribution::Default, &device);
+        let b = Tensor::<Cpu, 1>::random([64], Distribution::Default, &device);
+        (f32_bits(a), f32_bits(b))
+    };
+    let alone = draw();
+    // Another thread seeds and draws all the while (patch 0019: the RNG is per thread).
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                Cpu::seed(&device, 7);
+                let _ = Tensor::<Cpu, 1>::random([256], Distribution::Default, &device);
+            }
+        });
+        for _ in 0..200 {
+            assert_eq!(draw(), alone, "the same seed, the same draws");
+        }
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    });
+    assert_ne!(alone.0, alone.1, "successive draws advance the RNG");
+}
