@@ -35,8 +35,9 @@ impl<B: Backend> ModuleVisitor<B> for DrawNow {
     }
 }
 
-/// Serialises seeded initialisations: burn's backend RNG is global, so two models initialised
-/// at once (threads, parallel tests) would otherwise interleave their draws.
+/// Serialises seeded initialisations: a backend's RNG may be global (the patched CPU backend's
+/// is per thread, vendor/patches row 18; others' are not), so two models initialised at once
+/// (threads, parallel tests) would otherwise interleave their draws.
 static SEEDED_INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 impl<B: Backend> CbwModel<B> {
