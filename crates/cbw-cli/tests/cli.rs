@@ -204,18 +204,23 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
         "2011_09_26/2011_09_26_drive_0002_sync 0000000069 l\n",
     )
     .unwrap();
-    let out = cbw(&[
-        "eval",
-        "depth",
-        "--checkpoint",
-        run.to_str().unwrap(),
-        "--data",
-        raw.to_str().unwrap(),
-        "--split-file",
-        split.to_str().unwrap(),
-        "--protocol",
-        "eigen",
-    ]);
+    let eval_kitti = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "depth",
+            "--checkpoint",
+            run.to_str().unwrap(),
+            "--data",
+            raw.to_str().unwrap(),
+            "--split-file",
+            split.to_str().unwrap(),
+            "--protocol",
+            "eigen",
+        ];
+        args.extend(extra);
+        cbw(&args)
+    };
+    let out = eval_kitti(&[]);
     assert!(
         out.status.success(),
         "eval depth on KITTI raw failed: {}",
@@ -226,20 +231,7 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
     // The same with a picture per line: the scores do not change, and the picture is a PNG
     // of two panel columns (frame | lidar over predicted depth | error) named after the frame.
     let pictures = tmp.path().join("pictures");
-    let mut args = vec![
-        "eval",
-        "depth",
-        "--checkpoint",
-        run.to_str().unwrap(),
-        "--data",
-        raw.to_str().unwrap(),
-        "--split-file",
-        split.to_str().unwrap(),
-        "--protocol",
-        "eigen",
-    ];
-    args.extend(["--pictures", pictures.to_str().unwrap()]);
-    let out = cbw(&args);
+    let out = eval_kitti(&["--pictures", pictures.to_str().unwrap()]);
     assert!(out.status.success(), "--pictures: {}", stderr(&out));
     assert_eq!(String::from_utf8_lossy(&out.stdout), scored);
     let picture = image::open(pictures.join("0000_2011_09_26_drive_0002_sync_0000000069_l.png"))
