@@ -5,7 +5,8 @@
 # poses/04.txt (`cbw eval pose --checkpoint VIEW --frames ... --gt ...`; VIEW is a run folder
 # whose newest checkpoint is that step). EXP, DATA, CBW, SIZE, THREADS as in tr.sh.
 # ODOM (default DATA/kitti-odometry-gray) and SEQ (default 04) pick another odometry folder,
-# e.g. more_data.sh's kitti-odometry-gray-turn with SEQ=00.
+# e.g. more_data.sh's kitti-odometry-gray-turn with SEQ=00. Once scored, every checkpoint but
+# the newest is deleted (each is about 180 MB; the scores stay in RUN/pose_step-N.json).
 . "$(dirname "$0")/run_env.sh"
 shift 3
 every=${EVERY:-100}
@@ -24,3 +25,8 @@ for ckpt in "$run"/checkpoints/step-*; do
   "$CBW" eval pose --checkpoint "$view" --frames "$odom/sequences/$seq/image_0" \
     --gt "$odom/poses/$seq.txt" --json "$run/pose_$step.json" >> "$run.log" 2>&1
 done
+newest=$(cat "$run/checkpoints/latest")
+for ckpt in "$run"/checkpoints/step-*; do
+  [ "$(basename "$ckpt")" = "$newest" ] || rm -rf "$ckpt"
+done
+rm -rf "$run/views"
