@@ -7,9 +7,11 @@
 # DATA: the shared data folder (holding kitti-raw-2011_09_26/).
 # CBW: the binary (default EXP/bin/cbw: a copy, so that rebuilding does not change a running run).
 # SIZE (default 96x320), THREADS (default 1).
+# RAW (default DATA/kitti-raw-2011_09_26): another KITTI raw root, e.g. more_data.sh's 78 frames;
+# TRAIN (default EXP/train_0_39.txt): another training split file.
 # EXP/env.sh, when present, is sourced first (e.g. DATA=... for workers started without it).
 . "$(dirname "$0")/run_env.sh"
 shift 3
-"$CBW" train --dataset kitti-raw --data "$DATA/kitti-raw-2011_09_26" \
-  --train-split "$EXP/train_0_39.txt" --val-split "$EXP/val_40_49.txt" \
+"$CBW" train --dataset kitti-raw --data "${RAW:-$DATA/kitti-raw-2011_09_26}" \
+  --train-split "${TRAIN:-$EXP/train_0_39.txt}" --val-split "$EXP/val_40_49.txt" \
   --size "${SIZE:-96x320}" --max-steps "$steps" --seed "$seed" --run-dir "$run" "$@" > "$run.log" 2>&1
