@@ -291,6 +291,13 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
     let poses = read_f32_npy(&onnx.join("check/poses.npy"));
     assert_eq!(poses.len(), 2 * 2 * 16, "two snippets, two references, 4x4");
     assert!(poses.chunks(16).all(|m| m[12..] == [0.0, 0.0, 0.0, 1.0]));
+    // A fine-tuning run starts from this run's networks (the library test checks the weights).
+    let tuned = tmp.path().join("tuned");
+    let out = train(&world, &tuned, &["--max-steps", "1", "--init-from", r]);
+    assert!(out.status.success(), "--init-from: {}", stderr(&out));
+    assert!(stderr(&out).contains("start from"), "{}", stderr(&out));
+    let saved = cbwloss::config::Config::from_run_dir(&tuned).expect("config");
+    assert_eq!(saved.model.init_from.as_deref(), Some(run.as_path()));
     // The run directory is not reused by accident.
     let reuse = train(&world, &run, &["--max-steps", "1"]);
     assert!(

@@ -62,6 +62,12 @@ pub struct TrainArgs {
     /// (.safetensors or .pth).
     #[arg(long, value_name = "FILE")]
     encoder_weights: Option<PathBuf>,
+    /// `model.init_from`: start DepthNet and CameraNet from another run's newest checkpoint
+    /// (its weight average when it keeps one), e.g. a run on the built-in world or on KITTI
+    /// fine-tuned on your own video. Same networks required; steps, optimizer and schedule
+    /// start afresh.
+    #[arg(long, value_name = "RUN")]
+    init_from: Option<PathBuf>,
     #[command(flatten)]
     settings: SettingsArgs,
     /// The run directory (default: runs/PRESET).
@@ -85,6 +91,7 @@ impl TrainArgs {
             || self.train_split.is_some()
             || self.val_split.is_some()
             || self.encoder_weights.is_some()
+            || self.init_from.is_some()
             || self.settings.any()
     }
 
@@ -125,6 +132,9 @@ impl TrainArgs {
         }
         if let Some(v) = &self.encoder_weights {
             c.model.encoder_weights = Some(v.clone());
+        }
+        if let Some(v) = &self.init_from {
+            c.model.init_from = Some(v.clone());
         }
         c
     }

@@ -144,6 +144,10 @@ pub struct ModelConfig {
     pub inverse_pose: InversePose,
     /// torchvision-named ImageNet weights for DepthNet's encoder (`.safetensors` or `.pth`).
     pub encoder_weights: Option<PathBuf>,
+    /// A run directory whose newest checkpoint (its weight average when it keeps one) starts
+    /// DepthNet and CameraNet: fine-tuning. The networks must be the same (backbone, CameraNet);
+    /// the step count, optimizer and schedule start afresh.
+    pub init_from: Option<PathBuf>,
 }
 
 impl Default for ModelConfig {
@@ -154,6 +158,7 @@ impl Default for ModelConfig {
             pose_init: PoseInit::default(),
             inverse_pose: InversePose::Computed,
             encoder_weights: None,
+            init_from: None,
         }
     }
 }
@@ -462,6 +467,13 @@ impl Config {
                     d.dataset
                 )));
             }
+        }
+        if self.model.init_from.is_some() && self.model.encoder_weights.is_some() {
+            return Err(invalid(
+                "model.init_from and model.encoder_weights are both set: a run's checkpoint \
+                 already holds DepthNet's encoder; choose one"
+                    .into(),
+            ));
         }
         if d.frame_stride == 0 || d.frame_stride > 30 {
             return Err(invalid(format!(

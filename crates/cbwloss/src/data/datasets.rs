@@ -579,7 +579,7 @@ fn drop_static(seqs: Vec<Sequence>, threshold: f64) -> Result<Vec<Sequence>> {
             if keep.len() < s.frames.len() {
                 tracing::info!(
                     "{}: {} of {} frames kept (static frames dropped)",
-                    s.dir.display(),
+                    s.label(),
                     keep.len(),
                     s.frames.len()
                 );

@@ -237,6 +237,27 @@ impl Sequence {
         })
     }
 
+    /// The sequence's name in messages: its folder and the names of its first and last frames,
+    /// e.g. `.../drive_0000_sync (frames 0000000050..0000000077, 28)`, so that two parts of one
+    /// folder (a split file's runs of consecutive frames) can be told apart.
+    pub fn label(&self) -> String {
+        let stem = |p: &PathBuf| {
+            p.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        };
+        match (self.frames.first(), self.frames.last()) {
+            (Some(a), Some(b)) => format!(
+                "{} (frames {}..{}, {})",
+                self.dir.display(),
+                stem(a),
+                stem(b),
+                self.frames.len()
+            ),
+            _ => format!("{} (no frames)", self.dir.display()),
+        }
+    }
+
     /// The sequence restricted to the frames at `keep` (in order), ground truth included.
     pub fn select(&self, keep: &[usize]) -> Self {
         let pick = |v: &Vec<PathBuf>| keep.iter().map(|&i| v[i].clone()).collect::<Vec<_>>();

@@ -722,6 +722,38 @@ pub fn load_run<B: Backend>(
     Ok((config, model))
 }
 
+/// `model` with the weights of `run_dir`'s newest checkpoint ([`load_run`]: its weight average
+/// when it keeps one): the start of a fine-tuning run (`model.init_from`). The two networks
+/// must have the same parameters, shape for shape (an error naming the run and the first
+/// differences otherwise); BatchNorm's running statistics come along.
+pub fn init_from_run<B: Backend>(
+    model: crate::train::CbwModel<B>,
+    run_dir: &Path,
+    device: &Device<B>,
+) -> Result<crate::train::CbwModel<B>> {
+    let (_, loaded) = load_run::<B>(run_dir, device).map_err(|e| match e {
+        CbwError::Checkpoint { .. } => e,
+        other => ckpt_err(run_dir, format!("model.init_from: {other}")),
+    })?;
+    let diffs = shape_differences(&parameter_shapes(&loaded), &parameter_shapes(&model));
+    if !diffs.is_empty() {
+        return Err(ckpt_err(
+            run_dir,
+            format!(
+                "model.init_from: that run's networks are not this run's ({} differences, \
+                 e.g. {}); model.backbone and model.pose_net must match",
+                diffs.len(),
+                diffs.iter().take(3).cloned().collect::<Vec<_>>().join("; ")
+            ),
+        ));
+    }
+    tracing::info!(
+        "DepthNet and CameraNet start from {} (fine-tuning: steps, optimizer and schedule start afresh)",
+        run_dir.display()
+    );
+    Ok(loaded)
+}
+
 /// What [`load`] gives: a checkpoint's model, optimizer, position and weight average.
 pub struct Loaded<B: AutodiffBackend, M: AutodiffModule<B>, O> {
     /// The trained model.

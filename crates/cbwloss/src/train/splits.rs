@@ -84,7 +84,7 @@ pub fn open_splits(config: &Config) -> Result<(SnippetDataset, Option<SnippetDat
                 )?;
                 tracing::info!(
                     "{}: frame stride {k} (data.motion_stride = {})",
-                    s.dir.display(),
+                    s.label(),
                     d.motion_stride
                 );
                 Ok(k)

@@ -221,6 +221,10 @@ impl<B: AutodiffBackend> Trainer<B> {
             model.depth =
                 crate::models::depth_net::load_encoder_weights(model.depth, path, &device)?;
         }
+        // A resumed run's own checkpoint replaces these weights below.
+        if let (Some(from), false) = (&config.model.init_from, resume) {
+            model = checkpoint::init_from_run(model, from, &device)?;
+        }
         // Nothing in the run directory is read or written before the lock is held. A start
         // that fails leaves the directory as it was: one this call created is removed.
         let existed = run_dir.exists();

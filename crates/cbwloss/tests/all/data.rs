@@ -46,6 +46,13 @@ fn the_world_is_deterministic_by_seed() {
     let seq = Sequence::open(&a.join("train/seq_000")).expect("opens");
     assert_eq!(seq.frames.len(), 4);
     assert!(seq.poses.is_some() && seq.depth.is_some() && seq.moving.is_some());
+    // Messages name a part of a folder by its first and last frames.
+    let part = seq.select(&[1, 2]);
+    assert!(
+        part.label().ends_with("seq_000 (frames 000001..000002, 2)"),
+        "{}",
+        part.label()
+    );
     let ds = SnippetDataset::new(vec![seq], 3, 64, 128).expect("snippets");
     assert_eq!(ds.len(), 2);
     let batch = ds.load(&[0, 1]).expect("loads");

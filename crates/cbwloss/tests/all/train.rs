@@ -41,6 +41,54 @@ fn twenty_steps_with_the_full_preset_lower_the_loss() {
 }
 
 #[test]
+fn a_fine_tuning_run_starts_from_the_other_runs_weights_and_refuses_other_networks() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let run_a = tmp.path().join("a");
+    Trainer::<B>::new(tiny_config(&world, 1), &run_a, dev(), false)
+        .expect("trainer")
+        .run(&AtomicBool::new(false), &NoopObserver)
+        .expect("trains");
+    let (_, trained) = checkpoint::load_run::<B>(&run_a, &dev()).expect("loads");
+    let mut c = tiny_config(&world, 1);
+    c.train.seed = 9;
+    let fresh =
+        Trainer::<B>::new(c.clone(), &tmp.path().join("fresh"), dev(), false).expect("trainer");
+    c.model.init_from = Some(run_a.clone());
+    let tuned =
+        Trainer::<B>::new(c.clone(), &tmp.path().join("tuned"), dev(), false).expect("trainer");
+    let values = |m: Option<&cbwloss::train::CbwModel<B>>| float_values(m.expect("a model"));
+    assert_eq!(values(tuned.model()), float_values(&trained));
+    assert_ne!(values(fresh.model()), float_values(&trained));
+    assert_eq!(tuned.state().step, 0, "the step count starts afresh");
+    // Other networks are refused, naming the run and the key; nothing is left behind.
+    let mut other = c.clone();
+    other.model.pose_net = cbwloss::models::pose_net::PoseNetKind::Pn7Gn;
+    let bad = tmp.path().join("bad");
+    let e = Trainer::<B>::new(other, &bad, dev(), false)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        e.contains("model.init_from") && e.contains("model.pose_net"),
+        "{e}"
+    );
+    assert!(e.contains(&run_a.display().to_string()), "{e}");
+    assert!(!bad.exists());
+    // ImageNet weights and a run's checkpoint both set DepthNet's encoder: one of them.
+    c.model.encoder_weights = Some(tmp.path().join("encoder.pth"));
+    let e = Trainer::<B>::new(c, &bad, dev(), false)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        e.contains("model.init_from") && e.contains("model.encoder_weights"),
+        "{e}"
+    );
+}
+
+#[test]
 fn a_diverging_run_stops_with_the_step_and_term_and_keeps_the_last_checkpoint() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let world = tmp.path().join("world");
