@@ -532,12 +532,25 @@ impl<B: AutodiffBackend> Trainer<B> {
             }
             if !warned_runaway && depth_mean.is_some_and(|d| d > RUNAWAY_DEPTH_MEAN) {
                 warned_runaway = true;
+                let advice = if self.config.loss.automask.is_some() {
+                    format!(
+                        "With the auto-mask on, this happens where the camera stands or \
+                         creeps (a stop at a junction) in frames that real data's static-frame \
+                         filter keeps: drop more of them (now {t}: `--set \
+                         data.static_threshold={}`)",
+                        (2.0 * t).max(0.02),
+                        t = self.config.data.static_threshold,
+                    )
+                } else {
+                    "On slow footage or traffic moving with the camera, train with \
+                     `--recipe real-video` (the default on real data) or a frame stride \
+                     (`--set data.motion_stride=0.07`)"
+                        .to_string()
+                };
                 tracing::warn!(
                     "step {}: the mean predicted depth is {:.1}, past half the depth range's \
                      far end (100): the depth is running to infinity, where every warp is an \
-                     identity and CameraNet stops learning. On slow footage or traffic moving \
-                     with the camera, train with `--recipe real-video` (the default on real \
-                     data) or a frame stride (`--set data.motion_stride=0.07`)",
+                     identity and CameraNet stops learning. {advice}",
                     state.step,
                     depth_mean.unwrap_or_default()
                 );

@@ -399,7 +399,7 @@ fn recipes_layer_over_the_defaults_and_real_data_defaults_to_real_video() {
         Config::default()
     );
     // Real video gets the real-video recipe: auto-mask (with the DSC) after a 100-step
-    // warm-up, and a motion stride.
+    // warm-up, a motion stride and a stricter static-frame filter.
     for kind in [
         DatasetKind::KittiRaw,
         DatasetKind::KittiOdom,
@@ -416,6 +416,10 @@ fn recipes_layer_over_the_defaults_and_real_data_defaults_to_real_video() {
     assert!(a.dsc);
     assert_eq!(a.from, 100);
     assert_eq!(c.data.motion_stride, 0.07);
+    assert_eq!(
+        c.data.static_threshold, 0.02,
+        "a stricter static-frame filter"
+    );
     // A layer merges table by table: a later file that sets one [loss] key keeps the rest.
     let c = c
         .with_toml_layer("[loss]\nmin_reprojection = true\n", "mine.toml")
