@@ -533,13 +533,13 @@ impl<B: AutodiffBackend> Trainer<B> {
             if !warned_runaway && depth_mean.is_some_and(|d| d > RUNAWAY_DEPTH_MEAN) {
                 warned_runaway = true;
                 let advice = if self.config.loss.automask.is_some() {
+                    let t = self.config.data.static_threshold;
                     format!(
                         "With the auto-mask on, this happens where the camera stands or \
                          creeps (a stop at a junction) in frames that real data's static-frame \
                          filter keeps: drop more of them (now {t}: `--set \
                          data.static_threshold={}`)",
                         (2.0 * t).max(0.02),
-                        t = self.config.data.static_threshold,
                     )
                 } else {
                     "On slow footage or traffic moving with the camera, train with \
