@@ -63,29 +63,23 @@ fn a_fine_tuning_run_starts_from_the_other_runs_weights_and_refuses_other_networ
     assert_ne!(values(fresh.model()), float_values(&trained));
     assert_eq!(tuned.state().step, 0, "the step count starts afresh");
     // Other networks are refused, naming the run and the key; nothing is left behind.
+    let bad = tmp.path().join("bad");
+    let refusal = |c: cbwloss::config::Config, key: &str| {
+        let e = Trainer::<B>::new(c, &bad, dev(), false)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(e.contains("model.init_from") && e.contains(key), "{e}");
+        assert!(!bad.exists());
+        e
+    };
     let mut other = c.clone();
     other.model.pose_net = cbwloss::models::pose_net::PoseNetKind::Pn7Gn;
-    let bad = tmp.path().join("bad");
-    let e = Trainer::<B>::new(other, &bad, dev(), false)
-        .err()
-        .expect("refused")
-        .to_string();
-    assert!(
-        e.contains("model.init_from") && e.contains("model.pose_net"),
-        "{e}"
-    );
+    let e = refusal(other, "model.pose_net");
     assert!(e.contains(&run_a.display().to_string()), "{e}");
-    assert!(!bad.exists());
     // ImageNet weights and a run's checkpoint both set DepthNet's encoder: one of them.
     c.model.encoder_weights = Some(tmp.path().join("encoder.pth"));
-    let e = Trainer::<B>::new(c, &bad, dev(), false)
-        .err()
-        .expect("refused")
-        .to_string();
-    assert!(
-        e.contains("model.init_from") && e.contains("model.encoder_weights"),
-        "{e}"
-    );
+    refusal(c, "model.encoder_weights");
 }
 
 #[test]
