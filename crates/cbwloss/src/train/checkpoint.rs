@@ -732,7 +732,10 @@ pub fn init_from_run<B: Backend>(
     device: &Device<B>,
 ) -> Result<crate::train::CbwModel<B>> {
     let (_, loaded) = load_run::<B>(run_dir, device).map_err(|e| match e {
-        CbwError::Checkpoint { .. } => e,
+        CbwError::Checkpoint { path, message } => CbwError::Checkpoint {
+            path,
+            message: format!("model.init_from: {message}"),
+        },
         other => ckpt_err(run_dir, format!("model.init_from: {other}")),
     })?;
     let diffs = shape_differences(&parameter_shapes(&loaded), &parameter_shapes(&model));

@@ -77,6 +77,10 @@ fn a_fine_tuning_run_starts_from_the_other_runs_weights_and_refuses_other_networ
     other.model.pose_net = cbwloss::models::pose_net::PoseNetKind::Pn7Gn;
     let e = refusal(other, "model.pose_net");
     assert!(e.contains(&run_a.display().to_string()), "{e}");
+    // A run that is not there is refused, naming it.
+    let mut missing = c.clone();
+    missing.model.init_from = Some(tmp.path().join("no-such-run"));
+    refusal(missing, "no-such-run");
     // ImageNet weights and a run's checkpoint both set DepthNet's encoder: one of them.
     c.model.encoder_weights = Some(tmp.path().join("encoder.pth"));
     refusal(c, "model.encoder_weights");
