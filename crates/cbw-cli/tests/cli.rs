@@ -293,7 +293,24 @@ fn synth_then_train_writes_a_self_describing_run_and_resumes() {
     assert!(poses.chunks(16).all(|m| m[12..] == [0.0, 0.0, 0.0, 1.0]));
     // A fine-tuning run starts from this run's networks (the library test checks the weights).
     let tuned = tmp.path().join("tuned");
-    let out = train(&world, &tuned, &["--max-steps", "1", "--init-from", r]);
+    let t = tuned.to_str().unwrap();
+    let w = world.to_str().unwrap();
+    let out = kit::command(&[
+        "train",
+        "--data",
+        w,
+        "--run-dir",
+        t,
+        "--size",
+        "64x128",
+        "--max-steps",
+        "1",
+        "--init-from",
+        r,
+    ])
+    .env("RUST_LOG", "info")
+    .output()
+    .expect("runs cbw");
     assert!(out.status.success(), "--init-from: {}", stderr(&out));
     assert!(stderr(&out).contains("start from"), "{}", stderr(&out));
     let saved = cbwloss::config::Config::from_run_dir(&tuned).expect("config");
@@ -1357,6 +1374,9 @@ fn train_reads_a_folder_of_frames_with_normalised_intrinsics() {
             "1",
             "--preset",
             "baseline",
+            // The five frames of the tiny world barely differ: keep them all.
+            "--set",
+            "data.static_threshold=0",
         ],
     );
     assert!(out.status.success(), "{}", stderr(&out));
