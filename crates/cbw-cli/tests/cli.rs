@@ -53,6 +53,38 @@ fn presets_prints_all_ten_rows() {
     assert_eq!(text.lines().count(), 11, "header + 10 rows");
 }
 
+/// A run whose depth saturates (forced by a learning rate of 0.1) ends early with a non-zero
+/// exit that names the steps, the checkpoint and what to change, its checkpoint written.
+#[test]
+fn a_saturated_run_exits_with_an_error_that_says_what_to_change() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    synth(&world, "5");
+    let run = tmp.path().join("run");
+    let out = train(
+        &world,
+        &run,
+        &[
+            "--max-steps",
+            "200",
+            "--learning-rate",
+            "0.1",
+            "--preset",
+            "baseline",
+        ],
+    );
+    assert!(!out.status.success(), "a saturated run must not exit 0");
+    let err = stderr(&out);
+    assert!(
+        err.contains("training stopped at step")
+            && err.contains("saturated")
+            && err.contains("--learning-rate")
+            && err.contains("checkpoints"),
+        "{err}"
+    );
+    assert!(run.join("checkpoints/latest").exists(), "{err}");
+}
+
 #[test]
 fn synth_then_train_writes_a_self_describing_run_and_resumes() {
     let tmp = tempfile::tempdir().expect("tempdir");

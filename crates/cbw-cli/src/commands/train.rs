@@ -249,6 +249,16 @@ fn train_on<B: AutodiffBackend>(
     if let Some(dir) = summary.checkpoint {
         tracing::info!("checkpoint: {}", dir.display());
     }
+    if let Some(step) = summary.stopped_on_saturation {
+        bail!(
+            "training stopped at step {step}: DepthNet's output saturated at step {} (one depth \
+             for every pixel) and stayed so, and such a run does not recover. Its last \
+             checkpoint (step {step}) is in {}. Start a new run with {}",
+            summary.depth_saturated_at.unwrap_or(step),
+            run_dir.join("checkpoints").display(),
+            cbwloss::train::saturation_advice(trainer.config())
+        );
+    }
     if summary.stopped {
         return Err(super::Interrupted {
             resume_with: format!("cbw train --resume --run-dir {}", run_dir.display()),

@@ -234,6 +234,11 @@ pub struct TrainConfig {
     /// With `data.val_split`: score the validation frames against their lidar every this many
     /// steps (and at the end of the run; 0: only at the end).
     pub val_lidar_every: usize,
+    /// Stop the run when DepthNet's output has stayed saturated (one depth for every pixel: no
+    /// gradient passes a saturated sigmoid, so such a run never recovers) for
+    /// [`crate::train::SATURATION_PATIENCE`] steps in a row, after a last checkpoint; `cbw train`
+    /// then exits with an error that says how to restart. False: train on to the end anyway.
+    pub stop_on_saturation: bool,
 }
 
 impl TrainConfig {
@@ -286,6 +291,7 @@ impl Default for TrainConfig {
             bn_recalibration: 0,
             weight_average: 0.0,
             val_lidar_every: 100,
+            stop_on_saturation: true,
         }
     }
 }

@@ -212,6 +212,7 @@ pub fn run_demo<B: AutodiffBackend>(
         ate_mean_odometry,
         pictures,
         depth_saturated_at: summary.depth_saturated_at,
+        stopped_on_saturation: summary.stopped_on_saturation,
         curve,
     };
     let json =

@@ -99,6 +99,10 @@ pub struct DemoReport {
     /// [`crate::train::TrainSummary::depth_saturated_at`]).
     #[serde(default)]
     pub depth_saturated_at: Option<usize>,
+    /// The step at which training stopped because the saturation lasted (see
+    /// [`crate::train::TrainSummary::stopped_on_saturation`]), if it did.
+    #[serde(default)]
+    pub stopped_on_saturation: Option<usize>,
     /// The learning curve (validation and test scores against the step).
     #[serde(default)]
     pub curve: Vec<CurvePoint>,
@@ -249,10 +253,14 @@ impl DemoReport {
             self.seconds.world, self.seconds.training, self.seconds.evaluation
         ));
         if let Some(step) = self.depth_saturated_at {
+            let stopped = match self.stopped_on_saturation {
+                Some(end) => format!(", and training stopped at step {end}"),
+                None => String::new(),
+            };
             md.push_str(&format!(
                 "**Warning:** at step {step} DepthNet's output saturated (one depth for every \
                  pixel; no gradient passes a saturated sigmoid), so this run stopped learning \
-                 depth there. Run the demo again with {}.\n\n",
+                 depth there{stopped}. Run the demo again with {}.\n\n",
                 crate::train::saturation_advice(c)
             ));
         }

@@ -22,7 +22,7 @@ pub use model::{
 pub use observer::{
     NoopObserver, Probe, StepReport, TrainObserver, TrainSummary, ValidationReport,
 };
-pub use trainer::Trainer;
+pub use trainer::{Trainer, SATURATION_PATIENCE};
 
 /// What to change after DepthNet saturated (one depth for every pixel): a lower learning rate,
 /// and the relative gradient clip when the run did not have it.

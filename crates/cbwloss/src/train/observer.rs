@@ -92,6 +92,10 @@ pub struct TrainSummary {
     /// of the batch (its sigmoid saturated: the gradient through it is zero, so such a run
     /// does not recover), if it happened.
     pub depth_saturated_at: Option<usize>,
+    /// The step at which the run stopped because DepthNet's output had stayed saturated for
+    /// [`crate::train::SATURATION_PATIENCE`] steps (`train.stop_on_saturation`), if it
+    /// did; the run's last checkpoint is at that step.
+    pub stopped_on_saturation: Option<usize>,
 }
 
 impl TrainSummary {

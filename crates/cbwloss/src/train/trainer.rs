@@ -101,6 +101,12 @@ type Position<B> = (CbwModel<B>, Optim<B>, TrainState, Option<WeightAverage<B>>)
 /// Consecutive updates with a non-finite gradient after which training stops with an error.
 pub const MAX_SKIPPED_IN_A_ROW: usize = 5;
 
+/// Consecutive steps with DepthNet's output saturated (one depth for every pixel of the batch)
+/// after which a run with `train.stop_on_saturation` stops: long enough that one odd batch does
+/// not end a run, short against any run's length. No run of issues 15, 40 or 42 that saturated
+/// ever came back.
+pub const SATURATION_PATIENCE: usize = 20;
+
 /// AdamW with the run's hyper-parameters ([`FusedAdamW`]: burn's formula and state, one pass
 /// per parameter on the CPU) and the configured gradient clipping.
 pub fn optimizer<B: AutodiffBackend>(config: &Config) -> Optim<B> {
@@ -422,6 +428,7 @@ impl<B: AutodiffBackend> Trainer<B> {
             data_wait_ms: 0.0,
             compute_ms: 0.0,
             depth_saturated_at: None,
+            stopped_on_saturation: None,
         };
         if self.state.step >= total {
             return Ok(summary);
@@ -498,6 +505,7 @@ impl<B: AutodiffBackend> Trainer<B> {
         let mut recent: VecDeque<HostBatch> = VecDeque::new();
         let clip = self.config.train.global_clip();
         let mut warned_runaway = false;
+        let mut saturated_in_a_row = 0usize;
         while state.step < total {
             let lr = self.config.train.learning_rate_at(state.step, total);
             if stop.load(Ordering::SeqCst) {
@@ -555,12 +563,19 @@ impl<B: AutodiffBackend> Trainer<B> {
                     depth_mean.unwrap_or_default()
                 );
             }
-            if summary.depth_saturated_at.is_none() && depth_is_constant(&pass.tgt_depth) {
+            let saturated = depth_is_constant(&pass.tgt_depth);
+            saturated_in_a_row = if saturated { saturated_in_a_row + 1 } else { 0 };
+            if saturated && summary.depth_saturated_at.is_none() {
                 summary.depth_saturated_at = Some(state.step);
+                let then = if self.config.train.stop_on_saturation {
+                    format!(" (it stops if this lasts {SATURATION_PATIENCE} steps)")
+                } else {
+                    String::new()
+                };
                 tracing::error!(
                     "step {}: DepthNet predicts the same depth for every pixel (its sigmoid \
-                     output saturated, so no gradient reaches it); this run will not recover. \
-                     Restart it with {}",
+                     output saturated, so no gradient reaches it); this run will not \
+                     recover{then}. Restart it with {}",
                     state.step,
                     crate::train::saturation_advice(&self.config)
                 );
@@ -687,7 +702,11 @@ impl<B: AutodiffBackend> Trainer<B> {
                 step_ms,
             });
             summary.last = Some(values);
-            let at_end = state.step == total;
+            // A run whose depth stays saturated ends here as if this were its last step
+            // (the final evaluations and checkpoint included).
+            let saturation_stop =
+                self.config.train.stop_on_saturation && saturated_in_a_row >= SATURATION_PATIENCE;
+            let at_end = state.step == total || saturation_stop;
             let probing = probe
                 .as_deref()
                 .is_some_and(|p| state.step.is_multiple_of(p.every.max(1)) || at_end);
@@ -757,9 +776,20 @@ impl<B: AutodiffBackend> Trainer<B> {
                 .step
                 .is_multiple_of(self.config.train.checkpoint_every)
                 || end_of_epoch
-                || state.step == total
+                || at_end
             {
                 self.checkpoint(&model, &optim, average.as_ref(), state, observer, summary)?;
+            }
+            if saturation_stop {
+                summary.stopped_on_saturation = Some(state.step);
+                tracing::error!(
+                    "step {}: DepthNet's output has stayed saturated for {SATURATION_PATIENCE} \
+                     steps (since step {}); the run stops here instead of training on towards \
+                     nothing (`--set train.stop_on_saturation=false` trains on anyway)",
+                    state.step,
+                    summary.depth_saturated_at.unwrap_or(state.step)
+                );
+                break;
             }
         }
         Ok((model, optim, state, average))

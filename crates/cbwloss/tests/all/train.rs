@@ -912,3 +912,53 @@ fn the_saturation_advice_offers_the_clip_only_when_it_was_off() {
         "{advice}"
     );
 }
+
+/// A run whose DepthNet saturates (forced here by a learning rate of 0.1) stops
+/// `SATURATION_PATIENCE` steps later, with its last checkpoint at that step, instead of training
+/// on towards nothing (issues 40 and 42: such runs trained on for hundreds of steps); with
+/// `train.stop_on_saturation = false` the same run trains past that step.
+#[test]
+fn a_run_whose_depth_stays_saturated_stops_after_the_patience() {
+    use cbwloss::train::SATURATION_PATIENCE;
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let world = tmp.path().join("world");
+    tiny_world(&world, 6);
+    let steps = 80;
+    let mut c = tiny_config(&world, steps);
+    // 0.1 saturates at step 1 or 2 (1.0 runs the validation loss to NaN first).
+    c.train.learning_rate = 0.1;
+    let run = tmp.path().join("stops");
+    let s = Trainer::<B>::new(c.clone(), &run, dev(), false)
+        .expect("trainer")
+        .run(&AtomicBool::new(false), &NoopObserver)
+        .expect("a saturated run ends without an error in the library");
+    let first = s
+        .depth_saturated_at
+        .expect("a learning rate of 0.1 saturates the depth");
+    let end = s
+        .stopped_on_saturation
+        .expect("the run stops on the lasting saturation");
+    assert!(
+        end >= first + SATURATION_PATIENCE && end < steps,
+        "saturated at {first}, stopped at {end}"
+    );
+    assert_eq!(s.steps, end, "the summary counts the steps done");
+    let ckpt = checkpoint::latest(&run)
+        .expect("reads")
+        .expect("a checkpoint");
+    assert_eq!(
+        ckpt.file_name().map(|n| n.to_string_lossy().into_owned()),
+        Some(format!("step-{end:08}")),
+        "the last checkpoint is at the stopping step"
+    );
+
+    c.train.stop_on_saturation = false;
+    c.train.max_steps = Some(end + 2);
+    let s = Trainer::<B>::new(c, &tmp.path().join("trains-on"), dev(), false)
+        .expect("trainer")
+        .run(&AtomicBool::new(false), &NoopObserver)
+        .expect("trains");
+    assert_eq!(s.depth_saturated_at, Some(first), "the same run saturates");
+    assert_eq!(s.stopped_on_saturation, None);
+    assert_eq!(s.steps, end + 2, "without the stop it trains to its end");
+}
